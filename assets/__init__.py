@@ -1,0 +1,1 @@
+"""Package data: hand descriptions (installed as ``ifg_warp.assets``)."""

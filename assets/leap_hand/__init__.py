@@ -1,0 +1,1 @@
+"""LEAP Hand (right): URDF + hand config."""

@@ -1,0 +1,86 @@
+"""Whole-optimisation benchmark: quality (issue #3 point 5) and throughput on the built-in objects.
+
+For each object: the true part's faces as ``region_faces`` and ``region_faces=None``; reports median
+max penetration, median contact distance, share of valid grasps' contacts on the region, valid
+fraction, seconds and (valid) grasps per second. JSON to --out.
+
+    python benchmarks/bench_optimize.py --device cuda:0 --batch 1024 --iters 300 --out bench_opt.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import time
+
+import numpy as np
+
+PARTS = {"mug": "handle", "bottle": "neck", "hammer": "handle", "spoon": "handle", "pan": "handle",
+         "spray_bottle": "neck", "drill": "grip", "screwdriver": "handle", "knife": "handle"}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--batch", type=int, nargs="+", default=[16])
+    ap.add_argument("--iters", type=int, default=200)
+    ap.add_argument("--objects", nargs="+", default=list(PARTS))
+    ap.add_argument("--method", default="adam")
+    ap.add_argument("--whole", action="store_true", help="also run region_faces=None")
+    ap.add_argument("--out", default="outputs/bench_optimize.json")
+    ap.add_argument("--set", nargs="*", default=[], help="cfg overrides like energy.w_dis=200 lr_pos=0.002")
+    args = ap.parse_args(argv)
+
+    import warp as wp
+
+    from ifg_warp import _wp
+    from ifg_warp.builtin_objects import builtin_object
+    from ifg_warp.objects import load_object
+    from ifg_warp.optimize import OptimizeCfg, optimize
+
+    dev = _wp.device(args.device)
+    rows = []
+    for B in args.batch:
+        for name in args.objects:
+            obj = load_object(builtin_object(name), name=name)
+            part = PARTS[name]
+            regions = [("region", np.where(obj.face_mask(part))[0])] + ([("whole", None)] if args.whole else [])
+            for tag, rf in regions:
+                cfg = OptimizeCfg(n_iters=args.iters, method=args.method)
+                for kv in args.set:
+                    k, v = kv.split("=")
+                    tgt = cfg
+                    *path, leaf = k.split(".")
+                    for p in path:
+                        tgt = getattr(tgt, p)
+                    setattr(tgt, leaf, type(getattr(tgt, leaf))(eval(v)))
+                optimize(obj, rf, n_grasps=B, cfg=OptimizeCfg(n_iters=2, method=args.method), device=dev)  # warm-up / JIT
+                wp.synchronize_device(dev)
+                t = time.perf_counter()
+                res = optimize(obj, rf, n_grasps=B, cfg=cfg, device=dev, seed=0)
+                sec = time.perf_counter() - t
+                s = res.summary()
+                # contacts on the *true part* (for whole-object runs too)
+                truth = np.where(obj.face_mask(part))[0]
+                on_part = np.isin(obj.sdf(res.contact_points.reshape(-1, 3), device=dev).face, truth).reshape(res.contact_distance.shape)
+                row = {"object": name, "part": part, "region": tag, "batch": B, "iters": args.iters, "method": args.method,
+                       "seconds": sec, "grasps_per_s": B / sec, "valid_grasps_per_s": float(res.valid.sum()) / sec,
+                       "valid_fraction": float(res.valid.mean()),
+                       "median_max_penetration_mm": s["median_max_penetration_mm"],
+                       "median_contact_distance_mm": s["median_contact_distance_mm"],
+                       "valid_contacts_on_region": s["valid_contacts_on_region"],
+                       "valid_contacts_on_true_part": float(on_part[res.valid].mean()) if res.valid.any() else float("nan"),
+                       "median_fc": s["median_fc"]}
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+    out = {"device": str(dev), "device_name": getattr(dev, "name", str(dev)), "date": datetime.date.today().isoformat(),
+           "overrides": args.set, "rows": rows}
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

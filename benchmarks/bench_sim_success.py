@@ -1,0 +1,71 @@
+"""Lift / Pick & Shake success of raw optimiser grasps on the built-in objects, region-seeded vs whole hull.
+
+For every object: ``optimize`` with the true part as ``region_faces`` and with ``region_faces=None``,
+then ``evaluate`` every grasp (no filtering by validity: raw optimiser output, as the paper reports) on
+both tasks. Writes JSON (per object and overall success rates, device, settings) to --out.
+
+    python benchmarks/bench_sim_success.py --device cuda:0 --grasps 256 --out sim_success_h100.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import time
+
+import numpy as np
+
+from bench_optimize import PARTS
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--grasps", type=int, default=32)
+    ap.add_argument("--iters", type=int, default=300)
+    ap.add_argument("--perturbations", type=int, default=0)
+    ap.add_argument("--objects", nargs="+", default=list(PARTS))
+    ap.add_argument("--out", default="outputs/bench_sim_success.json")
+    args = ap.parse_args(argv)
+
+    from ifg_warp import _wp
+    from ifg_warp.builtin_objects import builtin_object
+    from ifg_warp.objects import load_object
+    from ifg_warp.optimize import OptimizeCfg, optimize
+    from ifg_warp.sim import evaluate
+
+    dev = _wp.device(args.device)
+    rows = []
+    for name in args.objects:
+        obj = load_object(builtin_object(name), name=name)
+        rf = np.where(obj.face_mask(PARTS[name]))[0]
+        for tag, region in (("region", rf), ("whole", None)):
+            t = time.perf_counter()
+            res = optimize(obj, region, n_grasps=args.grasps, cfg=OptimizeCfg(n_iters=args.iters), device=dev, seed=0)
+            t_opt = time.perf_counter() - t
+            t = time.perf_counter()
+            ev = evaluate(res.grasps, obj, tasks=("lift", "pick_shake"), perturbations=args.perturbations, device=dev)
+            t_sim = time.perf_counter() - t
+            row = {"object": name, "part": PARTS[name], "region": tag, "grasps": args.grasps,
+                   "lift": float(np.mean(ev.labels("lift"))), "pick_shake": float(np.mean(ev.labels("pick_shake"))),
+                   "lift_valid_only": float(np.mean(ev.labels("lift")[res.valid])) if res.valid.any() else float("nan"),
+                   "valid_fraction": float(res.valid.mean()), "optimize_s": t_opt, "simulate_s": t_sim,
+                   "trials_per_s": float(np.asarray(ev.success).size) / t_sim}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    summary = {}
+    for tag in ("region", "whole"):
+        sel = [r for r in rows if r["region"] == tag]
+        summary[tag] = {k: float(np.mean([r[k] for r in sel])) for k in ("lift", "pick_shake")}
+    out = {"device": str(dev), "device_name": getattr(dev, "name", str(dev)), "date": datetime.date.today().isoformat(),
+           "iters": args.iters, "perturbations": args.perturbations, "rows": rows, "mean": summary}
+    print(json.dumps(summary))
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,169 @@
+"""Converters between :class:`~ifg_warp.grasps.GraspSet` and the DexGraspBench (BODex) grasp input format.
+
+DexGraspBench reads, per object, a dict with:
+
+* ``pregrasp_qpos``, ``grasp_qpos``, ``squeeze_qpos``: (B, 7 + J) or (7 + J,) arrays, each row
+  ``[x, y, z, qw, qx, qy, qz, q_1 .. q_J]`` = the hand root pose in the **world** frame (position [m] and a
+  unit quaternion in **w, x, y, z** order, MuJoCo convention) followed by the joint angles [rad] in the
+  hand model's qpos order;
+* ``obj_scale``: float, the scale applied to the object mesh;
+* ``obj_pose``: (7,) object pose in the world, ``[x, y, z, qw, qx, qy, qz]``;
+* ``obj_path``: path of the object mesh (or its folder).
+
+Joint order: DexGraspBench uses the MuJoCo Menagerie LEAP model, whose qpos order is the kinematic-chain
+order; in the official hardware joint names that is ``MENAGERIE_JOINT_ORDER``
+(= the order of the project's URDF). Pass ``joint_order`` for another model.
+
+Hand root: ``root_to_palm`` (4x4) is the pose of our ``palm_lower`` frame in the other model's hand root
+frame. The default (identity) assumes the other model's root frame is ``palm_lower``; this has NOT been
+checked against DexGraspBench's own LEAP asset, so measure that offset once and pass it when it differs.
+
+Per grasp, DexGraspBench's wrist pose is the same for pregrasp/grasp/squeeze in our format (a GraspSet has
+one wrist pose per grasp); on import we take the grasp row's pose and raise ``ValueError`` if the pregrasp
+or squeeze rows' poses differ by more than ``pose_tol`` (pass ``pose_tol=None`` to accept and ignore them).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .grasps import GraspSet
+
+#: Menagerie / DexGraspBench LEAP qpos order, in the official joint names ("0".."15" hardware indices)
+MENAGERIE_JOINT_ORDER = [str(i) for i in (1, 0, 2, 3, 5, 4, 6, 7, 9, 8, 10, 11, 12, 13, 14, 15)]
+
+_KEYS = ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos")
+
+
+def quat_wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(…,4) quaternion w, x, y, z (normalised here) -> (…,3,3) rotation matrix."""
+    q = np.asarray(q, np.float64)
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    if np.any(n < 1e-9) or not np.all(np.isfinite(q)):
+        raise ValueError("quaternion with zero norm or non-finite entries")
+    w, x, y, z = np.moveaxis(q / n, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
+    """(…,3,3) rotation -> (…,4) unit quaternion w, x, y, z with w >= 0."""
+    from scipy.spatial.transform import Rotation
+
+    R = np.asarray(R, np.float64)
+    xyzw = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
+    wxyz = np.concatenate([xyzw[:, 3:], xyzw[:, :3]], 1)
+    wxyz *= np.where(wxyz[:, :1] < 0, -1.0, 1.0)
+    return wxyz.reshape(R.shape[:-2] + (4,))
+
+
+def _pose7_to_T(p: np.ndarray) -> np.ndarray:
+    p = np.asarray(p, np.float64)
+    T = np.zeros(p.shape[:-1] + (4, 4))
+    T[..., :3, :3] = quat_wxyz_to_matrix(p[..., 3:7])
+    T[..., :3, 3] = p[..., :3]
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def _T_to_pose7(T: np.ndarray) -> np.ndarray:
+    return np.concatenate([T[..., :3, 3], matrix_to_quat_wxyz(T[..., :3, :3])], -1)
+
+
+def _check_T(T, name: str) -> np.ndarray:
+    T = np.eye(4) if T is None else np.asarray(T, np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"{name} must be a finite 4x4 transform")
+    if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6) or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise ValueError(f"{name} must be a rigid transform (orthonormal rotation, last row 0 0 0 1)")
+    return T
+
+
+def to_dexgraspbench(grasps: GraspSet, obj_path: str, *, joint_order: list[str] | None = None,
+                     obj_pose=None, root_to_palm=None) -> dict:
+    """GraspSet -> DexGraspBench input dict (B rows per qpos key).
+
+    Args:
+        grasps: poses are palm_lower in the (scaled) object frame.
+        obj_path: written as ``obj_path``.
+        joint_order: the qpos joint order of the target model (default ``MENAGERIE_JOINT_ORDER``).
+        obj_pose: (7,) ``[x, y, z, qw, qx, qy, qz]`` object pose in the world (default identity).
+        root_to_palm: 4x4 pose of palm_lower in the target model's hand root frame (default identity).
+    """
+    order = list(joint_order or MENAGERIE_JOINT_ORDER)
+    g = grasps.reorder_joints(order)
+    T_wo = _pose7_to_T(np.asarray(obj_pose if obj_pose is not None else [0, 0, 0, 1, 0, 0, 0], np.float64))
+    T_rp = _check_T(root_to_palm, "root_to_palm")
+    T_op = np.zeros((len(g), 4, 4))
+    T_op[:, :3, :3], T_op[:, :3, 3], T_op[:, 3, 3] = g.wrist_rot, g.wrist_pos, 1.0
+    T_wr = T_wo[None] @ T_op @ np.linalg.inv(T_rp)[None]  # root in world
+    root = _T_to_pose7(T_wr)
+    out = {k: np.concatenate([root, q], 1) for k, q in zip(_KEYS, (g.pregrasp_q, g.grasp_q, g.squeeze_q))}
+    out.update(obj_scale=float(g.object_scale), obj_pose=_T_to_pose7(T_wo), obj_path=str(obj_path),
+               joint_names=list(order))
+    return out
+
+
+def from_dexgraspbench(data: dict, *, joint_order: list[str] | None = None, hand: str = "leap_hand_right",
+                       root_to_palm=None, pose_tol: float | None = 1e-6) -> GraspSet:
+    """DexGraspBench input dict -> GraspSet (joint arrays keep ``joint_order``'s names and order).
+
+    ``data`` may hold single grasps ((7+J,) rows) or batches ((B, 7+J)). ``obj_pose`` defaults to identity,
+    ``obj_scale`` to 1. ``meta`` keeps ``obj_path``.
+    """
+    order = list(joint_order or MENAGERIE_JOINT_ORDER)
+    missing = [k for k in _KEYS if k not in data]
+    if missing:
+        raise ValueError(f"DexGraspBench data lacks {missing}")
+    J = len(order)
+    rows = {}
+    for k in _KEYS:
+        a = np.asarray(data[k], np.float64)
+        a = a[None] if a.ndim == 1 else a
+        if a.ndim != 2 or a.shape[1] != 7 + J:
+            raise ValueError(f"{k} must have shape (B, {7 + J}) = 3 pos + 4 quat (wxyz) + {J} joints, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{k} contains NaN or inf")
+        rows[k] = a
+    B = rows["grasp_qpos"].shape[0]
+    if any(rows[k].shape[0] != B for k in _KEYS):
+        raise ValueError("pregrasp_qpos, grasp_qpos and squeeze_qpos must have the same number of rows")
+    if pose_tol is not None:
+        for k in ("pregrasp_qpos", "squeeze_qpos"):
+            Tg, Tk = _pose7_to_T(rows["grasp_qpos"][:, :7]), _pose7_to_T(rows[k][:, :7])
+            if np.abs(Tg - Tk).max() > pose_tol:
+                raise ValueError(f"{k} has a different hand root pose than grasp_qpos; a GraspSet keeps one wrist "
+                                 f"pose per grasp (pass pose_tol=None to use the grasp pose)")
+    obj_pose = np.asarray(data.get("obj_pose", [0, 0, 0, 1, 0, 0, 0]), np.float64).reshape(-1)
+    if obj_pose.shape != (7,):
+        raise ValueError(f"obj_pose must have 7 entries [x, y, z, qw, qx, qy, qz], got {obj_pose.shape}")
+    T_wo = _pose7_to_T(obj_pose)
+    T_rp = _check_T(root_to_palm, "root_to_palm")
+    T_wr = _pose7_to_T(rows["grasp_qpos"][:, :7])
+    T_op = np.linalg.inv(T_wo)[None] @ T_wr @ T_rp[None]
+    scale = float(np.asarray(data.get("obj_scale", 1.0)).reshape(-1)[0])
+    meta = {"source": "dexgraspbench", "obj_path": str(data.get("obj_path", ""))}
+    return GraspSet(hand, order, T_op[:, :3, 3], T_op[:, :3, :3], rows["grasp_qpos"][:, 7:],
+                    rows["pregrasp_qpos"][:, 7:], rows["squeeze_qpos"][:, 7:], scale, meta)
+
+
+def save_dexgraspbench(path, data: dict) -> None:
+    """Write ``data`` as DexGraspBench does (``np.save`` of a dict: a *pickled* .npy), atomically."""
+    import os
+
+    tmp = f"{path}.tmp.npy"
+    np.save(tmp, {k: v for k, v in data.items()}, allow_pickle=True)
+    os.replace(tmp, path)
+
+
+def load_dexgraspbench(path) -> dict:
+    """Read a DexGraspBench .npy dict. It is a pickle: load only files you trust."""
+    obj = np.load(path, allow_pickle=True)
+    if obj.dtype != object or obj.shape != ():
+        raise ValueError(f"{path} is not a DexGraspBench dict (.npy of a Python dict)")
+    d = obj.item()
+    if not isinstance(d, dict):
+        raise ValueError(f"{path} does not hold a dict")
+    return d

@@ -1,0 +1,494 @@
+"""Grasp synthesis: region-seeded initialisation + energy minimisation on a Warp device.
+
+``optimize(mesh, region_faces)`` is the IFG grasp-synthesis stage: hands are placed on the inflated
+convex hull of the useful region (farthest-point sampling + noise), then the energy of
+:mod:`ifg_warp.energy` is minimised. Two optimisers share the same kernels and buffers:
+
+* ``"adam"`` (default): Adam on the packed parameters with contact resampling under a Metropolis test
+  every ``resample_every`` steps; best-so-far state is kept per grasp.
+* ``"anneal"``: the DexGraspNet schedule (RMSProp-scaled gradient proposals, every contact resampled
+  with probability 0.5, Metropolis acceptance, s_k = 0.005*0.95^(k/50), T_k = 18*0.95^(k/30)) as the
+  like-for-like baseline.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from . import _wp
+from .energy import TERM_NAMES, EnergyCfg, GraspEnergy
+from .grasps import GraspSet
+from .hand import HandModel, load_hand, matrix_to_rot6d, rot6d_to_matrix
+
+
+@dataclass
+class InitCfg:
+    """Initial hand placement on the inflated convex hull of the region.
+
+    Attributes:
+        inflate: hull inflation along its outward normals [m].
+        distance: (min, max) extra palm-to-hull gap, uniform [m].
+        tilt_deg: maximum angle between the approach axis and the hull's inward normal [deg].
+        roll: "auto": for elongated regions (principal-axis ratio >= ``elongation``) the fingers are
+            rolled to wrap around the region's long axis (power grasp of a handle) within
+            +-``roll_noise_deg``, otherwise uniform; "uniform"; or a (min, max) range in radians.
+        joint_noise: std of the joint noise as a fraction of each joint's range (truncated at 2 sigma).
+        n_hull_samples: dense hull samples before farthest-point sampling.
+    """
+
+    inflate: float = 0.01
+    distance: tuple = (0.0, 0.02)
+    tilt_deg: float = 20.0
+    roll: object = "auto"
+    elongation: float = 1.8
+    roll_noise_deg: float = 25.0
+    joint_noise: float = 0.08
+    n_hull_samples: int = 4096
+
+
+@dataclass
+class ValidityCfg:
+    """Thresholds that make a grasp *valid* (documented defaults; see README)."""
+
+    max_penetration: float = 0.003  # [m] deepest hand/object interpenetration (hand samples and object samples)
+    max_contact_distance: float = 0.005  # [m] mean |signed distance| of the grasp's contacts
+    max_fc: float = 0.6  # force-closure residual |sum n|^2 + |sum (x-c) x n / s|^2 (DexGraspNet logs < 0.3 for 4 contacts)
+    max_spen: float = 0.002  # [m] summed self-penetration
+    max_joint_violation: float = 0.01  # [rad] summed limit violation
+
+
+@dataclass
+class OptimizeCfg:
+    """Grasp synthesis settings.
+
+    Attributes:
+        method: "adam" (default) or "anneal" (DexGraspNet baseline).
+        n_iters: optimisation steps.
+        lr_pos, lr_rot, lr_joint: Adam step sizes for translation [m], 6-D rotation, joints [rad].
+        lr_final: the step sizes decay exponentially to ``lr * lr_final`` at the last step.
+        resample_every: steps between contact-resampling proposals (adam).
+        resample_prob: probability that each contact slot is redrawn in a proposal.
+        temperature: (T0, decay, period) Metropolis temperature schedule, T_k = T0 * decay^(k // period).
+        anneal_step: (s0, decay, period) DexGraspNet step schedule (anneal).
+        pregrasp_open: pregrasp = grasp opened by this angle along each joint's closing direction [rad].
+        squeeze: squeeze = grasp closed by this angle [rad] (the fingers press when driven there).
+        energy: EnergyCfg; init: InitCfg; validity: ValidityCfg.
+        progress: show a progress bar.
+        cuda_graph: on CUDA devices, capture ``resample_every`` steps as a CUDA graph and replay it.
+    """
+
+    method: str = "adam"
+    n_iters: int = 300
+    lr_pos: float = 0.003
+    lr_rot: float = 0.03
+    lr_joint: float = 0.03
+    lr_final: float = 0.05
+    beta1: float = 0.9
+    beta2: float = 0.99
+    resample_every: int = 2
+    resample_prob: float = 0.25
+    temperature: tuple = (1.0, 0.8, 25)
+    anneal_step: tuple = (0.005, 0.95, 50)
+    anneal_temperature: tuple = (18.0, 0.95, 30)
+    pregrasp_open: float = 0.3
+    squeeze: float = 0.2
+    energy: EnergyCfg = field(default_factory=EnergyCfg)
+    init: InitCfg = field(default_factory=InitCfg)
+    validity: ValidityCfg = field(default_factory=ValidityCfg)
+    progress: bool = False
+    cuda_graph: bool = True
+
+    def validate(self) -> None:
+        if self.method not in ("adam", "anneal"):
+            raise ValueError(f"OptimizeCfg.method must be 'adam' or 'anneal', got {self.method!r}")
+        if int(self.n_iters) < 0:
+            raise ValueError(f"OptimizeCfg.n_iters must be >= 0, got {self.n_iters}")
+        if self.resample_every < 1:
+            raise ValueError("OptimizeCfg.resample_every must be >= 1")
+        self.energy.validate()
+
+
+@dataclass
+class GraspResult:
+    """Optimised grasps (B of them) with everything needed downstream.
+
+    Attributes:
+        grasps: :class:`GraspSet` (wrist pose in the object frame, grasp/pregrasp/squeeze joints + names).
+        energy: (B,) total energy; terms: {name: (B,)} weighted-free per-term energies.
+        contact_points, contact_normals: (B, n, 3) contact positions on the hand and the object's outward
+            normals at their closest points (object frame).
+        contact_distance: (B, n) signed distances of the contacts [m].
+        contact_on_region: (B, n) whether the closest object face of each contact is in ``region_faces``.
+        max_penetration: (B,) deepest interpenetration [m].
+        valid: (B,) bool against ``validity`` thresholds; validity: the thresholds used.
+        region_faces: the region used (None = whole object).
+        timings: seconds spent in init / optimisation / evaluation; history: (n_iters//10+1,) mean energy.
+    """
+
+    grasps: GraspSet
+    energy: np.ndarray
+    terms: dict
+    contact_points: np.ndarray
+    contact_normals: np.ndarray
+    contact_distance: np.ndarray
+    contact_on_region: np.ndarray
+    max_penetration: np.ndarray
+    valid: np.ndarray
+    validity: ValidityCfg
+    region_faces: np.ndarray | None
+    timings: dict
+    history: np.ndarray
+    contact_idx: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.energy)
+
+    def summary(self) -> dict:
+        v = self.valid
+        on = self.contact_on_region[v].mean() if v.any() else float("nan")
+        return {
+            "n_grasps": int(len(v)), "n_valid": int(v.sum()),
+            "median_max_penetration_mm": float(np.median(self.max_penetration) * 1e3),
+            "median_contact_distance_mm": float(np.median(np.abs(self.contact_distance)) * 1e3),
+            "valid_contacts_on_region": float(on),
+            "median_fc": float(np.median(self.terms["fc"])),
+            "seconds": dict(self.timings),
+        }
+
+
+# --------------------------------------------------------------------------------- input checking
+def check_region_faces(region_faces, n_faces: int) -> np.ndarray | None:
+    """Validate ``region_faces`` (None, or a 1-D integer array of distinct face indices)."""
+    if region_faces is None:
+        return None
+    arr = np.asarray(region_faces)
+    if arr.dtype == bool:
+        if arr.shape != (n_faces,):
+            raise ValueError(f"region_faces as a boolean mask must have shape ({n_faces},), got {arr.shape}")
+        arr = np.where(arr)[0]
+    if arr.ndim != 1:
+        raise ValueError(f"region_faces must be a 1-D array of face indices, got shape {arr.shape}")
+    if arr.size == 0:
+        raise ValueError("region_faces is empty: pass None to use the whole object, or at least one face index")
+    if not np.issubdtype(arr.dtype, np.integer):
+        if np.issubdtype(arr.dtype, np.floating) and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
+            raise ValueError(f"region_faces must be integer face indices, got dtype {arr.dtype} (cast with .astype(int))")
+        raise ValueError(f"region_faces must be integer face indices, got dtype {arr.dtype}")
+    if arr.min() < 0 or arr.max() >= n_faces:
+        bad = arr[(arr < 0) | (arr >= n_faces)][:5]
+        raise ValueError(f"region_faces contains indices out of range [0, {n_faces}): {bad.tolist()}")
+    if len(np.unique(arr)) != len(arr):
+        raise ValueError("region_faces contains duplicate face indices (use np.unique)")
+    return arr.astype(np.int64)
+
+
+def _as_object(mesh):
+    from .objects import ObjectMesh, load_object
+
+    return mesh if isinstance(mesh, ObjectMesh) else load_object(mesh)
+
+
+# --------------------------------------------------------------------------------- initialisation
+def _random_rotations_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+    K = np.zeros(axis.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
+    K = K - np.swapaxes(K, -1, -2)
+    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
+    return np.eye(3) + s * K + (1 - c) * (K @ K)
+
+
+def initial_grasps(hand: HandModel, obj, region_faces, n: int, cfg: InitCfg, seed: int = 0):
+    """Wrist poses (n,3), (n,3,3) and joints (n,J) on the inflated convex hull of the region's faces."""
+    import trimesh
+
+    from .objects import farthest_point_sampling
+
+    rng = np.random.default_rng(seed)
+    tm = obj.trimesh
+    faces = np.arange(len(tm.faces)) if region_faces is None else np.asarray(region_faces)
+    pts = tm.vertices[np.unique(tm.faces[faces].reshape(-1))]
+    try:
+        hull = trimesh.convex.convex_hull(pts)
+        if hull.volume < 1e-12:
+            raise ValueError
+    except Exception:  # flat or tiny region: hull of the region grown by 3 mm in every direction
+        jitter = (rng.normal(size=(64, 3)) * 0.003)[None]
+        hull = trimesh.convex.convex_hull((pts[:, None, :] + jitter).reshape(-1, 3))
+    dense, fid = trimesh.sample.sample_surface(hull, cfg.n_hull_samples, seed=rng)
+    sel = farthest_point_sampling(np.asarray(dense), n, start=int(rng.integers(len(dense))))
+    if len(sel) < n:  # more grasps than samples: reuse with replacement
+        sel = np.concatenate([sel, rng.choice(sel, n - len(sel))])
+    p = np.asarray(dense)[sel]
+    nrm = np.asarray(hull.face_normals)[fid[sel]]
+    # tilt the inward direction within a cone
+    tilt = np.radians(cfg.tilt_deg) * np.sqrt(rng.uniform(size=n))
+    perp = np.cross(nrm, rng.normal(size=(n, 3)))
+    perp /= np.linalg.norm(perp, axis=1, keepdims=True) + 1e-12
+    inward = np.einsum("bij,bj->bi", _random_rotations_about(perp, tilt), -nrm)
+    # rotation taking the palm approach axis onto `inward`, then a roll about it
+    a = hand.approach_axis / np.linalg.norm(hand.approach_axis)
+    v = np.cross(a[None], inward)
+    s = np.linalg.norm(v, axis=1)
+    c = inward @ a
+    ang = np.arctan2(s, c)
+    axis = np.where(s[:, None] > 1e-8, v / np.maximum(s[:, None], 1e-12), np.cross(a, [1.0, 0, 0]) + np.cross(a, [0, 1.0, 0]))
+    R_align = _random_rotations_about(axis, ang)
+    if cfg.roll in ("uniform", "auto"):
+        roll = rng.uniform(0, 2 * np.pi, n)
+    else:
+        roll = rng.uniform(cfg.roll[0], cfg.roll[1], n)
+    R = _random_rotations_about(inward, roll) @ R_align
+    if cfg.roll == "auto":
+        c = pts - pts.mean(0)
+        w, V = np.linalg.eigh(c.T @ c / max(len(c), 1))
+        if w[-1] > (cfg.elongation ** 2) * max(w[-2], 1e-12):
+            u = V[:, -1]
+            # wanted finger direction: perpendicular to the long axis and to the approach direction
+            f = np.cross(inward, u)
+            ok = np.linalg.norm(f, axis=1) > 1e-6
+            f[ok] /= np.linalg.norm(f[ok], axis=1, keepdims=True)
+            f *= np.where(rng.uniform(size=n) < 0.5, -1.0, 1.0)[:, None]
+            cur = np.einsum("bij,j->bi", R, hand.finger_axis / np.linalg.norm(hand.finger_axis))
+            # signed angle about `inward` from cur to f, plus noise
+            ang = np.arctan2(np.einsum("bi,bi->b", inward, np.cross(cur, f)), np.einsum("bi,bi->b", cur, f))
+            ang += np.radians(cfg.roll_noise_deg) * rng.uniform(-1, 1, n)
+            ang[~ok] = 0.0
+            R = _random_rotations_about(inward, ang) @ R
+    gap = cfg.inflate + rng.uniform(cfg.distance[0], cfg.distance[1], n)
+    palm_world = p - inward * gap[:, None]
+    wrist_pos = palm_world - np.einsum("bij,j->bi", R, hand.palm_center)
+    rngq = hand.upper - hand.lower
+    noise = np.clip(rng.normal(size=(n, hand.n_joints)), -2, 2) * cfg.joint_noise * rngq
+    q = np.clip(hand.canonical_q + noise, hand.lower, hand.upper)
+    return wrist_pos, R, q
+
+
+# --------------------------------------------------------------------------------- optimiser
+class GraspOptimizer:
+    """Device-resident optimiser for one fixed batch (reused across calls of the same shape)."""
+
+    def __init__(self, energy: GraspEnergy, cfg: OptimizeCfg, seed: int = 0):
+        self.E, self.cfg, self.seed = energy, cfg, int(seed)
+        dev, B, J = energy.device, energy.B, energy.hand.n_joints
+        self.P = P = 9 + J
+        self.device = dev
+        z2 = lambda shape, dt=float, g=False: wp.zeros(shape, dtype=dt, device=dev, requires_grad=g)  # noqa: E731
+        self.x = z2((B, P))
+        self.x_new = z2((B, P))
+        self.pos = wp.zeros(B, dtype=wp.vec3, device=dev)
+        self.rot6 = z2((B, 6))
+        self.q = z2((B, J))
+        self.m, self.v = z2((B, P)), z2((B, P))
+        self.grad = z2((B, P))
+        self.idx = wp.zeros((B, energy.pools.n), dtype=int, device=dev)
+        self.idx_new = wp.zeros_like(self.idx)
+        self.e_cur, self.e_new = z2(B), z2(B)
+        self.accept = wp.zeros(B, dtype=int, device=dev)
+        self.step = wp.zeros(1, dtype=int, device=dev)
+        self.best_e = z2(B)
+        self.best_x = z2((B, P))
+        self.best_idx = wp.zeros_like(self.idx)
+        self.temperature = z2(1)
+        self.step_size = z2(1)
+        self.ema = z2(P)
+        self.sq = z2(P)
+        lr = np.concatenate([np.full(3, cfg.lr_pos), np.full(6, cfg.lr_rot), np.full(J, cfg.lr_joint)]).astype(np.float32)
+        self.lr = wp.array(lr, dtype=float, device=dev)
+        p = energy.pools
+        self.pool = (wp.array(p.start, dtype=int, device=dev), wp.array(p.count, dtype=int, device=dev),
+                     wp.array(p.pool, dtype=int, device=dev))
+
+    def set_state(self, wrist_pos, wrist_rot, q, contact_idx):
+        x = np.concatenate([wrist_pos, matrix_to_rot6d(wrist_rot), q], axis=1).astype(np.float32)
+        self.x.assign(x)
+        self.idx.assign(np.asarray(contact_idx, np.int32))
+        for a in (self.m, self.v, self.ema, self.step):
+            a.zero_()
+        self.best_e.fill_(np.inf)
+
+    def _evaluate(self, x: wp.array, idx: wp.array, grad: bool, e_out: wp.array):
+        from .kernels import optim as ko
+
+        E, dev, B = self.E, self.device, self.E.B
+        wp.launch(ko._unpack_kernel, dim=(B, self.P), inputs=[x], outputs=[self.pos, self.rot6, self.q], device=dev)
+        if grad:
+            E.value_and_grad(self.pos, self.rot6, self.q, idx)
+            wp.launch(ko._pack_grad_kernel, dim=(B, self.P), inputs=[E.grad_pos, E.grad_rot6, E.grad_q, E.energy],
+                      outputs=[self.grad], device=dev)
+        else:
+            E.forward(self.pos, self.rot6, self.q, idx)
+        wp.copy(e_out, E.energy)
+
+    def _adam_iteration(self, k: int):
+        from .kernels import optim as ko
+
+        cfg, dev, B, P = self.cfg, self.device, self.E.B, self.P
+        self._evaluate(self.x, self.idx, True, self.e_cur)
+        wp.launch(ko._track_best_kernel, dim=B, inputs=[self.e_cur, self.x, self.idx], outputs=[self.best_e, self.best_x, self.best_idx], device=dev)
+        if (k + 1) % cfg.resample_every == 0:
+            # contact proposal at the same x: one extra forward, no gradient; the step below uses the
+            # gradient of the old contacts (one step stale when accepted)
+            t0, decay, period = cfg.temperature
+            wp.launch(ko._temperature_kernel, dim=1, inputs=[self.step, float(t0), float(decay), int(period)],
+                      outputs=[self.temperature], device=dev)
+            wp.launch(ko._resample_contacts_kernel, dim=self.idx.shape, inputs=[self.idx, *self.pool, cfg.resample_prob, self.seed, self.step],
+                      outputs=[self.idx_new], device=dev)
+            self._evaluate(self.x, self.idx_new, False, self.e_new)
+            wp.launch(ko._metropolis_kernel, dim=B, inputs=[self.e_cur, self.e_new, self.temperature, self.seed, self.step], outputs=[self.accept], device=dev)
+            wp.launch(ko._select_rows_int_kernel, dim=self.idx.shape, inputs=[self.accept, self.idx_new], outputs=[self.idx], device=dev)
+        wp.launch(ko._adam_kernel, dim=(B, P), inputs=[self.grad, self.lr, self.step, int(cfg.n_iters), float(cfg.lr_final), cfg.beta1, cfg.beta2, 1e-8],
+                  outputs=[self.x, self.m, self.v], device=dev)
+        wp.launch(ko._clamp_joints_kernel, dim=(B, self.E.hand.n_joints), inputs=[self.E.lower, self.E.upper, 0.05], outputs=[self.x], device=dev)
+        wp.launch(ko._increment_kernel, dim=1, outputs=[self.step], device=dev)
+
+    def _anneal_iteration(self, k: int):
+        from .kernels import optim as ko
+
+        cfg, dev, B, P = self.cfg, self.device, self.E.B, self.P
+        s0, sd, sp = cfg.anneal_step
+        t0, td, tp = cfg.anneal_temperature
+        wp.launch(ko._anneal_schedule_kernel, dim=1, inputs=[self.step, s0, sd, int(sp), t0, td, int(tp)],
+                  outputs=[self.step_size, self.temperature], device=dev)
+        self.sq.zero_()
+        wp.launch(ko._grad_sq_mean_kernel, dim=(B, P), inputs=[self._cur_grad, 1.0 / B], outputs=[self.sq], device=dev)
+        wp.launch(ko._ema_update_kernel, dim=P, inputs=[self.sq, 0.98], outputs=[self.ema], device=dev)
+        wp.launch(ko._anneal_propose_kernel, dim=(B, P), inputs=[self.x, self._cur_grad, self.ema, self.step_size], outputs=[self.x_new], device=dev)
+        wp.launch(ko._resample_contacts_kernel, dim=self.idx.shape, inputs=[self.idx, *self.pool, 0.5, self.seed, self.step],
+                  outputs=[self.idx_new], device=dev)
+        self._evaluate(self.x_new, self.idx_new, True, self.e_new)
+        wp.launch(ko._metropolis_kernel, dim=B, inputs=[self.e_cur, self.e_new, self.temperature, self.seed, self.step], outputs=[self.accept], device=dev)
+        wp.launch(ko._select_rows_float_kernel, dim=(B, P), inputs=[self.accept, self.x_new], outputs=[self.x], device=dev)
+        wp.launch(ko._select_rows_float_kernel, dim=(B, P), inputs=[self.accept, self.grad], outputs=[self._cur_grad], device=dev)
+        wp.launch(ko._select_rows_int_kernel, dim=self.idx.shape, inputs=[self.accept, self.idx_new], outputs=[self.idx], device=dev)
+        wp.launch(ko._select_float_kernel, dim=B, inputs=[self.accept, self.e_new], outputs=[self.e_cur], device=dev)
+        wp.launch(ko._track_best_kernel, dim=B, inputs=[self.e_cur, self.x, self.idx], outputs=[self.best_e, self.best_x, self.best_idx], device=dev)
+        wp.launch(ko._increment_kernel, dim=1, outputs=[self.step], device=dev)
+
+    def run(self, n_iters: int, progress: bool = False) -> np.ndarray:
+        """Run ``n_iters`` steps. On CUDA (``cfg.cuda_graph``) one block of ``resample_every`` steps is
+        captured as a CUDA graph and replayed; elsewhere (or if capture fails) steps launch eagerly."""
+        from .kernels import optim as ko
+
+        n_iters = int(n_iters)
+        step = self._adam_iteration if self.cfg.method == "adam" else self._anneal_iteration
+        if self.cfg.method == "anneal":
+            self._evaluate(self.x, self.idx, True, self.e_cur)
+            self._cur_grad = wp.clone(self.grad)
+        block = self.cfg.resample_every if self.cfg.method == "adam" else 1
+        history = []
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=n_iters, desc=f"optimising {self.E.B} grasps ({self.cfg.method})", unit="it")
+        graph = None
+        if self.device.is_cuda and self.cfg.cuda_graph and n_iters >= block:
+            try:
+                with wp.ScopedCapture(device=self.device) as cap:
+                    for k in range(block):
+                        step(k)
+                graph = cap.graph
+                done = block  # the capture itself does not execute: replay it now
+                wp.capture_launch(graph)
+            except Exception as e:  # pragma: no cover - depends on the driver
+                import warnings
+
+                warnings.warn(f"CUDA graph capture failed ({e}); running eagerly")
+                graph, done = None, 0
+        else:
+            done = 0
+        k = done
+        while k < n_iters:
+            if graph is not None and k + block <= n_iters:
+                wp.capture_launch(graph)
+                k += block
+            else:
+                step(k)
+                k += 1
+            if bar is not None:
+                bar.update(k - bar.n)
+                if len(history) < k // 10 + 1:
+                    e = self.e_cur.numpy()
+                    history.append(float(np.mean(e[np.isfinite(e)])) if np.isfinite(e).any() else float("nan"))
+        if bar is not None:
+            bar.close()
+        # the final state counts too
+        self._evaluate(self.x, self.idx, False, self.e_cur)
+        wp.launch(ko._track_best_kernel, dim=self.E.B, inputs=[self.e_cur, self.x, self.idx],
+                  outputs=[self.best_e, self.best_x, self.best_idx], device=self.device)
+        return np.array(history)
+
+
+def optimize(mesh, region_faces=None, *, hand="leap", n_grasps: int = 64, cfg: OptimizeCfg | None = None,
+             device=None, seed: int = 0) -> GraspResult:
+    """Synthesise ``n_grasps`` grasps of ``hand`` on ``mesh``, seeded on the region ``region_faces``.
+
+    Args:
+        mesh: ObjectMesh, trimesh.Trimesh or a mesh path (validated by :func:`ifg_warp.load_object`).
+        region_faces: face indices (or a boolean face mask) of the useful region; None = whole object.
+        hand: built-in hand name, config path or HandModel.
+        n_grasps: batch size B.
+        cfg: OptimizeCfg (method, iterations, energy weights, init noise, validity thresholds).
+        device: Warp device ("cpu", "cuda:0"; default cpu or $IFG_WARP_DEVICE).
+        seed: RNG seed; the same seed gives the same grasps on the same device.
+    """
+    cfg = cfg or OptimizeCfg()
+    cfg.validate()
+    if int(n_grasps) < 1:
+        raise ValueError(f"n_grasps must be >= 1, got {n_grasps}")
+    t0 = time.perf_counter()
+    obj = _as_object(mesh)
+    rf = check_region_faces(region_faces, len(obj.trimesh.faces))
+    h = load_hand(hand)
+    dev = _wp.device(device)
+    B = int(n_grasps)
+    E = GraspEnergy(h, [obj], np.zeros(B, np.int32), cfg.energy, region_faces=[rf], device=dev, seed=seed)
+    wpos, R, q = initial_grasps(h, obj, rf, B, cfg.init, seed=seed)
+    rng = np.random.default_rng(seed + 1)
+    p = E.pools
+    idx = p.pool[p.start[None, :] + (rng.random((B, p.n)) * p.count[None, :]).astype(np.int64)]
+    opt = GraspOptimizer(E, cfg, seed=seed)
+    opt.set_state(wpos, R, q, idx)
+    t1 = time.perf_counter()
+    history = opt.run(cfg.n_iters, progress=cfg.progress)
+    wp.synchronize_device(dev)
+    t2 = time.perf_counter()
+    # final evaluation at the best state of every grasp
+    x = opt.best_x.numpy().copy()
+    idx = opt.best_idx.numpy().copy()
+    opt._evaluate(opt.best_x, opt.best_idx, False, opt.e_cur)
+    energy = opt.e_cur.numpy().copy()
+    terms = E.terms_numpy()
+    max_pen = E.max_penetration()
+    cpos = E.contact_pos.numpy().copy()
+    cdist = E.contact_dist.numpy().copy()
+    cnrm = E.obj_normal.numpy().copy()
+    wrist_pos, rot6, qf = x[:, :3].astype(np.float64), x[:, 3:9].astype(np.float64), x[:, 9:].astype(np.float64)
+    Rf = rot6d_to_matrix(rot6)
+    qf = np.clip(qf, h.lower, h.upper)
+    # which contacts lie on the region: closest face of each contact point
+    if rf is None:
+        on_region = np.ones(cdist.shape, bool)
+    else:
+        res = obj.sdf(cpos.reshape(-1, 3), device=dev, max_dist=max(1.0, obj.size))
+        on_region = np.isin(res.face, rf).reshape(cdist.shape)
+    vc = cfg.validity
+    valid = ((max_pen <= vc.max_penetration) & (np.abs(cdist).mean(1) <= vc.max_contact_distance)
+             & (terms["fc"] <= vc.max_fc) & (terms["spen"] <= vc.max_spen) & (terms["joints"] <= vc.max_joint_violation)
+             & np.isfinite(energy))
+    d = h.closing_direction
+    grasps = GraspSet(hand=h.name, joint_names=list(h.joint_names), wrist_pos=wrist_pos, wrist_rot=Rf, grasp_q=qf,
+                      pregrasp_q=np.clip(qf - cfg.pregrasp_open * d, h.lower, h.upper),
+                      squeeze_q=np.clip(qf + cfg.squeeze * d, h.lower, h.upper),
+                      meta={"object": obj.name, "seed": int(seed), "method": cfg.method, "n_iters": int(cfg.n_iters),
+                            "region": "whole" if rf is None else f"{len(rf)} faces", "device": str(dev)})
+    t3 = time.perf_counter()
+    return GraspResult(grasps=grasps, energy=energy, terms=terms, contact_points=cpos, contact_normals=cnrm,
+                       contact_distance=cdist, contact_on_region=on_region, max_penetration=max_pen, valid=valid,
+                       validity=vc, region_faces=rf, timings={"init": t1 - t0, "optimize": t2 - t1, "finalize": t3 - t2},
+                       history=history, contact_idx=idx)

@@ -1,0 +1,58 @@
+"""``generate(mesh, prompt)``: useful region -> region-seeded grasp synthesis, in one call."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass
+class GenerateResult:
+    """What :func:`generate` produced.
+
+    Attributes:
+        object: the validated ObjectMesh; label: the region label used; region_faces: its face indices;
+        regions: the full RegionResult (votes, masks, kept views); result: the GraspResult.
+    """
+
+    object: object
+    label: str
+    region_faces: np.ndarray
+    regions: object
+    result: object
+
+    def save_picture(self, path: str | Path, max_grasps: int = 6) -> Path:
+        """Region (orange) on the mesh with the best grasps (valid first, then by energy) and contacts (red)."""
+        from .hand import load_hand
+        from .viz import render_grasps
+
+        r = self.result
+        order = np.lexsort((r.energy, ~r.valid))
+        return render_grasps(load_hand(r.grasps.hand), self.object, r.grasps, path, region_faces=self.region_faces,
+                             contact_points=r.contact_points, order=order, max_grasps=max_grasps,
+                             title=f"{self.object.name} / '{self.label}': region (orange), best grasps, contacts (red)")
+
+
+def generate(mesh, prompt: str, *, hand="leap", n_grasps: int = 64, segmenter=None, n_views: int = 32,
+             cameras="sphere", region_cfg=None, optimize_cfg=None, device=None, seed: int = 0) -> GenerateResult:
+    """Propose the useful region for ``prompt`` on ``mesh`` and optimise ``n_grasps`` grasps seeded on it.
+
+    The first label of the region proposal is used (pass a label, or a task with a ``labeler`` through
+    :func:`ifg_warp.propose_regions` yourself for several). See :func:`ifg_warp.optimize` for the rest.
+    """
+    from .objects import ObjectMesh, load_object
+    from .optimize import optimize
+    from .regions import RegionError, propose_regions
+
+    obj = mesh if isinstance(mesh, ObjectMesh) else load_object(mesh)
+    regions = propose_regions(obj, prompt, segmenter=segmenter, n_views=n_views, cameras=cameras, cfg=region_cfg,
+                              device=device)
+    label = regions.labels[0]
+    faces = np.asarray(regions.region_faces[label], dtype=np.int64)
+    if faces.size == 0:
+        raise RegionError(f"the region proposal for {prompt!r} selected no faces on {obj.name!r}")
+    res = optimize(obj, faces, hand=hand, n_grasps=n_grasps, cfg=optimize_cfg, device=device, seed=seed)
+    res.grasps.meta.update({"prompt": str(prompt), "label": label})
+    return GenerateResult(obj, label, faces, regions, res)

@@ -1,0 +1,539 @@
+"""Simulation evaluation of grasps in Newton: Lift and Pick & Shake, smooth labels, filtering.
+
+Protocol (per trial; times and sizes in :class:`SimCfg`):
+
+1. The hand (the project's LEAP URDF, box colliders) is placed at the grasp's wrist pose with the fingers
+   at ``pregrasp_q``; the object is a free rigid body at rest in its mesh frame (z up, gravity -z). A
+   geometric check flags trials whose hand boxes already penetrate the object more than
+   ``start_penetration_tol`` ("start_collision": the trial is still simulated but counts as failed).
+2. Close: finger PD targets move linearly pregrasp -> grasp (``close_time``), then grasp -> squeeze
+   (``squeeze_time``). Unless ``gravity_during_close``, the object's weight is cancelled by an external
+   force during closing (it floats, as if on a support that adapts to any approach direction; Get a Grip
+   uses a table instead: set ``table_height`` and ``gravity_during_close=True`` for that).
+3. Gravity on, ``settle_time``; the object pose in the palm frame at the start of this phase is the reference.
+4. Task motion of the wrist (world frame):
+   * ``lift``: raise ``lift_height`` in ``lift_time`` (smooth-step), hold ``hold_time``;
+   * ``pick_shake``: raise ``shake_lift_height`` in ``shake_lift_time``, then ``shake_cycles`` sine cycles of
+     amplitude ``shake_amplitude`` at ``shake_frequency`` along each of ``shake_axes`` in turn, hold ``hold_time``.
+5. Success: from the reference on, the object's centre-of-mass position in the palm frame never moves more
+   than ``max_pos_change`` and its orientation relative to the palm never turns more than ``max_rot_change``,
+   no NaN, and no start collision. Failure reasons (:class:`Failure`): ``start_collision``, ``nan``,
+   ``dropped`` (final position change > ``drop_distance``), ``slipped_pos``, ``slipped_rot``.
+
+Smooth label (IFG / Get a Grip): the mean success over the grasp itself and ``perturbations`` copies whose
+grasp and squeeze joint targets get seeded Gaussian noise (``joint_noise_std``), clipped to the joint limits.
+
+Backends: CPU -> MuJoCo C (``SolverMuJoCo(use_mujoco_cpu=True)``), trials packed into one world in batches
+of ``cpu_batch_size``; CUDA -> MuJoCo Warp, one Newton world per trial (batches of ``gpu_batch_size``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from .grasps import GraspSet
+
+TASKS = ("lift", "pick_shake")
+
+
+class Failure(str, Enum):
+    """Per-trial outcome (``str`` values are stored in :class:`EvalResult.reason`)."""
+
+    SUCCESS = "success"
+    START_COLLISION = "start_collision"
+    NAN = "nan"
+    DROPPED = "dropped"
+    SLIPPED_POS = "slipped_pos"
+    SLIPPED_ROT = "slipped_rot"
+
+
+@dataclass
+class SimCfg:
+    """All constants of the evaluation (SI units). Defaults are compared with Get a Grip (Isaac Gym,
+    60 Hz x 2 substeps, object density 500, LEAP friction raised to 5, close over 15 steps = 0.25 s, lift
+    0.2 m, shake +-3 cm along x/y/z, success: pose change vs palm < 0.1 m and < 45 deg, 5 noisy trials)
+    and DexGraspBench (MuJoCo 250 Hz, elliptic cones, impratio 10, mu 0.6, object 0.1 kg, < 5 cm / < 15 deg).
+    """
+
+    # --- integration / contact (MuJoCo) ---
+    dt: float = 0.002  #: time step [s] (500 Hz; DexGraspBench 250 Hz, Get a Grip 120 Hz effective)
+    cone: str = "elliptic"  #: friction cone ("elliptic" avoids pyramidal friction creep, MuJoCo #3328)
+    impratio: float = 10.0  #: frictional/normal impedance ratio (DexGraspBench: 10)
+    iterations: int = 50  #: MuJoCo solver iterations
+    ls_iterations: int = 20  #: MuJoCo line-search iterations
+    solver: str = "newton"  #: MuJoCo constraint solver
+    integrator: str = "implicitfast"  #: implicit in the PD damping -> stable stiff servos
+    condim: int | None = 4  #: MuJoCo contact dimensionality (3 = sliding, 4 = + torsional friction)
+    hand_friction: float = 1.0  #: Coulomb mu of the hand boxes (MuJoCo takes the max of the pair)
+    object_friction: float = 1.0  #: Coulomb mu of the object (DexGraspBench 0.6; Get a Grip 5 on LEAP)
+    # --- object ---
+    object_density: float = 500.0  #: [kg/m^3] (Get a Grip: 500)
+    object_mass: float | None = None  #: [kg] overrides the density when set (DexGraspBench: 0.1)
+    decompose: str = "auto"  #: convex decomposition: "auto" (when concave), "always", "never"
+    decompose_threshold: float = 0.05  #: coacd concavity threshold
+    decompose_max_hulls: int = 16  #: coacd max convex hulls
+    table_height: float | None = None  #: z of a static table top in the object frame [m]; None = no table
+    gravity_during_close: bool = False  #: if False, the object's weight is cancelled while the hand closes
+    # --- hand drives (LEAP: Dynamixel XC330, 0.95 N*m) ---
+    finger_ke: float = 3.0  #: finger position gain [N*m/rad] (LEAP sim/hardware use ~3 for Kp in these units)
+    finger_kd: float = 0.1  #: finger velocity gain [N*m*s/rad]
+    finger_effort: float = 0.95  #: finger torque limit [N*m] (URDF effort)
+    finger_armature: float = 0.001  #: rotor inertia [kg*m^2] (stabilises the light links)
+    finger_damping: float = 0.01  #: passive joint damping [N*m*s/rad] (URDF value overridden)
+    finger_friction: float = 0.0  #: joint dry friction [N*m] (URDF value overridden)
+    wrist_ke_lin: float = 5000.0  #: wrist D6 translational gain [N/m]
+    wrist_kd_lin: float = 300.0  #: [N*s/m]
+    wrist_ke_ang: float = 500.0  #: wrist D6 rotational gain [N*m/rad]
+    wrist_kd_ang: float = 20.0  #: [N*m*s/rad]
+    wrist_armature: float = 0.01  #: wrist D6 armature [kg or kg*m^2]
+    hand_gravcomp: bool = True  #: MuJoCo gravity compensation on the hand links (the arm carries the hand)
+    # --- schedule [s] ---
+    close_time: float = 0.25  #: pregrasp -> grasp (Get a Grip: 15 steps at 60 Hz)
+    squeeze_time: float = 0.15  #: grasp -> squeeze
+    settle_time: float = 0.15  #: gravity on, wrist still
+    lift_height: float = 0.20  #: [m] (Get a Grip, DexGraspNet 2.0: 0.2 m)
+    lift_time: float = 0.5
+    hold_time: float = 0.3
+    shake_lift_height: float = 0.05  #: [m] "lift a little" before shaking
+    shake_lift_time: float = 0.25
+    shake_amplitude: float = 0.03  #: [m] (Get a Grip: +-3 cm)
+    shake_frequency: float = 2.5  #: [Hz] (peak acceleration 7.4 m/s^2 at 3 cm)
+    shake_cycles: int = 1  #: cycles per axis
+    shake_axes: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))  #: world axes shaken in turn
+    # --- success thresholds ---
+    max_pos_change: float = 0.05  #: [m] COM displacement in the palm frame (DexGraspBench 5 cm; Get a Grip 10 cm)
+    max_rot_change: float = 30.0  #: [deg] rotation relative to the palm (DexGraspBench 15; Get a Grip 45)
+    drop_distance: float = 0.10  #: [m] final displacement classed as "dropped" (Get a Grip's 10 cm limit)
+    start_penetration_tol: float = 0.003  #: [m] deeper hand-object overlap at placement = start_collision
+    # --- smooth label ---
+    joint_noise_std: float = 0.05  #: [rad] noise on grasp and squeeze joint targets of perturbed trials
+    seed: int = 0
+    # --- backend / batching ---
+    backend: str = "auto"  #: "auto" (MuJoCo C on CPU, MuJoCo Warp on CUDA), "mujoco_c", "mujoco_warp"
+    nconmax: int | None = None  #: MuJoCo Warp contacts per world (None = Newton's estimate)
+    njmax: int | None = None  #: MuJoCo Warp constraint rows per world (None = Newton's estimate)
+    cpu_batch_size: int = 32  #: trials packed into one MuJoCo C world
+    gpu_batch_size: int = 4096  #: Newton worlds per MuJoCo Warp batch
+    copy_spacing: float = 2.0  #: [m] grid spacing of packed CPU copies (> hand + object + motion)
+    record_every: int = 5  #: steps between pose checks
+
+    def __post_init__(self) -> None:
+        for name in ("dt", "close_time", "lift_time", "shake_frequency", "max_pos_change", "max_rot_change",
+                     "drop_distance", "copy_spacing", "finger_effort"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"SimCfg.{name} must be positive, got {v}")
+        for name in ("squeeze_time", "settle_time", "hold_time", "shake_lift_time", "joint_noise_std",
+                     "start_penetration_tol", "lift_height", "shake_lift_height", "shake_amplitude"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"SimCfg.{name} must be >= 0, got {v}")
+        if self.cone not in ("elliptic", "pyramidal"):
+            raise ValueError(f"SimCfg.cone must be 'elliptic' or 'pyramidal', got {self.cone!r}")
+        if self.backend not in ("auto", "mujoco_c", "mujoco_warp"):
+            raise ValueError(f"SimCfg.backend must be 'auto', 'mujoco_c' or 'mujoco_warp', got {self.backend!r}")
+        if self.cpu_batch_size < 1 or self.gpu_batch_size < 1 or self.record_every < 1:
+            raise ValueError("SimCfg batch sizes and record_every must be >= 1")
+        self.shake_axes = tuple(tuple(float(x) for x in a) for a in self.shake_axes)
+
+
+@dataclass
+class EvalResult:
+    """Outcome of :func:`evaluate` for B grasps, T tasks and 1 + d trials each (trial 0 = the grasp itself).
+
+    Attributes:
+        tasks: the T task names.
+        success: (B, T, 1+d) bool.
+        reason: (B, T, 1+d) str, a :class:`Failure` value.
+        label: (B, T) float in [0, 1], the smooth label (mean of ``success`` over trials).
+        pos_change: (B, T, 1+d) max COM displacement in the palm frame after the reference [m].
+        rot_change: (B, T, 1+d) max rotation relative to the palm after the reference [deg].
+        start_penetration: (B,) deepest hand-object overlap at placement [m].
+        palm_rise: (B, T, 1+d) world-z rise of the palm from placement to the end of the trial [m]
+            (checks that the wrist really moved: ~``lift_height`` for lift, ~``shake_lift_height`` for shake).
+        trial_grasp_q / trial_squeeze_q: (B, 1+d, J) joint targets used per trial [rad].
+        joint_names: order of the J joints.
+        settings: SimCfg as a dict plus backend/device/timing info.
+    """
+
+    tasks: tuple
+    success: np.ndarray
+    reason: np.ndarray
+    label: np.ndarray
+    pos_change: np.ndarray
+    rot_change: np.ndarray
+    start_penetration: np.ndarray
+    palm_rise: np.ndarray
+    trial_grasp_q: np.ndarray
+    trial_squeeze_q: np.ndarray
+    joint_names: list
+    settings: dict = field(default_factory=dict)
+
+    def task_index(self, task: str) -> int:
+        if task not in self.tasks:
+            raise ValueError(f"task {task!r} was not evaluated; tasks are {self.tasks}")
+        return self.tasks.index(task)
+
+    def labels(self, task: str) -> np.ndarray:
+        """(B,) smooth label of ``task``."""
+        return self.label[:, self.task_index(task)]
+
+    def to_npz(self, path) -> None:
+        import json
+        import os
+
+        tmp = f"{path}.tmp.npz"
+        np.savez(tmp, tasks=np.array(self.tasks), success=self.success, reason=self.reason.astype(str),
+                 label=self.label, pos_change=self.pos_change, rot_change=self.rot_change,
+                 start_penetration=self.start_penetration, palm_rise=self.palm_rise, trial_grasp_q=self.trial_grasp_q,
+                 trial_squeeze_q=self.trial_squeeze_q, joint_names=np.array(self.joint_names),
+                 settings=np.array(json.dumps(self.settings, default=str)))
+        os.replace(tmp, path)
+
+
+# ----------------------------------------------------------------------------------------------
+# schedule
+# ----------------------------------------------------------------------------------------------
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3 - 2 * x)
+
+
+def _smoothstep_d(x):
+    inside = (x > 0) & (x < 1)
+    return np.where(inside, 6 * x * (1 - x), 0.0)
+
+
+def schedule(task: str, cfg: SimCfg) -> dict:
+    """Per-step schedule of one task: finger blend, wrist displacement (world) and velocity, flags.
+
+    Returns dict with ``n_steps``, ``s_close`` (T,) in [0,1] pregrasp->grasp, ``s_squeeze`` (T,) grasp->squeeze,
+    ``disp`` (T,3) [m], ``vel`` (T,3) [m/s], ``gravity`` (T,) bool (object weight acts), ``ref_step``.
+    """
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; choose from {TASKS}")
+    dt = cfg.dt
+    t_close = cfg.close_time + cfg.squeeze_time
+    t_ref = t_close  # the reference pose is taken when gravity switches on (end of closing)
+    if task == "lift":
+        t_motion = cfg.lift_time + cfg.hold_time
+    else:
+        per_axis = cfg.shake_cycles / cfg.shake_frequency
+        t_motion = cfg.shake_lift_time + per_axis * len(cfg.shake_axes) + cfg.hold_time
+    total = t_close + cfg.settle_time + t_motion
+    n = int(np.ceil(total / dt))
+    t = (np.arange(n) + 1) * dt  # time at the end of each step
+    s_close = np.clip(t / cfg.close_time, 0, 1)
+    s_squeeze = np.clip((t - cfg.close_time) / cfg.squeeze_time, 0, 1) if cfg.squeeze_time > 0 else (t >= cfg.close_time).astype(float)
+    tm = t - (t_close + cfg.settle_time)  # motion time
+    disp = np.zeros((n, 3))
+    vel = np.zeros((n, 3))
+    if task == "lift":
+        x = tm / cfg.lift_time
+        disp[:, 2] = cfg.lift_height * _smoothstep(x)
+        vel[:, 2] = cfg.lift_height * _smoothstep_d(x) / cfg.lift_time
+    else:
+        T = max(cfg.shake_lift_time, 1e-9)
+        x = tm / T
+        disp[:, 2] = cfg.shake_lift_height * _smoothstep(x)
+        vel[:, 2] = cfg.shake_lift_height * _smoothstep_d(x) / T
+        per_axis = cfg.shake_cycles / cfg.shake_frequency
+        w = 2 * np.pi * cfg.shake_frequency
+        for k, ax in enumerate(cfg.shake_axes):
+            ax = np.asarray(ax, float)
+            ax = ax / max(np.linalg.norm(ax), 1e-12)
+            ts = tm - cfg.shake_lift_time - k * per_axis
+            on = (ts > 0) & (ts < per_axis)
+            disp += (on * cfg.shake_amplitude * np.sin(w * np.where(on, ts, 0)))[:, None] * ax
+            vel += (on * cfg.shake_amplitude * w * np.cos(w * np.where(on, ts, 0)))[:, None] * ax
+    gravity = np.ones(n, bool) if cfg.gravity_during_close else (t > t_close)
+    ref_step = int(np.searchsorted(t, t_ref - 1e-12))
+    return dict(n_steps=n, s_close=s_close, s_squeeze=s_squeeze, disp=disp, vel=vel, gravity=gravity,
+                ref_step=ref_step, t=t)
+
+
+# ----------------------------------------------------------------------------------------------
+# evaluation
+# ----------------------------------------------------------------------------------------------
+
+def _rot_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    """Angle of Ra^T Rb per row [deg]."""
+    tr = np.einsum("nij,nij->n", Ra, Rb)
+    return np.degrees(np.arccos(np.clip((tr - 1) / 2, -1.0, 1.0)))
+
+
+def _rel_pose(body_q: np.ndarray, palm: np.ndarray, obj: np.ndarray, com: np.ndarray):
+    """Object COM position (n,3) and rotation (n,3,3) in the palm frame."""
+    from .sim_scene import _quat_to_mat
+
+    pp, Rp = body_q[palm, :3], _quat_to_mat(body_q[palm, 3:])
+    po, Ro = body_q[obj, :3], _quat_to_mat(body_q[obj, 3:])
+    c = po + np.einsum("nij,nj->ni", Ro, com)
+    p_rel = np.einsum("nji,nj->ni", Rp, c - pp)
+    R_rel = np.einsum("nji,njk->nik", Rp, Ro)
+    return p_rel, R_rel
+
+
+def _resolve_device(device):
+    from . import _wp
+
+    return _wp.device(device)
+
+
+class _Batch:
+    """One batch of trials of one task: model, solver, per-step control, pose tracking."""
+
+    def __init__(self, template, wrist_pos, wrist_rot, pre_q, grasp_q, squeeze_q, task, cfg, device, use_cpu):
+        import newton
+
+        self.cfg, self.task = cfg, task
+        self.model, self.layout = template.build(wrist_pos, wrist_rot, pre_q, separate_worlds=not use_cpu,
+                                                 device=device)
+        m, L = self.model, self.layout
+        self.solver = newton.solvers.SolverMuJoCo(
+            m, use_mujoco_cpu=use_cpu, separate_worlds=not use_cpu, solver=cfg.solver, integrator=cfg.integrator,
+            cone=cfg.cone, impratio=cfg.impratio, iterations=cfg.iterations, ls_iterations=cfg.ls_iterations,
+            use_mujoco_contacts=True, nconmax=None if use_cpu else cfg.nconmax, njmax=None if use_cpu else cfg.njmax)
+        self.s0, self.s1, self.ctl = m.state(), m.state(), m.control()
+        newton.eval_fk(m, m.joint_q, m.joint_qd, self.s0)
+        self.sched = schedule(task, cfg)
+        n = L.n
+        self.pre, self.grasp, self.squeeze = pre_q, grasp_q, squeeze_q
+        self.R = np.asarray(wrist_rot)
+        self.tgt_q = m.joint_q.numpy().astype(np.float32).copy()
+        self.tgt_qd = np.zeros(m.joint_dof_count, np.float32)
+        self.tgt_q[L.wrist_coords.reshape(-1)] = 0.0
+        # wrist dofs == wrist coords (D6: one coord per dof); finger dof index == coord index - copy shift
+        self.wrist_dofs = (np.arange(n)[:, None] * L.dofs_per_copy + (L.wrist_coords[0] - 0)[None]).reshape(-1)
+        # object weight compensation wrench (world frame, at COM)
+        body_mass = m.body_mass.numpy()
+        self.f_on = np.zeros((m.body_count, 6), np.float32)
+        self.f_off = np.zeros((m.body_count, 6), np.float32)
+        self.f_on[L.object_body, 2] = body_mass[L.object_body] * 9.81
+        obj_com = m.body_com.numpy()[L.object_body]
+        self.com = obj_com.astype(np.float64)
+        self.body_q0 = self.s0.body_q.numpy().copy()
+        self.steps_done = 0
+
+    def _set_force(self, on: bool):
+        import warp as wp
+
+        f = self.f_on if on else self.f_off
+        for s in (self.s0, self.s1):
+            if s.body_f is None:
+                continue
+            s.body_f.assign(wp.array(f, dtype=wp.spatial_vector, device=self.model.device))
+
+    def run(self):
+        cfg, sc, L = self.cfg, self.sched, self.layout
+        n = L.n
+        fc = L.finger_coords.reshape(-1)
+        wc = L.wrist_coords[:, :3].reshape(-1)
+        wd = self.wrist_dofs.reshape(n, 6)[:, :3].reshape(-1)
+        d_pre_g = (self.grasp - self.pre).reshape(-1)
+        d_g_s = (self.squeeze - self.grasp).reshape(-1)
+        pre = self.pre.reshape(-1)
+        max_dp = np.zeros(n)
+        max_dr = np.zeros(n)
+        nan = np.zeros(n, bool)
+        p_ref = R_ref = None
+        grav_prev = None
+        last_dp = np.zeros(n)
+        for k in range(sc["n_steps"]):
+            g = bool(sc["gravity"][k])
+            if g != grav_prev:
+                self._set_force(not g)
+                grav_prev = g
+            self.tgt_q[fc] = pre + sc["s_close"][k] * d_pre_g + sc["s_squeeze"][k] * d_g_s
+            # world displacement -> palm-frame D6 offsets: d_palm = R^T d
+            self.tgt_q[wc] = (self.R.transpose(0, 2, 1) @ sc["disp"][k]).reshape(-1)
+            self.tgt_qd[wd] = (self.R.transpose(0, 2, 1) @ sc["vel"][k]).reshape(-1)
+            self.ctl.joint_target_q.assign(self.tgt_q)
+            self.ctl.joint_target_qd.assign(self.tgt_qd)
+            self.solver.step(self.s0, self.s1, self.ctl, None, cfg.dt)
+            self.s0, self.s1 = self.s1, self.s0
+            if k >= sc["ref_step"] and ((k - sc["ref_step"]) % cfg.record_every == 0 or k == sc["n_steps"] - 1):
+                bq = self.s0.body_q.numpy().astype(np.float64)
+                p, R = _rel_pose(bq, L.palm_body, L.object_body, self.com)
+                nan |= ~np.isfinite(bq.reshape(n, -1)).all(1) | ~np.isfinite(p).all(1)
+                p = np.nan_to_num(p)
+                R = np.nan_to_num(R)
+                if p_ref is None:
+                    p_ref, R_ref = p, R
+                last_dp = np.linalg.norm(p - p_ref, axis=1)
+                max_dp = np.maximum(max_dp, last_dp)
+                max_dr = np.maximum(max_dr, _rot_angle_deg(R_ref, R))
+        self.steps_done = sc["n_steps"]
+        bq = self.s0.body_q.numpy()
+        self.palm_rise = np.nan_to_num(bq[L.palm_body, 2] - self.body_q0[L.palm_body, 2])
+        return max_dp, max_dr, last_dp, nan
+
+
+def _perturbed_targets(grasps: GraspSet, d: int, std: float, lower, upper, seed: int):
+    rng = np.random.default_rng(seed)
+    B, J = grasps.grasp_q.shape
+    noise = rng.normal(0.0, std, size=(B, d + 1, J))
+    noise[:, 0] = 0.0
+    gq = np.clip(grasps.grasp_q[:, None] + noise, lower, upper)
+    sq = np.clip(grasps.squeeze_q[:, None] + noise, lower, upper)
+    return gq, sq
+
+
+def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg: SimCfg | None = None,
+             device=None, progress: bool = False) -> EvalResult:
+    """Simulate every grasp (and ``perturbations`` noisy copies) on ``mesh`` for each task.
+
+    Args:
+        grasps: a :class:`GraspSet` for the LEAP hand; wrist poses are the palm frame (``palm_lower``) in the
+            object mesh frame after scaling by ``grasps.object_scale``; joint arrays follow
+            ``grasps.joint_names`` (any permutation of the URDF's joints "0".."15").
+        mesh: ``trimesh.Trimesh`` or ``ObjectMesh`` (mesh frame, metres, z up = against gravity).
+        tasks: subset of ``("lift", "pick_shake")``.
+        perturbations: d >= 0 noisy trials per grasp and task (smooth label = mean over 1 + d trials).
+        cfg: :class:`SimCfg`.
+        device: Warp device; CPU runs MuJoCo C (copies packed into one world), CUDA runs MuJoCo Warp.
+    Returns:
+        :class:`EvalResult`.
+    """
+    from .sim_scene import HandObjectTemplate, hull_planes, object_pieces, start_penetration
+
+    cfg = cfg or SimCfg()
+    if not isinstance(grasps, GraspSet):
+        raise ValueError(f"grasps must be a GraspSet, got {type(grasps).__name__}")
+    tasks = tuple(tasks)
+    if not tasks or any(t not in TASKS for t in tasks) or len(set(tasks)) != len(tasks):
+        raise ValueError(f"tasks must be distinct names from {TASKS}, got {tasks}")
+    if int(perturbations) != perturbations or perturbations < 0:
+        raise ValueError(f"perturbations must be a non-negative integer, got {perturbations}")
+    perturbations = int(perturbations)
+    B, J = grasps.grasp_q.shape
+    dev = _resolve_device(device)
+    if cfg.backend == "mujoco_c" and dev.is_cuda:
+        raise ValueError("SimCfg.backend='mujoco_c' runs on the CPU; pass device='cpu'")
+    use_cpu = (not dev.is_cuda) if cfg.backend == "auto" else cfg.backend == "mujoco_c"
+    t0 = time.perf_counter()
+    pieces = object_pieces(mesh, scale=grasps.object_scale, decompose=cfg.decompose,
+                           threshold=cfg.decompose_threshold, max_convex_hull=cfg.decompose_max_hulls)
+    planes = hull_planes(pieces)
+    template = HandObjectTemplate(pieces, cfg, list(grasps.joint_names))
+    gq, sq = _perturbed_targets(grasps, perturbations, cfg.joint_noise_std, template.lower, template.upper, cfg.seed)
+    D = perturbations + 1
+    T = len(tasks)
+    success = np.zeros((B, T, D), bool)
+    reason = np.full((B, T, D), Failure.SUCCESS.value, dtype=object)
+    pos_change = np.zeros((B, T, D))
+    rot_change = np.zeros((B, T, D))
+    start_pen = np.zeros(B)
+    palm_rise = np.zeros((B, T, D))
+    t_build = time.perf_counter() - t0
+    batch = cfg.cpu_batch_size if use_cpu else cfg.gpu_batch_size
+    # flat trial list per task: (grasp b, trial k)
+    bb, kk = np.meshgrid(np.arange(B), np.arange(D), indexing="ij")
+    bb, kk = bb.reshape(-1), kk.reshape(-1)
+    steps = 0
+    t_sim = 0.0
+    pen_done = np.zeros(B, bool)
+    for ti, task in enumerate(tasks):
+        for s in range(0, len(bb), batch):
+            b_idx, k_idx = bb[s:s + batch], kk[s:s + batch]
+            ts = time.perf_counter()
+            run = _Batch(template, grasps.wrist_pos[b_idx], grasps.wrist_rot[b_idx], grasps.pregrasp_q[b_idx],
+                         gq[b_idx, k_idx], sq[b_idx, k_idx], task, cfg, dev, use_cpu)
+            # start collision (pregrasp placement is the same for all trials of a grasp): first copy per grasp
+            todo = [i for i, b in enumerate(b_idx) if not pen_done[b] and (i == 0 or b_idx[i - 1] != b)]
+            if todo:
+                m = run.model
+                pen = start_penetration(run.body_q0, m.shape_body.numpy(), m.shape_transform.numpy(),
+                                        m.shape_scale.numpy(), run.layout, pieces, planes, copies=todo)
+                for i, p in zip(todo, pen):
+                    start_pen[b_idx[i]] = p
+                    pen_done[b_idx[i]] = True
+            max_dp, max_dr, last_dp, nan = run.run()
+            t_sim += time.perf_counter() - ts
+            steps += run.sched["n_steps"]
+            for i, (b, k) in enumerate(zip(b_idx, k_idx)):
+                pos_change[b, ti, k], rot_change[b, ti, k] = max_dp[i], max_dr[i]
+                palm_rise[b, ti, k] = run.palm_rise[i]
+                if start_pen[b] > cfg.start_penetration_tol:
+                    r = Failure.START_COLLISION
+                elif nan[i]:
+                    r = Failure.NAN
+                elif last_dp[i] > cfg.drop_distance:
+                    r = Failure.DROPPED
+                elif max_dp[i] > cfg.max_pos_change:
+                    r = Failure.SLIPPED_POS
+                elif max_dr[i] > cfg.max_rot_change:
+                    r = Failure.SLIPPED_ROT
+                else:
+                    r = Failure.SUCCESS
+                reason[b, ti, k] = r.value
+                success[b, ti, k] = r is Failure.SUCCESS
+            if progress:
+                print(f"[evaluate] {task}: {min(s + batch, len(bb))}/{len(bb)} trials")
+    label = success.mean(-1)
+    n_trials = B * T * D
+    settings = dict(asdict(cfg), backend="mujoco_c" if use_cpu else "mujoco_warp", device=str(dev),
+                    n_trials=n_trials, object_pieces=len(pieces), object_mass=float(template.object_mass),
+                    setup_s=t_build, sim_s=t_sim, trials_per_s=n_trials / max(t_sim, 1e-9))
+    return EvalResult(tasks, success, reason.astype(str), label, pos_change, rot_change, start_pen, palm_rise, gq, sq,
+                      list(grasps.joint_names), settings)
+
+
+def filter_grasps(grasps: GraspSet, result: EvalResult, task: str = "lift", threshold: float = 0.5) -> GraspSet:
+    """Grasps whose smooth label for ``task`` is >= ``threshold`` (metadata gains the kept labels)."""
+    if len(grasps) != result.label.shape[0]:
+        raise ValueError(f"result has {result.label.shape[0]} grasps but the GraspSet has {len(grasps)}")
+    if not (0.0 <= threshold <= 1.0):
+        raise ValueError(f"threshold must be in [0, 1], got {threshold}")
+    lab = result.labels(task)
+    keep = np.nonzero(lab >= threshold - 1e-12)[0]
+    out = grasps.subset(keep)
+    out.meta = dict(out.meta)
+    out.meta[f"sim_label_{task}"] = lab[keep].tolist()
+    return out
+
+
+def box_cage_grasp(extents=(0.05, 0.09, 0.05), wrist_rot=None, *, gap: float = 0.004):
+    """A known holding case for the LEAP hand: a box under the palm, caged by curled fingers and the thumb.
+
+    The box (``extents`` [m], centred at the origin of its mesh frame) sits ``gap`` below the palm's
+    grasping face, centred at palm (-0.02, -0.035) in x/y; pregrasp = fingers straight, thumb swung under the
+    palm (joint 12 = 1.6 rad) so nothing touches; grasp = fingers curled (MCP 1.6, PIP 1.6, DIP 1.2) and the
+    thumb curled under the box (14 = 1.4, 15 = 1.0); squeeze = grasp + 0.25 rad on the curling joints.
+    With ``wrist_rot`` None the palm faces down (gravity pulls the box out of the hand); otherwise the hand
+    and the box (whose axes follow the palm's) are both turned by ``wrist_rot`` about the box centre.
+
+    Returns ``(trimesh.Trimesh box, GraspSet with one grasp)``.
+    """
+    import trimesh
+
+    names = [str(i) for i in (1, 0, 2, 3, 5, 4, 6, 7, 9, 8, 10, 11, 12, 13, 14, 15)]
+    ext = np.asarray(extents, np.float64)
+    if ext.shape != (3,) or np.any(ext <= 0):
+        raise ValueError(f"extents must be 3 positive lengths, got {extents}")
+    R = np.eye(3) if wrist_rot is None else np.asarray(wrist_rot, np.float64)
+    T = np.eye(4)
+    T[:3, :3] = R
+    box = trimesh.creation.box(extents=ext, transform=T)  # box axes follow the palm axes
+    c_palm = np.array([-0.02, -0.035, -0.036 - ext[2] / 2 - gap])  # box centre in the palm frame
+    wrist_pos = -R @ c_palm
+
+    def q(d):
+        v = np.zeros(16)
+        for k, x in d.items():
+            v[names.index(k)] = x
+        return v
+
+    curl = {**{f: 1.6 for f in ("1", "5", "9")}, **{f: 1.6 for f in ("2", "6", "10")},
+            **{f: 1.2 for f in ("3", "7", "11")}, "12": 1.6, "14": 1.4, "15": 1.0}
+    grasp = q(curl)
+    pre = q({"12": 1.6})
+    squeeze = grasp + 0.25 * np.isin(names, [k for k in curl if k != "12"])
+    gs = GraspSet("leap_hand_right", names, wrist_pos[None], R[None], grasp[None], pre[None], squeeze[None],
+                  meta={"object": "box_cage", "extents": ext.tolist()})
+    return box, gs

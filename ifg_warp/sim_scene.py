@@ -1,0 +1,327 @@
+"""Newton scenes for grasp evaluation: the LEAP Hand URDF on a PD-driven 6-DoF wrist plus a free object.
+
+One *trial* = one hand + one object (+ optional table). A batch of trials becomes one Newton model:
+
+* CPU (MuJoCo C, ``SolverMuJoCo(use_mujoco_cpu=True)``): MuJoCo C simulates a single world, so the copies
+  are packed into **one world** (``replicate(..., separate_worlds=False)``) on a grid ``SimCfg.copy_spacing``
+  apart. Copies never touch (the grid spacing is larger than hand + object + lift + shake travel, and a
+  dropped object falls straight down), which ``tests/test_sim.py`` checks by comparing a trial run alone
+  with the same trial run among others.
+* GPU (MuJoCo Warp): one Newton world per trial (``separate_worlds=True``), all at the origin.
+
+Both paths share this builder; only ``separate_worlds`` and the copy offsets differ.
+
+Frames: each copy has its own "object frame" (the mesh frame, z up, gravity -z) placed at its grid offset;
+the wrist D6 joint's parent transform is the grasp's palm pose in that frame, so D6 coordinates are
+offsets **in the palm frame** (the evaluator rotates world-frame wrist motions into it).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.resources
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+HAND_NAME = "leap_hand_right"
+
+
+def hand_urdf_path() -> str:
+    """Path of the project's LEAP Hand URDF (the file the optimiser uses)."""
+    return str(importlib.resources.files("ifg_warp.assets.leap_hand") / "leap_hand_right.urdf")
+
+
+# ----------------------------------------------------------------------------------------------
+# object collision geometry
+# ----------------------------------------------------------------------------------------------
+
+def _as_trimesh(mesh) -> trimesh.Trimesh:
+    tm = getattr(mesh, "trimesh", mesh)
+    if not isinstance(tm, trimesh.Trimesh):
+        raise ValueError(f"object mesh must be a trimesh.Trimesh or an ObjectMesh, got {type(mesh).__name__}")
+    if len(tm.faces) == 0 or not np.all(np.isfinite(tm.vertices)):
+        raise ValueError("object mesh has no faces or non-finite vertices")
+    return tm
+
+
+def is_convex_enough(tm: trimesh.Trimesh, tol: float = 0.02) -> bool:
+    """True when the mesh volume is within ``tol`` (relative) of its convex hull's volume."""
+    try:
+        hv = float(tm.convex_hull.volume)
+        v = float(abs(tm.volume)) if tm.is_watertight else 0.0
+    except Exception:  # degenerate hull
+        return False
+    return hv > 0 and v > 0 and (hv - v) <= tol * hv
+
+
+def _coacd_cached(tm: trimesh.Trimesh, threshold: float, max_convex_hull: int, cache_dir: str | None):
+    """Fallback decomposition (used until ``ifg_warp.decompose`` exists): coacd, cached by mesh hash."""
+    key = hashlib.sha256()
+    key.update(np.ascontiguousarray(tm.vertices, dtype=np.float64).tobytes())
+    key.update(np.ascontiguousarray(tm.faces, dtype=np.int64).tobytes())
+    key.update(f"{threshold}:{max_convex_hull}".encode())
+    cache_dir = cache_dir or os.path.join(os.path.expanduser("~"), ".cache", "ifg_warp", "coacd")
+    path = os.path.join(cache_dir, key.hexdigest()[:32] + ".npz")
+    if os.path.exists(path):
+        with np.load(path, allow_pickle=False) as z:
+            n = int(z["n"])
+            return [trimesh.Trimesh(z[f"v{i}"], z[f"f{i}"], process=False) for i in range(n)]
+    import coacd
+
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(coacd.Mesh(tm.vertices, tm.faces), threshold=threshold, max_convex_hull=max_convex_hull)
+    pieces = [trimesh.Trimesh(np.asarray(v), np.asarray(f), process=False) for v, f in parts]
+    os.makedirs(cache_dir, exist_ok=True)
+    tmp = path + ".tmp.npz"
+    arrs = {"n": np.array(len(pieces))}
+    for i, p in enumerate(pieces):
+        arrs[f"v{i}"], arrs[f"f{i}"] = p.vertices, p.faces
+    np.savez(tmp, **arrs)
+    os.replace(tmp, path)
+    return pieces
+
+
+def object_pieces(mesh, *, scale: float = 1.0, decompose: str = "auto", threshold: float = 0.05,
+                  max_convex_hull: int = 16, cache_dir: str | None = None) -> list[trimesh.Trimesh]:
+    """Convex collision pieces of the object (MuJoCo collides meshes as their convex hulls).
+
+    ``decompose``: "auto" (convex decomposition when the mesh is not convex), "always", "never" (one hull).
+    Decomposition uses ``ifg_warp.decompose.convex_decomposition`` when present, else coacd directly;
+    both cache by mesh hash. Returned pieces are convex hulls, in the object frame, scaled by ``scale``.
+    """
+    if decompose not in ("auto", "always", "never"):
+        raise ValueError(f"decompose must be 'auto', 'always' or 'never', got {decompose!r}")
+    if not (np.isfinite(scale) and scale > 0):
+        raise ValueError(f"object scale must be positive, got {scale}")
+    tm = _as_trimesh(mesh)
+    if scale != 1.0:
+        tm = trimesh.Trimesh(tm.vertices * scale, tm.faces, process=False)
+    if decompose == "never" or (decompose == "auto" and is_convex_enough(tm)):
+        raw = [tm]
+    else:
+        try:
+            from .decompose import convex_decomposition
+        except ImportError:
+            raw = _coacd_cached(tm, threshold, max_convex_hull, cache_dir)
+        else:
+            raw = convex_decomposition(tm, threshold=threshold, max_convex_hull=max_convex_hull, cache_dir=cache_dir)
+    pieces = []
+    for p in raw:
+        h = p.convex_hull
+        if len(h.faces) >= 4 and h.volume > 1e-12:
+            pieces.append(trimesh.Trimesh(np.asarray(h.vertices, np.float64), np.asarray(h.faces, np.int64), process=False))
+    if not pieces:
+        raise ValueError("object mesh yields no convex collision piece with positive volume")
+    return pieces
+
+
+# ----------------------------------------------------------------------------------------------
+# scene
+# ----------------------------------------------------------------------------------------------
+
+@dataclass
+class SceneLayout:
+    """Per-copy indices into the finalized model (all arrays have one row per copy)."""
+
+    n: int
+    bodies_per_copy: int
+    coords_per_copy: int
+    dofs_per_copy: int
+    palm_body: np.ndarray  # (n,) body index of palm_lower
+    object_body: np.ndarray  # (n,) body index of the object
+    wrist_coords: np.ndarray  # (n, 6) D6 coords (x, y, z offsets in the palm frame, 3 angles)
+    finger_coords: np.ndarray  # (n, J) finger coords in the order of ``joint_names``
+    hand_box_shapes: np.ndarray  # (S,) collision box shape indices of copy 0 (add k*shapes_per_copy)
+    shapes_per_copy: int
+    offsets: np.ndarray  # (n, 3) world position of each copy's object frame
+
+
+class HandObjectTemplate:
+    """The per-trial builder (hand + object [+ table]) built once and replicated per batch."""
+
+    def __init__(self, pieces: list[trimesh.Trimesh], cfg, joint_names: list[str]):
+        import newton
+        import warp as wp
+
+        self.cfg = cfg
+        self.pieces = pieces
+        b = newton.ModelBuilder()
+        newton.solvers.SolverMuJoCo.register_custom_attributes(b)
+        J = newton.ModelBuilder.JointDofConfig
+        lin = [J(axis=a, target_ke=cfg.wrist_ke_lin, target_kd=cfg.wrist_kd_lin, armature=cfg.wrist_armature)
+               for a in ((1, 0, 0), (0, 1, 0), (0, 0, 1))]
+        ang = [J(axis=a, target_ke=cfg.wrist_ke_ang, target_kd=cfg.wrist_kd_ang, armature=cfg.wrist_armature)
+               for a in ((1, 0, 0), (0, 1, 0), (0, 0, 1))]
+        b.default_shape_cfg.mu = cfg.hand_friction
+        b.add_urdf(hand_urdf_path(), xform=wp.transform_identity(), hide_visuals=True, enable_self_collisions=True, collapse_fixed_joints=True,
+                   base_joint={"joint_type": newton.JointType.D6, "linear_axes": lin, "angular_axes": ang})
+        hand_bodies = b.body_count
+        # Hand-hand contacts off through a shared *negative* collision group (negative groups collide with
+        # every other group but not with themselves). ``enable_self_collisions=False`` would instead emit
+        # one MuJoCo exclude per body pair, whose conversion cost grows ~quadratically with packed copies.
+        for s_ in range(b.shape_count):
+            b.shape_collision_group[s_] = -1
+        # ... which makes the importer's parent/child filter pairs redundant; each would become a MuJoCo
+        # exclude whose conversion cost also grows with the number of packed copies.
+        b.shape_collision_filter_pairs = []
+        labels = [s.split("/")[-1] for s in b.joint_label]
+        self.urdf_joint_names = [labels[j] for j in range(b.joint_count) if b.joint_type[j] == newton.JointType.REVOLUTE]
+        missing = [n for n in joint_names if n not in labels]
+        if missing or sorted(joint_names) != sorted(self.urdf_joint_names):
+            raise ValueError(f"grasp joint_names {joint_names} do not match the hand URDF's revolute joints "
+                             f"{self.urdf_joint_names}")
+        self.lower = np.zeros(len(joint_names))
+        self.upper = np.zeros(len(joint_names))
+        finger_coords = []
+        for k, name in enumerate(joint_names):
+            j = labels.index(name)
+            d = b.joint_qd_start[j]
+            # Override URDF dynamics (the reference doc warns: URDF <dynamics> is taken literally) and set
+            # realistic LEAP position servos: PD gains + 0.95 N*m effort limit (Dynamixel XC330).
+            b.joint_target_ke[d] = cfg.finger_ke
+            b.joint_target_kd[d] = cfg.finger_kd
+            b.joint_target_mode[d] = int(newton.JointTargetMode.POSITION)
+            b.joint_armature[d] = cfg.finger_armature
+            b.joint_damping[d] = cfg.finger_damping
+            b.joint_friction[d] = cfg.finger_friction
+            b.joint_effort_limit[d] = cfg.finger_effort
+            self.lower[k], self.upper[k] = b.joint_limit_lower[d], b.joint_limit_upper[d]
+            finger_coords.append(b.joint_q_start[j])
+        self.wrist_coords = np.arange(b.joint_q_start[0], b.joint_q_start[0] + 6)
+        self.finger_coords = np.array(finger_coords)
+        # gravity compensation of the hand links (the real arm holds the hand; the wrist PD only tracks)
+        gc = b.custom_attributes.get("mujoco:gravcomp")
+        if gc is not None and cfg.hand_gravcomp:
+            for i in range(hand_bodies):
+                gc.values[i] = 1.0
+        self.palm_body = [i for i in range(hand_bodies) if b.body_label[i].endswith("palm_lower")][0]
+        self.hand_box_shapes = np.array([s for s in range(b.shape_count)
+                                         if b.shape_body[s] < hand_bodies and int(b.shape_type[s]) == int(newton.GeoType.BOX)
+                                         and (int(b.shape_flags[s]) & int(newton.ShapeFlags.COLLIDE_SHAPES))])
+        # object: free body, one convex mesh shape per piece
+        volume = float(sum(p.volume for p in pieces))
+        density = cfg.object_density if cfg.object_mass is None else cfg.object_mass / volume
+        self.object_mass = density * volume
+        obj = b.add_body(xform=wp.transform_identity(), label="object")
+        scfg = newton.ModelBuilder.ShapeConfig(density=density, mu=cfg.object_friction)
+        for p in pieces:
+            b.add_shape_mesh(obj, mesh=newton.Mesh(np.asarray(p.vertices, np.float32),
+                                                   np.asarray(p.faces, np.int32).reshape(-1)), cfg=scfg)
+        self.object_body = obj
+        if cfg.table_height is not None:
+            lo, hi = np.min([p.bounds[0] for p in pieces], 0), np.max([p.bounds[1] for p in pieces], 0)
+            c = 0.5 * (lo + hi)
+            half = (0.35, 0.35, 0.02)
+            b.add_shape_box(-1, xform=wp.transform(wp.vec3(float(c[0]), float(c[1]), cfg.table_height - half[2]),
+                                                   wp.quat_identity()),
+                            hx=half[0], hy=half[1], hz=half[2],
+                            cfg=newton.ModelBuilder.ShapeConfig(mu=cfg.object_friction))
+        if cfg.condim is not None and "mujoco:condim" in b.custom_attributes:
+            ca = b.custom_attributes["mujoco:condim"]
+            for s in range(b.shape_count):
+                ca.values[s] = int(cfg.condim)
+        self.builder = b
+        self.joint_names = list(joint_names)
+
+    def build(self, wrist_pos: np.ndarray, wrist_rot: np.ndarray, pregrasp_q: np.ndarray, *, separate_worlds: bool,
+              device):
+        """Replicate the template for n trials and finalize. Returns (model, layout)."""
+        import newton
+        import warp as wp
+        from scipy.spatial.transform import Rotation
+
+        n = len(wrist_pos)
+        t = self.builder
+        if separate_worlds:
+            offsets = np.zeros((n, 3))
+        else:
+            side = int(np.ceil(np.sqrt(n)))
+            k = np.arange(n)
+            offsets = np.stack([(k % side) * self.cfg.copy_spacing, (k // side) * self.cfg.copy_spacing, np.zeros(n)], 1)
+        scene = newton.ModelBuilder()
+        newton.solvers.SolverMuJoCo.register_custom_attributes(scene)
+        xforms = [wp.transform(wp.vec3(*map(float, o)), wp.quat_identity()) for o in offsets]
+        scene.replicate(t, n, separate_worlds=separate_worlds, xforms=None if separate_worlds else xforms)
+        nb, nc, nd, ns, nj = t.body_count, t.joint_coord_count, t.joint_dof_count, t.shape_count, t.joint_count
+        quats = Rotation.from_matrix(wrist_rot).as_quat()  # x, y, z, w
+        for i in range(n):
+            j0 = i * nj  # the D6 wrist is the first joint of each copy
+            p = wrist_pos[i] + offsets[i]
+            scene.joint_X_p[j0] = wp.transform(wp.vec3(*map(float, p)), wp.quat(*map(float, quats[i])))
+            for k, c in enumerate(self.finger_coords):
+                scene.joint_q[i * nc + c] = float(pregrasp_q[i, k])
+        model = scene.finalize(device=device)
+        layout = SceneLayout(
+            n=n, bodies_per_copy=nb, coords_per_copy=nc, dofs_per_copy=nd,
+            palm_body=np.arange(n) * nb + self.palm_body, object_body=np.arange(n) * nb + self.object_body,
+            wrist_coords=np.arange(n)[:, None] * nc + self.wrist_coords[None],
+            finger_coords=np.arange(n)[:, None] * nc + self.finger_coords[None],
+            hand_box_shapes=self.hand_box_shapes, shapes_per_copy=ns, offsets=offsets)
+        return model, layout
+
+
+# ----------------------------------------------------------------------------------------------
+# start-collision check (geometric, device independent)
+# ----------------------------------------------------------------------------------------------
+
+def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+    """(…,4) x, y, z, w -> (…,3,3)."""
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
+
+
+def hull_planes(pieces: list[trimesh.Trimesh]) -> list[np.ndarray]:
+    """(F, 4) outward plane equations n.x + d <= 0 inside, per convex piece."""
+    from scipy.spatial import ConvexHull
+
+    return [ConvexHull(np.asarray(p.vertices, np.float64)).equations for p in pieces]
+
+
+def start_penetration(body_q: np.ndarray, shape_body: np.ndarray, shape_tf: np.ndarray, shape_half: np.ndarray,
+                      layout: SceneLayout, pieces: list[trimesh.Trimesh], planes: list[np.ndarray],
+                      grid: int = 5, copies=None) -> np.ndarray:
+    """Deepest interpenetration [m] between each copy's hand collision boxes and its object (0 = none).
+
+    Two one-sided checks, both exact for the sampled points: points on a ``grid^3`` lattice of every hand
+    box tested against every convex piece (depth = distance to the nearest face plane), and the object
+    pieces' vertices tested against every box (depth = smallest distance to a box face).
+    ``copies``: indices of the copies to check (default all); the result has one entry per checked copy.
+    """
+    copies = np.arange(layout.n) if copies is None else np.asarray(copies, int)
+    g = (np.arange(grid) + 0.5) / grid * 2 - 1 if grid > 1 else np.zeros(1)
+    g = np.concatenate([[-1.0], g, [1.0]])
+    lat = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)  # (L, 3) in [-1, 1]^3
+    verts = np.concatenate([np.asarray(p.vertices, np.float64) for p in pieces], 0)  # object frame
+    out = np.zeros(len(copies))
+    for j, i in enumerate(copies):
+        shapes = layout.hand_box_shapes + i * layout.shapes_per_copy
+        bodies = shape_body[shapes]
+        bq = body_q[bodies]
+        Rb, pb = _quat_to_mat(bq[:, 3:]), bq[:, :3]
+        st = shape_tf[shapes]
+        Rs, ps = _quat_to_mat(st[:, 3:]), st[:, :3]
+        R = Rb @ Rs  # (S,3,3) box rotation in world
+        c = pb + np.einsum("sij,sj->si", Rb, ps)
+        h = shape_half[shapes]  # (S,3)
+        oq = body_q[layout.object_body[i]]
+        Ro, po = _quat_to_mat(oq[3:]), oq[:3]
+        # box lattice points -> object frame
+        pts_w = c[:, None, :] + np.einsum("sij,slj->sli", R, lat[None] * h[:, None, :])
+        pts_o = (pts_w.reshape(-1, 3) - po) @ Ro
+        depth = 0.0
+        for pl in planes:
+            d = -(pts_o @ pl[:, :3].T + pl[:, 3]).max(1)  # >0 inside the piece
+            depth = max(depth, float(d.max(initial=0.0)))
+        # object vertices -> each box frame
+        vw = verts @ Ro.T + po
+        loc = np.einsum("sji,svj->svi", R, vw[None] - c[:, None, :])  # (S, V, 3)
+        dbox = (h[:, None, :] - np.abs(loc)).min(-1)
+        depth = max(depth, float(dbox.max(initial=0.0)))
+        out[j] = depth
+    return out

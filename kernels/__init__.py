@@ -1,0 +1,1 @@
+"""Hand-written Warp kernels of ifg_warp (installed as ``ifg_warp.kernels``)."""

@@ -1,0 +1,154 @@
+"""Grasp synthesis: quality on built-in objects, robustness, determinism, region validation."""
+
+import numpy as np
+import pytest
+
+from ifg_warp import GraspSet, builtin_object, load_object
+from ifg_warp.energy import EnergyCfg, GraspEnergy
+from ifg_warp.optimize import OptimizeCfg, check_region_faces, initial_grasps, optimize
+from ifg_warp.hand import load_hand
+
+QUALITY = {"hammer": "handle", "screwdriver": "handle"}
+
+
+@pytest.fixture(scope="module")
+def objects():
+    return {n: load_object(builtin_object(n), name=n) for n in ("hammer", "screwdriver", "knife")}
+
+
+@pytest.fixture(scope="module")
+def quality_runs(objects):
+    out = {}
+    for name, part in QUALITY.items():
+        obj = objects[name]
+        rf = np.where(obj.face_mask(part))[0]
+        out[name] = (obj, rf, optimize(obj, rf, n_grasps=32, cfg=OptimizeCfg(n_iters=300), seed=0))
+    return out
+
+
+@pytest.mark.parametrize("name", list(QUALITY))
+def test_quality_on_builtin_objects(quality_runs, name):
+    """Issue #3 targets with the default config and the true part as region_faces (CPU, small batch)."""
+    obj, rf, res = quality_runs[name]
+    s = res.summary()
+    assert s["median_max_penetration_mm"] < 2.0, s
+    assert s["median_contact_distance_mm"] < 5.0, s
+    assert res.valid.sum() >= 2, s  # some grasps pass every validity threshold
+    assert s["valid_contacts_on_region"] >= 0.8, s
+    assert np.all(np.isfinite(res.energy))
+
+
+def test_region_seeding_moves_grasps_to_the_region(quality_runs, objects):
+    """Seeded on the handle, contacts land on the handle far more often than with the whole hull."""
+    obj, rf, res = quality_runs["hammer"]
+    whole = optimize(obj, None, n_grasps=16, cfg=OptimizeCfg(n_iters=60), seed=0)
+    on_part = np.isin(obj.sdf(whole.contact_points.reshape(-1, 3)).face, rf).mean()
+    assert res.contact_on_region.mean() > on_part + 0.1
+
+
+def test_result_fields_and_joint_configurations(quality_runs):
+    obj, rf, res = quality_runs["hammer"]
+    hand = load_hand("leap")
+    g = res.grasps
+    assert isinstance(g, GraspSet) and g.joint_names == hand.joint_names and len(g) == 32
+    assert np.allclose(np.linalg.det(g.wrist_rot), 1.0, atol=1e-5)
+    d = hand.closing_direction
+    # pregrasp opens, squeeze closes along the closing directions (within limits)
+    assert np.all((g.pregrasp_q - g.grasp_q) * d <= 1e-9) and np.all((g.squeeze_q - g.grasp_q) * d >= -1e-9)
+    assert np.all(g.grasp_q >= hand.lower - 1e-9) and np.all(g.grasp_q <= hand.upper + 1e-9)
+    for k in ("fc", "dis", "pen", "spen", "joints", "region"):
+        assert res.terms[k].shape == (32,) and np.all(np.isfinite(res.terms[k]))
+    assert res.contact_points.shape == res.contact_normals.shape == (32, res.contact_idx.shape[1], 3)
+    # the reported contact distances are the object SDF at the reported contact points
+    sd = obj.sdf(res.contact_points.reshape(-1, 3)).distance.reshape(res.contact_distance.shape)
+    assert np.abs(sd - res.contact_distance).max() < 1e-4
+
+
+def test_same_seed_same_grasps_on_cpu(objects):
+    obj = objects["knife"]
+    rf = np.where(obj.face_mask("handle"))[0]
+    a = optimize(obj, rf, n_grasps=4, cfg=OptimizeCfg(n_iters=15), seed=3)
+    b = optimize(obj, rf, n_grasps=4, cfg=OptimizeCfg(n_iters=15), seed=3)
+    c = optimize(obj, rf, n_grasps=4, cfg=OptimizeCfg(n_iters=15), seed=4)
+    assert np.array_equal(a.grasps.grasp_q, b.grasps.grasp_q) and np.array_equal(a.grasps.wrist_pos, b.grasps.wrist_pos)
+    assert np.array_equal(a.contact_idx, b.contact_idx)
+    assert not np.allclose(a.grasps.wrist_pos, c.grasps.wrist_pos)
+
+
+def test_anneal_baseline_lowers_the_energy(objects):
+    obj = objects["knife"]
+    res0 = optimize(obj, None, n_grasps=8, cfg=OptimizeCfg(n_iters=0, method="anneal"), seed=1)
+    res = optimize(obj, None, n_grasps=8, cfg=OptimizeCfg(n_iters=40, method="anneal"), seed=1)
+    assert np.median(res.energy) < np.median(res0.energy)
+    adam = optimize(obj, None, n_grasps=8, cfg=OptimizeCfg(n_iters=40, method="adam"), seed=1)
+    assert np.median(adam.energy) < np.median(res0.energy)
+
+
+@pytest.mark.parametrize("bad, msg", [
+    (np.array([], dtype=int), "empty"),
+    (np.array([0, 10**7]), "out of range"),
+    (np.array([-1, 2]), "out of range"),
+    (np.array([3, 3, 4]), "duplicate"),
+    (np.array([0.0, 1.0]), "integer"),
+    (np.array([[0, 1]]), "1-D"),
+    (np.array(["a"]), "integer"),
+])
+def test_bad_region_faces_are_named(objects, bad, msg):
+    with pytest.raises(ValueError, match=msg):
+        check_region_faces(bad, len(objects["knife"].trimesh.faces))
+    with pytest.raises(ValueError, match=msg):
+        optimize(objects["knife"], bad, n_grasps=2, cfg=OptimizeCfg(n_iters=1))
+
+
+def test_bad_arguments_are_named(objects):
+    with pytest.raises(ValueError, match="n_grasps"):
+        optimize(objects["knife"], None, n_grasps=0)
+    with pytest.raises(ValueError, match="method"):
+        optimize(objects["knife"], None, n_grasps=2, cfg=OptimizeCfg(method="sgd"))
+    with pytest.raises(ValueError, match="w_dis"):
+        optimize(objects["knife"], None, n_grasps=2, cfg=OptimizeCfg(energy=EnergyCfg(w_dis=float("nan"))))
+
+
+def test_initialisation_faces_the_region(objects):
+    """Palms start outside the region's hull, facing it, within the configured distance."""
+    obj = objects["hammer"]
+    hand = load_hand("leap")
+    rf = np.where(obj.face_mask("handle"))[0]
+    cfg = OptimizeCfg().init
+    p, R, q = initial_grasps(hand, obj, rf, 32, cfg, seed=0)
+    palm = p + np.einsum("bij,j->bi", R, hand.palm_center)
+    approach = np.einsum("bij,j->bi", R, hand.approach_axis)
+    import trimesh
+
+    hull = trimesh.convex.convex_hull(obj.trimesh.vertices[np.unique(obj.trimesh.faces[rf])])
+    closest, _, _ = trimesh.proximity.closest_point(hull, palm)
+    to_hull = closest - palm
+    to_hull /= np.linalg.norm(to_hull, axis=1, keepdims=True)
+    # the palm looks at the region's hull (tilt <= 20 deg, plus the hull's curvature)
+    assert np.median(np.einsum("bi,bi->b", approach, to_hull)) > 0.85
+    d = obj.sdf(palm).distance
+    # palms start just outside the surface (hull inflated by 1 cm + 0-2 cm gap; tilt can bring one closer)
+    assert np.mean(d > 0) >= 0.9 and np.all(d > -0.01) and np.all(d < 0.08)
+    assert np.all(q >= hand.lower) and np.all(q <= hand.upper)
+    # farthest-point sampling spreads the palms over the handle (not all at one spot)
+    assert np.ptp(palm[:, 0]) > 0.05
+
+
+def test_degenerate_inputs_stay_finite(objects):
+    """Far inits, coincident contacts and near-parallel 6-D rotations give finite energies and gradients."""
+    import warp as wp
+
+    obj = objects["knife"]
+    hand = load_hand("leap")
+    B = 4
+    E = GraspEnergy(hand, [obj], np.zeros(B, np.int32), EnergyCfg())
+    pos = wp.array(np.array([[10.0, 0, 0], [0, 0, 0], [0, 0, 0.02], [1e3, 1e3, 1e3]], np.float32), dtype=wp.vec3, requires_grad=True)
+    r6 = np.tile([1.0, 0, 0, 0, 1.0, 0], (B, 1)).astype(np.float32)
+    r6[1] = [1.0, 0, 0, 1.0, 1e-7, 0]  # nearly parallel columns
+    rot = wp.array(r6, dtype=float, requires_grad=True)
+    q = wp.array(np.tile(hand.canonical_q, (B, 1)).astype(np.float32), dtype=float, requires_grad=True)
+    idx = wp.array(np.zeros((B, E.pools.n), np.int32), dtype=int)  # all contacts on one candidate
+    e = E.value_and_grad(pos, rot, q, idx).numpy()
+    assert np.all(np.isfinite(e))
+    for g in (pos.grad.numpy(), rot.grad.numpy(), q.grad.numpy()):
+        assert np.all(np.isfinite(g))
