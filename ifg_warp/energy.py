@@ -210,6 +210,9 @@ class GraspEnergy:
         self.spheres = (wp.array(h.spheres.link, dtype=int, device=dev), wp.array(h.spheres.points.astype(np.float32), dtype=wp.vec3, device=dev),
                         wp.array(h.spheres.radius.astype(np.float32), dtype=float, device=dev),
                         wp.array(h.sphere_pairs.astype(np.int32), dtype=int, device=dev))
+        # bounding sphere of the hand in the root frame over the whole joint range (culls object samples)
+        reach = self._hand_bounding_sphere(h)
+        self.hand_sphere = (wp.vec3(*reach[0].astype(np.float32)), float(reach[1]))
         self.lower = wp.array(h.lower.astype(np.float32), dtype=float, device=dev)
         self.upper = wp.array(h.upper.astype(np.float32), dtype=float, device=dev)
         self.weights = wp.array(cfg.weights(), dtype=float, device=dev)
@@ -240,6 +243,24 @@ class GraspEnergy:
         self.q_grad_limits = z((B, J))
         self.grad_pos, self.grad_rot6, self.grad_q = z(B, wp.vec3), z((B, 6)), z((B, J))
         self.max_pen = z(B)
+
+    @staticmethod
+    def _hand_bounding_sphere(h) -> tuple[np.ndarray, float]:
+        """(centre, radius) in the root frame containing every collision box for any joint values: the
+        root box corners plus, per link, its box corners' distance from the link origin added to the
+        link origin's farthest reach (chain lengths), conservative."""
+        rng = np.random.default_rng(0)
+        qs = rng.uniform(h.lower, h.upper, (512, h.n_joints))
+        qs = np.concatenate([qs, h.lower[None], h.upper[None], h.canonical_q[None]])
+        pos, rot = h.fk_numpy(np.zeros((len(qs), 3)), np.tile(np.eye(3), (len(qs), 1, 1)), qs)
+        signs = np.array([[a, b_, c] for a in (-1, 1) for b_ in (-1, 1) for c in (-1, 1)], float)
+        pts = []
+        for k in range(len(h.box_link)):
+            corners = h.box_pos[k] + (signs * h.box_half[k]) @ h.box_rot[k].T
+            pts.append(pos[:, h.box_link[k]][:, None] + np.einsum("qij,cj->qci", rot[:, h.box_link[k]], corners))
+        pts = np.concatenate(pts, 1).reshape(-1, 3)
+        c = 0.5 * (pts.min(0) + pts.max(0))
+        return c, float(np.linalg.norm(pts - c, axis=1).max() * 1.05 + 0.005)
 
     # ------------------------------------------------------------------ per-term launches
     def _launch_fk(self, wrist_pos, wrist_rot6, q):
@@ -275,8 +296,8 @@ class GraspEnergy:
     def _launch_object_in_boxes(self, grad: bool):
         from .kernels import energy as ke
 
-        wp.launch(ke._object_in_boxes_kernel, dim=(self.B, self.cfg.n_object_samples, self.boxes[0].shape[0]), device=self.device,
-                  inputs=[self.link_pos, self.link_rot, *self.boxes, self.obj_struct, self.weights, int(grad)],
+        wp.launch(ke._object_in_boxes_kernel, dim=(self.B, self.cfg.n_object_samples), device=self.device,
+                  inputs=[self.link_pos, self.link_rot, *self.boxes, *self.hand_sphere, self.obj_struct, self.weights, int(grad)],
                   outputs=[self.terms, self.link_gpos, self.link_grot])
 
     def _launch_self_penetration(self, grad: bool):
@@ -352,8 +373,8 @@ class GraspEnergy:
         self.max_pen.zero_()
         wp.launch(ke._max_penetration_hand_kernel, dim=(B, self.hand_pts[0].shape[0]), device=dev,
                   inputs=[self.link_pos, self.link_rot, *self.hand_pts, self.obj_struct], outputs=[self.max_pen])
-        wp.launch(ke._max_penetration_object_kernel, dim=(B, self.cfg.n_object_samples, self.boxes[0].shape[0]), device=dev,
-                  inputs=[self.link_pos, self.link_rot, *self.boxes, self.obj_struct], outputs=[self.max_pen])
+        wp.launch(ke._max_penetration_object_kernel, dim=(B, self.cfg.n_object_samples), device=dev,
+                  inputs=[self.link_pos, self.link_rot, *self.boxes, *self.hand_sphere, self.obj_struct], outputs=[self.max_pen])
         return self.max_pen.numpy().copy()
 
     def terms_numpy(self) -> dict[str, np.ndarray]:

@@ -109,10 +109,16 @@ def signed_distance(mesh: wp.uint64, winding: int, p: wp.vec3, max_dist: float) 
 @wp.func
 def inside_query(mesh: wp.uint64, winding: int, p: wp.vec3, near: float, far: float) -> Query:
     """Signed distance for penetration tests: a query with the small radius ``near`` settles the common
-    cases (outside, or within ``near`` of the surface); only points farther than that pay for ``far``."""
+    cases (outside, or within ``near`` of the surface). Farther points matter only when inside: for
+    closed meshes one ray's crossing parity decides that cheaply and only inside points pay for the
+    query with radius ``far`` (open meshes, signed by winding number, always do)."""
     q = signed_distance(mesh, winding, p, near)
     if q.hit == 0:
-        q = signed_distance(mesh, winding, p, far)
+        inside = int(1)
+        if winding == 0:
+            inside = wp.mesh_query_ray_count_intersections(mesh, p, wp.vec3(0.26726124, 0.53452248, 0.80178373), -1) % 2
+        if inside == 1:
+            q = signed_distance(mesh, winding, p, far)
     return q
 
 
@@ -354,43 +360,14 @@ def _scene_kernel(
             add_point_grad(link_gpos_out, link_grot_out, b, l, -weights_in[TERM_SCENE] * q.g, a)
 
 
-@wp.kernel
-def _object_in_boxes_kernel(
-    link_pos_in: wp.array2d(dtype=wp.vec3),
-    link_rot_in: wp.array2d(dtype=wp.mat33),
-    box_link_in: wp.array(dtype=int),
-    box_pos_in: wp.array(dtype=wp.vec3),
-    box_rot_in: wp.array(dtype=wp.mat33),
-    box_half_in: wp.array(dtype=wp.vec3),
-    obj: ObjectBatch,
-    weights_in: wp.array(dtype=float),
-    grad: int,
-    terms_out: wp.array2d(dtype=float),
-    link_gpos_out: wp.array2d(dtype=wp.vec3),
-    link_grot_out: wp.array2d(dtype=wp.mat33),
-):
-    """Object surface samples inside hand collision boxes (E_pen, first half).
-
-    Inside a box the depth is min_i (h_i - |y_i|) with y = Q^T (o - C) the box-local point; with i* the
-    face closest to the point, gamma = d depth / d y = -sign(y_i*) e_i*, and for the link pose (p, R):
-    d/dp = -R Rb gamma, d/dR = (o - p) (Rb gamma)^T."""
-    b, j, k = wp.tid()
-    o = obj.grasp_obj[b]
-    p = obj.samples[o, j]
-    l = box_link_in[k]
-    Rl = link_rot_in[b, l]
-    pl = link_pos_in[b, l]
-    centre = pl + Rl * box_pos_in[k]
-    hh = box_half_in[k]
-    if wp.length_sq(p - centre) > wp.length_sq(hh):
-        return
-    Rb = box_rot_in[k]
-    y = wp.transpose(Rl * Rb) * (p - centre)
+@wp.func
+def box_depth(p: wp.vec3, pl: wp.vec3, Rl: wp.mat33, bpos: wp.vec3, Rb: wp.mat33, hh: wp.vec3):
+    """(depth, gamma) of point p inside a box of half extents hh at (pl + Rl bpos, Rl Rb): depth =
+    min_i (h_i - |y_i|) for the box-local y (<= 0 outside), gamma = d depth / d y."""
+    y = wp.transpose(Rl * Rb) * (p - (pl + Rl * bpos))
     e0 = hh[0] - wp.abs(y[0])
     e1 = hh[1] - wp.abs(y[1])
     e2 = hh[2] - wp.abs(y[2])
-    if e0 <= 0.0 or e1 <= 0.0 or e2 <= 0.0:
-        return
     depth = e0
     gamma = wp.vec3(-wp.sign(y[0]), 0.0, 0.0)
     if e1 < depth:
@@ -399,12 +376,55 @@ def _object_in_boxes_kernel(
     if e2 < depth:
         depth = e2
         gamma = wp.vec3(0.0, 0.0, -wp.sign(y[2]))
-    wp.atomic_add(terms_out, b, TERM_PEN, depth)
-    if grad == 1:
-        w = weights_in[TERM_PEN]
-        rg = Rb * gamma
-        wp.atomic_add(link_gpos_out, b, l, -w * (Rl * rg))
-        wp.atomic_add(link_grot_out, b, l, w * wp.outer(p - pl, rg))
+    return depth, gamma
+
+
+@wp.kernel
+def _object_in_boxes_kernel(
+    link_pos_in: wp.array2d(dtype=wp.vec3),
+    link_rot_in: wp.array2d(dtype=wp.mat33),
+    box_link_in: wp.array(dtype=int),
+    box_pos_in: wp.array(dtype=wp.vec3),
+    box_rot_in: wp.array(dtype=wp.mat33),
+    box_half_in: wp.array(dtype=wp.vec3),
+    hand_center: wp.vec3,
+    hand_radius: float,
+    obj: ObjectBatch,
+    weights_in: wp.array(dtype=float),
+    grad: int,
+    terms_out: wp.array2d(dtype=float),
+    link_gpos_out: wp.array2d(dtype=wp.vec3),
+    link_grot_out: wp.array2d(dtype=wp.mat33),
+):
+    """Object surface samples inside hand collision boxes (E_pen, first half); one thread per sample,
+    looping over the boxes after a bounding-sphere test of the whole hand.
+
+    Inside a box the depth is min_i (h_i - |y_i|) with y = Q^T (o - C) the box-local point; with i* the
+    face closest to the point, gamma = d depth / d y = -sign(y_i*) e_i*, and for the link pose (p, R):
+    d/dp = -R Rb gamma, d/dR = (o - p) (Rb gamma)^T."""
+    b, j = wp.tid()
+    o = obj.grasp_obj[b]
+    p = obj.samples[o, j]
+    root_c = link_pos_in[b, 0] + link_rot_in[b, 0] * hand_center
+    if wp.length_sq(p - root_c) > hand_radius * hand_radius:
+        return
+    total = float(0.0)
+    for k in range(box_link_in.shape[0]):
+        l = box_link_in[k]
+        Rl = link_rot_in[b, l]
+        pl = link_pos_in[b, l]
+        hh = box_half_in[k]
+        if wp.length_sq(p - (pl + Rl * box_pos_in[k])) <= wp.length_sq(hh):
+            depth, gamma = box_depth(p, pl, Rl, box_pos_in[k], box_rot_in[k], hh)
+            if depth > 0.0:
+                total += depth
+                if grad == 1:
+                    w = weights_in[TERM_PEN]
+                    rg = box_rot_in[k] * gamma
+                    wp.atomic_add(link_gpos_out, b, l, -w * (Rl * rg))
+                    wp.atomic_add(link_grot_out, b, l, w * wp.outer(p - pl, rg))
+    if total > 0.0:
+        wp.atomic_add(terms_out, b, TERM_PEN, total)
 
 
 @wp.kernel
@@ -521,19 +541,21 @@ def _max_penetration_object_kernel(
     box_pos_in: wp.array(dtype=wp.vec3),
     box_rot_in: wp.array(dtype=wp.mat33),
     box_half_in: wp.array(dtype=wp.vec3),
+    hand_center: wp.vec3,
+    hand_radius: float,
     obj: ObjectBatch,
     max_pen_out: wp.array(dtype=float),
 ):
-    b, j, k = wp.tid()
+    b, j = wp.tid()
     o = obj.grasp_obj[b]
     p = obj.samples[o, j]
-    l = box_link_in[k]
-    Rl = link_rot_in[b, l]
-    centre = link_pos_in[b, l] + Rl * box_pos_in[k]
-    hh = box_half_in[k]
-    if wp.length_sq(p - centre) > wp.length_sq(hh):
+    root_c = link_pos_in[b, 0] + link_rot_in[b, 0] * hand_center
+    if wp.length_sq(p - root_c) > hand_radius * hand_radius:
         return
-    y = wp.transpose(Rl * box_rot_in[k]) * (p - centre)
-    depth = wp.min(hh[0] - wp.abs(y[0]), wp.min(hh[1] - wp.abs(y[1]), hh[2] - wp.abs(y[2])))
-    if depth > 0.0:
-        wp.atomic_max(max_pen_out, b, depth)
+    deepest = float(0.0)
+    for k in range(box_link_in.shape[0]):
+        l = box_link_in[k]
+        depth, gamma = box_depth(p, link_pos_in[b, l], link_rot_in[b, l], box_pos_in[k], box_rot_in[k], box_half_in[k])
+        deepest = wp.max(deepest, depth)
+    if deepest > 0.0:
+        wp.atomic_max(max_pen_out, b, deepest)

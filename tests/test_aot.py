@@ -360,12 +360,9 @@ def test_cuda_cubins_built_without_gpu_match_loader_names(bundle, tmp_path):
 
 @pytest.mark.cuda
 def test_cuda_bundle_loads_cubins_without_jit(bundle, tmp_path):
-    wp.init()
-    if wp.get_cuda_device_count() == 0:
-        pytest.skip("no CUDA device")
+    wp.init()  # the cuda marker (conftest) skips this test where no GPU is present
     dev = wp.get_device("cuda:0")
-    if aot._pick_cuda_variant({"sm80": {}, "sm90": {}}, dev.arch) is None:
-        pytest.skip(f"sm_{dev.arch} has no compatible cubin among sm_80/sm_90")
+    assert aot._pick_cuda_variant({"sm80": {}, "sm90": {}}, dev.arch) is not None, f"sm_{dev.arch}: no sm_80/sm_90 cubin fits"
     names = _warp_module_names(bundle["manifest"])
     res, err = _run_probe(
         bundle["probe_dir"], tmp_path / "cache", "cuda:0", names, **{aot.AOT_DIR_ENV: bundle["out"]}

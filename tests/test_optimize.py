@@ -152,3 +152,17 @@ def test_degenerate_inputs_stay_finite(objects):
     assert np.all(np.isfinite(e))
     for g in (pos.grad.numpy(), rot.grad.numpy(), q.grad.numpy()):
         assert np.all(np.isfinite(g))
+
+
+@pytest.mark.cuda
+def test_cuda_optimiser_graph_and_eager(objects):
+    """On a GPU: the CUDA-graph replay and eager launches optimise alike (atomics may reorder sums, so
+    Metropolis decisions can differ: compare distributions, not bits), and match the CPU's quality."""
+    obj = objects["hammer"]
+    rf = np.where(obj.face_mask("handle"))[0]
+    a = optimize(obj, rf, n_grasps=256, cfg=OptimizeCfg(n_iters=200, cuda_graph=True), device="cuda:0", seed=2)
+    b = optimize(obj, rf, n_grasps=256, cfg=OptimizeCfg(n_iters=200, cuda_graph=False), device="cuda:0", seed=2)
+    assert np.all(np.isfinite(a.energy)) and np.all(np.isfinite(b.energy))
+    assert abs(np.median(a.energy) - np.median(b.energy)) < 0.25 * np.median(b.energy) + 0.05
+    assert abs(a.valid.mean() - b.valid.mean()) < 0.15
+    assert a.summary()["median_max_penetration_mm"] < 2.0 and a.summary()["valid_contacts_on_region"] >= 0.8

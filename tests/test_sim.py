@@ -160,7 +160,7 @@ def test_bad_input(cases):
 
 def test_optimiser_grasp_holds_on_repeated_runs():
     """A grasp from ``ifg_warp.optimize`` that holds in Lift holds again when re-simulated."""
-    optimize = pytest.importorskip("ifg_warp.optimize").optimize
+    from ifg_warp.optimize import optimize
     box = trimesh.creation.box(extents=(0.06, 0.06, 0.06))
     out = optimize(box, n_grasps=16, seed=0)
     gs = out.grasps.subset(np.nonzero(out.valid)[0]) if out.valid.any() else out.grasps

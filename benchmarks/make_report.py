@@ -1,0 +1,102 @@
+"""Render docs/benchmarks.md from the JSON files in docs/bench/ (written by the bench_*.py scripts).
+
+    python benchmarks/make_report.py            # after copying new JSON into docs/bench/
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCH = ROOT / "docs" / "bench"
+
+
+def _load(name):
+    p = BENCH / name
+    return json.loads(p.read_text()) if p.exists() else None
+
+
+def _energy_table(d, title):
+    if d is None:
+        return f"### {title}\n\n_not measured yet_\n"
+    dev = d.get("warp_device") or d.get("device")
+    lines = [f"### {title}", "", f"Device: **{dev}**; object {d.get('object', '?')} ({d.get('object_faces', '?')} faces); "
+             f"torch reference {d.get('torch_dtype', 'float32')} on {d.get('torch_device', dev)}; date {d.get('date', '?')}.", "",
+             "| batch | stage | Warp fwd [ms] | Warp fwd+grad [ms] | torch fwd [ms] | torch fwd+grad [ms] | ratio fwd | ratio fwd+grad |",
+             "|---|---|---|---|---|---|---|---|"]
+    for B, res in d["batches"].items():
+        for name, r in res.items():
+            if name == "energy+grad":
+                lines.append(f"| {B} | **energy + gradient** | | {r['warp_s']*1e3:.2f} | | {r['torch_s']*1e3:.1f} | | **{r['ratio']:.1f}x** |")
+            else:
+                lines.append(f"| {B} | {name} | {r['warp_fwd_s']*1e3:.2f} | {r['warp_fwd_bwd_s']*1e3:.2f} | {r['torch_fwd_s']*1e3:.2f} | "
+                             f"{r['torch_fwd_bwd_s']*1e3:.2f} | {r['ratio_fwd']:.1f} | {r['ratio_fwd_bwd']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def _quality_table(d, title):
+    if d is None:
+        return f"### {title}\n\n_not measured yet_\n"
+    lines = [f"### {title}", "", f"Device: **{d.get('device_name', d.get('device'))}**; date {d.get('date')}; default `OptimizeCfg` "
+             f"({d['rows'][0]['iters']} steps, {d['rows'][0]['method']}), seed 0.", "",
+             "| object | part | region | batch | valid | median max pen. [mm] | median contact dist. [mm] | valid contacts on region | valid contacts on true part | grasps/s | valid grasps/s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in d["rows"]:
+        lines.append(f"| {r['object']} | {r['part']} | {r['region']} | {r['batch']} | {r['valid_fraction']:.0%} | {r['median_max_penetration_mm']:.2f} | "
+                     f"{r['median_contact_distance_mm']:.2f} | {r['valid_contacts_on_region']:.0%} | {r['valid_contacts_on_true_part']:.0%} | "
+                     f"{r['grasps_per_s']:.1f} | {r['valid_grasps_per_s']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def _sim_success_table(d, title):
+    if d is None:
+        return f"### {title}\n\n_not measured yet_\n"
+    lines = [f"### {title}", "", f"Device: **{d.get('device_name', d.get('device'))}**; date {d.get('date')}; raw optimiser grasps "
+             f"({d['iters']} steps), perturbations d = {d['perturbations']}.", "",
+             "| object | region | grasps | Lift | Pick & Shake | Lift (valid only) | trials/s |", "|---|---|---|---|---|---|---|"]
+    for r in d["rows"]:
+        lines.append(f"| {r['object']} | {r['region']} | {r['grasps']} | {r['lift']:.0%} | {r['pick_shake']:.0%} | "
+                     f"{r['lift_valid_only']:.0%} | {r['trials_per_s']:.1f} |")
+    m = d["mean"]
+    lines.append(f"| **mean** | region | | **{m['region']['lift']:.0%}** | **{m['region']['pick_shake']:.0%}** | | |")
+    lines.append(f"| **mean** | whole | | **{m['whole']['lift']:.0%}** | **{m['whole']['pick_shake']:.0%}** | | |")
+    return "\n".join(lines) + "\n"
+
+
+def _kv_table(d, title, keys):
+    if d is None:
+        return f"### {title}\n\n_not measured yet_\n"
+    lines = [f"### {title}", "", "| key | value |", "|---|---|"]
+    for k in keys:
+        if k in d:
+            v = d[k]
+            lines.append(f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |")
+    return "\n".join(lines) + "\n"
+
+
+def main():
+    parts = [(ROOT / "docs" / "benchmarks_intro.md").read_text()]
+    parts.append("## Energy kernels vs the torch reference (issue #3)\n")
+    parts.append(_energy_table(_load("energy_h100.json"), "GPU"))
+    parts.append(_energy_table(_load("energy_cpu.json"), "CPU"))
+    parts.append("## Whole optimisation: quality and throughput (issue #3)\n")
+    parts.append(_quality_table(_load("opt4096_h100.json"), "GPU, large batch (throughput)"))
+    parts.append(_quality_table(_load("quality_h100.json"), "GPU, all built-in objects"))
+    parts.append(_quality_table(_load("quality_cpu.json"), "CPU, all built-in objects"))
+    parts.append("## Region proposal (issue #4)\n")
+    for f, t in (("regions_h100.json", "GPU"), ("regions_cpu.json", "CPU")):
+        parts.append(_kv_table(_load(f), t, ["device", "device_name", "views", "res", "faces", "cold_total_s", "warm_total_s",
+                                                 "render_s", "segment_s", "deproject_vote_s", "area_iou", "date"]))
+    parts.append("## Simulation (issue #5)\n")
+    for f, t in (("sim_h100.json", "GPU throughput"), ("sim_cpu.json", "CPU throughput")):
+        parts.append(_kv_table(_load(f), t, ["device", "device_name", "backend", "trials", "trials_per_s", "steps_per_trial",
+                                                 "success_rate", "seconds", "date"]))
+    parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU"))
+    parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU"))
+    (ROOT / "docs" / "benchmarks.md").write_text("\n".join(parts))
+    print("wrote docs/benchmarks.md")
+
+
+if __name__ == "__main__":
+    main()
