@@ -20,6 +20,7 @@ def _load(name):
 def _energy_table(d, title):
     if d is None:
         return f"### {title}\n\n_not measured yet_\n"
+    note = f"\n_Note: {d['note']}._\n" if d.get("note") else ""
     dev = d.get("warp_device") or d.get("device")
     lines = [f"### {title}", "", f"Device: **{dev}**; object {d.get('object', '?')} ({d.get('object_faces', '?')} faces); "
              f"torch reference {d.get('torch_dtype', 'float32')} on {d.get('torch_device', dev)}; date {d.get('date', '?')}.", "",
@@ -32,7 +33,7 @@ def _energy_table(d, title):
             else:
                 lines.append(f"| {B} | {name} | {r['warp_fwd_s']*1e3:.2f} | {r['warp_fwd_bwd_s']*1e3:.2f} | {r['torch_fwd_s']*1e3:.2f} | "
                              f"{r['torch_fwd_bwd_s']*1e3:.2f} | {r['ratio_fwd']:.1f} | {r['ratio_fwd_bwd']:.1f} |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + note
 
 
 def _quality_table(d, title):
@@ -68,9 +69,13 @@ def _kv_table(d, title, keys):
     if d is None:
         return f"### {title}\n\n_not measured yet_\n"
     lines = [f"### {title}", "", "| key | value |", "|---|---|"]
+    flat = dict(d)
+    for sub in ("cold", "warm_mean"):
+        if isinstance(d.get(sub), dict):
+            flat.update({f"{sub}.{k}": v for k, v in d[sub].items() if k != "kind"})
     for k in keys:
-        if k in d:
-            v = d[k]
+        if k in flat:
+            v = flat[k]
             lines.append(f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |")
     return "\n".join(lines) + "\n"
 
@@ -80,18 +85,21 @@ def main():
     parts.append("## Energy kernels vs the torch reference (issue #3)\n")
     parts.append(_energy_table(_load("energy_h100.json"), "GPU"))
     parts.append(_energy_table(_load("energy_cpu.json"), "CPU"))
+    parts.append(_energy_table(_load("energy_h100_tape_adjoints.json"),
+                               "GPU, earlier version with Warp-generated (wp.Tape) adjoints, for comparison"))
     parts.append("## Whole optimisation: quality and throughput (issue #3)\n")
     parts.append(_quality_table(_load("opt4096_h100.json"), "GPU, large batch (throughput)"))
     parts.append(_quality_table(_load("quality_h100.json"), "GPU, all built-in objects"))
     parts.append(_quality_table(_load("quality_cpu.json"), "CPU, all built-in objects"))
     parts.append("## Region proposal (issue #4)\n")
     for f, t in (("regions_h100.json", "GPU"), ("regions_cpu.json", "CPU")):
-        parts.append(_kv_table(_load(f), t, ["device", "device_name", "views", "res", "faces", "cold_total_s", "warm_total_s",
-                                                 "render_s", "segment_s", "deproject_vote_s", "area_iou", "date"]))
+        parts.append(_kv_table(_load(f), t, ["device", "device_name", "views", "width", "height", "faces", "rays",
+                                                 "cold.total_s", "warm_mean.total_s", "warm_mean.render_s", "warm_mean.segment_s",
+                                                 "warm_mean.clean_s", "warm_mean.deproject_vote_s", "warm_mean.area_iou"]))
     parts.append("## Simulation (issue #5)\n")
     for f, t in (("sim_h100.json", "GPU throughput"), ("sim_cpu.json", "CPU throughput")):
-        parts.append(_kv_table(_load(f), t, ["device", "device_name", "backend", "trials", "trials_per_s", "steps_per_trial",
-                                                 "success_rate", "seconds", "date"]))
+        parts.append(_kv_table(_load(f), t, ["device", "device_name", "backend", "n_trials", "trials_per_s", "trials_per_s_wall",
+                                                 "copy_steps_per_s", "setup_s", "sim_s", "dt", "success_rate"]))
     parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU"))
     parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU"))
     (ROOT / "docs" / "benchmarks.md").write_text("\n".join(parts))
