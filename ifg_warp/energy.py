@@ -291,14 +291,14 @@ class GraspEnergy:
 
         wp.launch(ke._hand_points_kernel, dim=(self.B, self.hand_pts[0].shape[0]), device=self.device,
                   inputs=[self.link_pos, self.link_rot, *self.hand_pts, self.obj_struct, *self.table, self.weights, int(grad)],
-                  outputs=[self.terms, self.link_gpos, self.link_grot])
+                  outputs=[self.terms, self.link_gpos, self.link_grot, self.max_pen])
 
     def _launch_object_in_boxes(self, grad: bool):
         from .kernels import energy as ke
 
         wp.launch(ke._object_in_boxes_kernel, dim=(self.B, self.cfg.n_object_samples), device=self.device,
                   inputs=[self.link_pos, self.link_rot, *self.boxes, *self.hand_sphere, self.obj_struct, self.weights, int(grad)],
-                  outputs=[self.terms, self.link_gpos, self.link_grot])
+                  outputs=[self.terms, self.link_gpos, self.link_grot, self.max_pen])
 
     def _launch_self_penetration(self, grad: bool):
         from .kernels import energy as ke
@@ -330,6 +330,7 @@ class GraspEnergy:
         from .kernels import energy as ke
 
         self.terms.zero_()
+        self.max_pen.zero_()
         if grad:
             self.link_gpos.zero_()
             self.link_grot.zero_()
@@ -366,15 +367,7 @@ class GraspEnergy:
 
     def max_penetration(self) -> np.ndarray:
         """(B,) deepest penetration [m] (hand samples in the object, object samples in hand boxes) at the
-        last :meth:`forward` configuration."""
-        from .kernels import energy as ke
-
-        dev, B = self.device, self.B
-        self.max_pen.zero_()
-        wp.launch(ke._max_penetration_hand_kernel, dim=(B, self.hand_pts[0].shape[0]), device=dev,
-                  inputs=[self.link_pos, self.link_rot, *self.hand_pts, self.obj_struct], outputs=[self.max_pen])
-        wp.launch(ke._max_penetration_object_kernel, dim=(B, self.cfg.n_object_samples), device=dev,
-                  inputs=[self.link_pos, self.link_rot, *self.boxes, *self.hand_sphere, self.obj_struct], outputs=[self.max_pen])
+        last :meth:`forward` configuration (tracked by the penetration kernels themselves)."""
         return self.max_pen.numpy().copy()
 
     def terms_numpy(self) -> dict[str, np.ndarray]:

@@ -386,9 +386,11 @@ def render(mesh, cameras: Cameras, *, device=None, cfg: RenderCfg | None = None,
         cuts = np.linspace(0, V, n_thr + 1).round().astype(int)
         with ThreadPoolExecutor(n_thr) as ex:
             list(ex.map(lambda ab: launch(*ab), zip(cuts[:-1], cuts[1:])))
+    # CPU .numpy() is a view of Warp's buffer (copy it); from CUDA it is already a fresh host array
+    host = (lambda a: a.numpy().copy()) if dev.is_cpu else (lambda a: a.numpy())
     out = RenderResult(
-        rgb=rgb.numpy().copy(), depth=depth.numpy().copy(), face_ids=face.numpy().copy(),
-        normals=normal.numpy().reshape(V, H, W, 3).copy(), cameras=cameras,
+        rgb=host(rgb), depth=host(depth), face_ids=host(face),
+        normals=host(normal).reshape(V, H, W, 3), cameras=cameras,
         meta={"device": str(dev), "color_mode": int(mode)},
     )
     return out

@@ -308,8 +308,10 @@ def _hand_points_kernel(
     terms_out: wp.array2d(dtype=float),
     link_gpos_out: wp.array2d(dtype=wp.vec3),
     link_grot_out: wp.array2d(dtype=wp.mat33),
+    max_pen_out: wp.array(dtype=float),
 ):
-    """Hand surface samples inside the object (E_pen, second half) and below the table (E_table)."""
+    """Hand surface samples inside the object (E_pen, second half) and below the table (E_table); the
+    deepest penetration per grasp goes to ``max_pen_out`` (atomic max, a validity metric)."""
     b, k = wp.tid()
     l = pt_link_in[k]
     a = pt_pos_in[k]
@@ -321,6 +323,7 @@ def _hand_points_kernel(
         q = inside_query(obj.mesh[o], obj.winding[o], h, NEAR_QUERY, obj.max_dist[o])
         if q.hit == 1 and q.d < 0.0:
             wp.atomic_add(terms_out, b, TERM_PEN, -q.d)
+            wp.atomic_max(max_pen_out, b, -q.d)
             g = -weights_in[TERM_PEN] * q.g
             active = 1
     if use_table == 1:
@@ -395,9 +398,10 @@ def _object_in_boxes_kernel(
     terms_out: wp.array2d(dtype=float),
     link_gpos_out: wp.array2d(dtype=wp.vec3),
     link_grot_out: wp.array2d(dtype=wp.mat33),
+    max_pen_out: wp.array(dtype=float),
 ):
     """Object surface samples inside hand collision boxes (E_pen, first half); one thread per sample,
-    looping over the boxes after a bounding-sphere test of the whole hand.
+    looping over the boxes after a bounding-sphere test of the whole hand; deepest depth -> max_pen_out.
 
     Inside a box the depth is min_i (h_i - |y_i|) with y = Q^T (o - C) the box-local point; with i* the
     face closest to the point, gamma = d depth / d y = -sign(y_i*) e_i*, and for the link pose (p, R):
@@ -418,6 +422,7 @@ def _object_in_boxes_kernel(
             depth, gamma = box_depth(p, pl, Rl, box_pos_in[k], box_rot_in[k], hh)
             if depth > 0.0:
                 total += depth
+                wp.atomic_max(max_pen_out, b, depth)
                 if grad == 1:
                     w = weights_in[TERM_PEN]
                     rg = box_rot_in[k] * gamma
@@ -511,51 +516,3 @@ def fk_backward(wrist_pos, wrist_rot6, q, step_rot, step_pos, step_axis, step_jo
               outputs=[link_pos, link_rot],
               adj_inputs=[wrist_pos_grad, wrist_rot6_grad, q_grad, None, None, None, None, None],
               adj_outputs=[link_gpos, link_grot], adjoint=True, record_tape=False)
-
-
-# --------------------------------------------------------------------------- metrics (no gradients)
-@wp.kernel
-def _max_penetration_hand_kernel(
-    link_pos_in: wp.array2d(dtype=wp.vec3),
-    link_rot_in: wp.array2d(dtype=wp.mat33),
-    pt_link_in: wp.array(dtype=int),
-    pt_pos_in: wp.array(dtype=wp.vec3),
-    obj: ObjectBatch,
-    max_pen_out: wp.array(dtype=float),
-):
-    b, k = wp.tid()
-    l = pt_link_in[k]
-    h = link_pos_in[b, l] + link_rot_in[b, l] * pt_pos_in[k]
-    o = obj.grasp_obj[b]
-    if in_box(h, obj.lower[o], obj.upper[o]):
-        q = inside_query(obj.mesh[o], obj.winding[o], h, NEAR_QUERY, obj.max_dist[o])
-        if q.hit == 1 and q.d < 0.0:
-            wp.atomic_max(max_pen_out, b, -q.d)
-
-
-@wp.kernel
-def _max_penetration_object_kernel(
-    link_pos_in: wp.array2d(dtype=wp.vec3),
-    link_rot_in: wp.array2d(dtype=wp.mat33),
-    box_link_in: wp.array(dtype=int),
-    box_pos_in: wp.array(dtype=wp.vec3),
-    box_rot_in: wp.array(dtype=wp.mat33),
-    box_half_in: wp.array(dtype=wp.vec3),
-    hand_center: wp.vec3,
-    hand_radius: float,
-    obj: ObjectBatch,
-    max_pen_out: wp.array(dtype=float),
-):
-    b, j = wp.tid()
-    o = obj.grasp_obj[b]
-    p = obj.samples[o, j]
-    root_c = link_pos_in[b, 0] + link_rot_in[b, 0] * hand_center
-    if wp.length_sq(p - root_c) > hand_radius * hand_radius:
-        return
-    deepest = float(0.0)
-    for k in range(box_link_in.shape[0]):
-        l = box_link_in[k]
-        depth, gamma = box_depth(p, link_pos_in[b, l], link_rot_in[b, l], box_pos_in[k], box_rot_in[k], box_half_in[k])
-        deepest = wp.max(deepest, depth)
-    if deepest > 0.0:
-        wp.atomic_max(max_pen_out, b, deepest)

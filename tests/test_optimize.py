@@ -59,6 +59,9 @@ def test_result_fields_and_joint_configurations(quality_runs):
     for k in ("fc", "dis", "pen", "spen", "joints", "region"):
         assert res.terms[k].shape == (32,) and np.all(np.isfinite(res.terms[k]))
     assert res.contact_points.shape == res.contact_normals.shape == (32, res.contact_idx.shape[1], 3)
+    # the deepest penetration is one of the summed penetrations: positive exactly when E_pen is
+    assert np.all(res.max_penetration <= res.terms["pen"] + 1e-7)
+    assert np.array_equal(res.terms["pen"] > 0, res.max_penetration > 0)
     # the reported contact distances are the object SDF at the reported contact points
     sd = obj.sdf(res.contact_points.reshape(-1, 3)).distance.reshape(res.contact_distance.shape)
     assert np.abs(sd - res.contact_distance).max() < 1e-4
