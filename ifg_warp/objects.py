@@ -494,6 +494,7 @@ def load_object(
     simplify_to: int | None = None,
     max_faces: int = 200_000,
     units: str = "m",
+    check_signs: bool = True,
     device=None,
 ) -> ObjectMesh:
     """Load, validate and (optionally) repair an object mesh; see the module docstring for every check.
@@ -509,6 +510,8 @@ def load_object(
         max_faces: refuse meshes with more faces (after simplification).
         units: unit of the input coordinates: "m", "cm" or "mm".
         device: default Warp device of the returned object (its ``wp.Mesh`` is built there now).
+        ``check_signs``: probe 512 points and switch to winding-number signs when the pseudo-normal signs
+    disagree on more than 2 % of them (self-intersecting surfaces, e.g. over-decimated thin walls).
     """
     if units not in _UNITS:
         raise ObjectMeshError(f"units must be one of {sorted(_UNITS)}, got {units!r}")
@@ -692,6 +695,41 @@ def load_object(
         part_names=None if labels.a is None else list(part_names),
         device=device,
     )
+    if sign_mode == "normal" and check_signs:
+        bad = _sign_disagreement(obj)
+        if bad > 0.02:
+            # e.g. an over-decimated thin wall that intersects itself: pseudo-normal signs become wrong far
+            # from the surface (phantom penetration in the energy); the winding number stays right
+            obj.sign_mode = report.sign_mode = "winding"
+            report.issues.append(f"pseudo-normal inside/outside signs disagree with the winding number on {bad:.0%} "
+                                 "of probe points (self-intersecting surface?)")
+            report.repairs.append("signed distance uses the generalised winding number")
     if device is not None:
         obj.warp_mesh(device)
     return obj
+
+
+def _sign_disagreement(obj: "ObjectMesh", n: int = 512, seed: int = 0) -> float:
+    """Share of random probe points (bounding box grown by 10 %, at least 1 mm from the surface) whose
+    pseudo-normal sign differs from the winding-number sign."""
+    import warp as wp
+
+    from .kernels import mesh_sdf as _k
+
+    lo, hi = obj.bounds
+    pad = 0.1 * (hi - lo)
+    pts = np.random.default_rng(seed).uniform(lo - pad, hi + pad, size=(n, 3))
+    dev = _wp.device(obj.device)
+    wm = obj.warp_mesh(dev)
+    p = wp.array(pts.astype(np.float32), dtype=wp.vec3, device=dev)
+    outs = []
+    for winding in (False, True):
+        d = wp.empty(n, dtype=wp.float32, device=dev)
+        c, nrm, g = (wp.empty(n, dtype=wp.vec3, device=dev) for _ in range(3))
+        f = wp.empty(n, dtype=wp.int32, device=dev)
+        _k.mesh_sdf(wm.id, p, 1.0e3, winding, d, c, nrm, g, f)
+        outs.append(d.numpy().copy())
+    far = np.abs(outs[1]) > 1e-3
+    if not far.any():
+        return 0.0
+    return float(np.mean(np.sign(outs[0][far]) != np.sign(outs[1][far])))

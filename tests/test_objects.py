@@ -550,3 +550,18 @@ def test_farthest_point_sampling_known_answer():
     pts = np.array([[0.0, 0, 0], [1, 0, 0], [0.1, 0, 0], [0.5, 0, 0], [0.9, 0, 0]])
     np.testing.assert_array_equal(farthest_point_sampling(pts, 3, start=0), [0, 1, 3])
     np.testing.assert_array_equal(farthest_point_sampling(pts, 10), np.arange(5))
+
+
+def test_self_intersecting_surface_switches_to_winding_signs():
+    """An over-decimated mug (thin walls cross each other) passes the watertight checks but its
+    pseudo-normal signs go wrong; load_object notices and signs by winding number instead."""
+    from ifg_warp import builtin_object
+    from ifg_warp.objects import _sign_disagreement
+
+    good = load_object(builtin_object("mug"))
+    assert good.sign_mode == "normal" and _sign_disagreement(good) < 0.005
+    bad = load_object(builtin_object("mug"), simplify_to=400)
+    assert bad.report.watertight
+    assert bad.sign_mode == "winding"
+    assert any("winding number" in r for r in bad.report.repairs)
+    assert _sign_disagreement(load_object(builtin_object("mug"), simplify_to=400, check_signs=False)) > 0.02
