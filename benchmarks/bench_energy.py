@@ -71,7 +71,6 @@ def bench_batch(args, hand, obj, B, wdev, tdev, tdtype):
     from ifg_warp.energy import EnergyCfg, GraspEnergy
     from ifg_warp.energy_torch import TorchGraspEnergy
     from ifg_warp.kernels import energy as ke
-    from ifg_warp.kernels import fk as kfk
 
     rng = np.random.default_rng(0)
     cfg = EnergyCfg(table=((0.0, 0.0, 1.0), 0.0))

@@ -252,7 +252,6 @@ def _hammer():
 
 
 def _spoon():
-    m3d = _m3d()
     outer = _ellipsoid(32.0, 21.0, 11.0, 48).trim_by_plane((0.0, 0.0, -1.0), -2.0)
     inner = _ellipsoid(30.0, 19.0, 9.5, 48).translate((0.0, 0.0, 1.5))
     bowl = outer - inner

@@ -45,8 +45,10 @@ class Bench:
     """Kernel and pipeline microbenchmarks (JSON written to --out)."""
 
     device: str = "cpu"
+    """cpu or cuda:0"""
     batch: tuple[int, ...] = (16, 64)
-    out: Path = Path("outputs/bench.json")
+    out: Path = Path("outputs/bench")
+    """output folder: bench_energy.json, bench_optimize.json"""
     which: Literal["energy", "optimize", "all"] = "all"
 
 
@@ -121,11 +123,18 @@ def main(argv=None) -> int:
         import runpy
 
         root = Path(__file__).resolve().parents[1] / "benchmarks"
-        scripts = {"energy": ["bench_energy.py"], "optimize": ["bench_optimize.py"],
-                   "all": ["bench_energy.py", "bench_optimize.py"]}[cmd.which]
-        for s in scripts:
-            sys.argv = [s, "--device", cmd.device, "--batch", *map(str, cmd.batch), "--out", str(cmd.out)]
-            runpy.run_path(str(root / s), run_name="__main__")
+        if not root.is_dir():
+            raise SystemExit(f"benchmarks/ not found next to the package ({root}): run from a source checkout")
+        out = Path(cmd.out)
+        out.mkdir(parents=True, exist_ok=True)
+        names = {"energy": ["energy"], "optimize": ["optimize"], "all": ["energy", "optimize"]}[cmd.which]
+        for name in names:
+            dev = ("cuda" if cmd.device.startswith("cuda") else "cpu") if name == "energy" else cmd.device
+            extra = ["--objects", "hammer", "screwdriver"] if name == "optimize" else []
+            sys.argv = [f"bench_{name}.py", "--device", dev, "--batch", *map(str, cmd.batch),
+                        "--out", str(out / f"bench_{name}.json"), *extra]
+            sys.path.insert(0, str(root))
+            runpy.run_path(str(root / f"bench_{name}.py"), run_name="__main__")
     return 0
 
 

@@ -10,7 +10,7 @@ go to the wrist/joints through the adjoint of the FK kernel.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp

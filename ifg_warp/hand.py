@@ -129,7 +129,6 @@ class HandModel:
                 raise HandConfigError(f"joint {jn!r} is {j.type}; only revolute/continuous/fixed joints are supported")
             if j.mimic is not None:
                 raise HandConfigError(f"joint {jn!r} is a mimic joint; not supported yet")
-        J = len(self.joint_names)
         self.lower = np.array([urdf.joint_map[n].limit.lower if urdf.joint_map[n].limit else -np.pi for n in self.joint_names])
         self.upper = np.array([urdf.joint_map[n].limit.upper if urdf.joint_map[n].limit else np.pi for n in self.joint_names])
         canon = self.cfg["canonical_pose"]
@@ -384,7 +383,6 @@ class HandModel:
 
         if xform is None:
             xform = wp.transform_identity()
-        coord0 = builder.joint_coord_count
         j0 = builder.joint_count
         builder.add_urdf(str(self.urdf_path), xform=xform, **add_urdf_kwargs)
         out = {}
@@ -396,7 +394,6 @@ class HandModel:
         missing = set(self.joint_names) - set(out)
         if missing:
             raise HandConfigError(f"Newton's URDF import lacks joints {sorted(missing)}")
-        del coord0
         return out
 
 

@@ -20,7 +20,7 @@ import numpy as np
 import warp as wp
 
 from . import _wp
-from .energy import TERM_NAMES, EnergyCfg, GraspEnergy
+from .energy import EnergyCfg, GraspEnergy
 from .grasps import GraspSet
 from .hand import HandModel, load_hand, matrix_to_rot6d, rot6d_to_matrix
 

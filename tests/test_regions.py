@@ -9,7 +9,7 @@ from ifg_warp.regions import (
     RegionCfg, RegionError, clean_masks, deproject, propose_regions, select_faces, smooth_face_scores,
     two_means_filter,
 )
-from ifg_warp.render import Cameras, look_at, render, sphere_cameras
+from ifg_warp.render import Cameras, look_at, render
 from ifg_warp.segment import MaskCorruption, PartLabelSegmenter, labelled_mesh
 
 CORRUPT = MaskCorruption(erode_px=2, dilate_px=1, occluder_prob=0.3, blob_prob=0.2, drop_prob=0.15, seed=3)

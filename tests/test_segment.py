@@ -10,7 +10,7 @@ import pytest
 import trimesh
 
 from ifg_warp.builtin_objects import builtin_object
-from ifg_warp.regions import RegionCfg, propose_regions
+from ifg_warp.regions import propose_regions
 from ifg_warp.render import render, sphere_cameras
 from ifg_warp.segment import (
     LabelProposalCfg, LabelProposer, MaskCorruption, PartLabelSegmenter, Segmenter, SegmenterError,
