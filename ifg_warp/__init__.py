@@ -15,7 +15,7 @@ from .energy import EnergyCfg, GraspEnergy
 from .grasps import GraspSet
 from .hand import HandModel, load_hand, matrix_to_rot6d, rot6d_to_matrix
 from .objects import MeshReport, ObjectMesh, ObjectMeshError, SDFResult, SurfaceSample, load_object
-from .optimize import GraspResult, InitCfg, OptimizeCfg, ValidityCfg, optimize
+from .optimize import GraspResult, InitCfg, OptimizeCfg, ValidityCfg, optimize, optimize_batch
 from .pipeline import GenerateResult, generate
 from .regions import RegionCfg, RegionError, RegionResult, propose_regions
 from .render import Cameras, RenderCfg, RenderResult, dome_cameras, render, save_pngs, sphere_cameras
@@ -28,7 +28,7 @@ __all__ = [
     "BUILTIN_PARTS", "builtin_object", "list_builtin_objects", "convex_decomposition", "EnergyCfg", "GraspEnergy",
     "GraspSet", "HandModel", "load_hand", "matrix_to_rot6d", "rot6d_to_matrix", "MeshReport", "ObjectMesh",
     "ObjectMeshError", "SDFResult", "SurfaceSample", "load_object", "GraspResult", "InitCfg", "OptimizeCfg",
-    "ValidityCfg", "optimize", "RegionCfg", "RegionError", "RegionResult", "propose_regions", "Cameras", "RenderCfg",
+    "ValidityCfg", "optimize", "optimize_batch", "RegionCfg", "RegionError", "RegionResult", "propose_regions", "Cameras", "RenderCfg",
     "RenderResult", "dome_cameras", "render", "save_pngs", "sphere_cameras", "LabelProposalCfg", "LabelProposer",
     "MaskCorruption", "PartLabelSegmenter", "Segmenter", "SegmenterError", "TransformersSegmenter", "labelled_mesh",
     "GenerateResult", "generate", "EvalResult", "Failure", "SimCfg", "evaluate", "filter_grasps", "from_dexgraspbench",

@@ -437,18 +437,41 @@ def optimize(mesh, region_faces=None, *, hand="leap", n_grasps: int = 64, cfg: O
         device: Warp device ("cpu", "cuda:0"; default cpu or $IFG_WARP_DEVICE).
         seed: RNG seed; the same seed gives the same grasps on the same device.
     """
+    return optimize_batch([mesh], [region_faces], hand=hand, n_grasps=n_grasps, cfg=cfg, device=device, seed=seed)[0]
+
+
+def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | list = 64, cfg: OptimizeCfg | None = None,
+                   device=None, seed: int = 0) -> list[GraspResult]:
+    """Several objects (or prompts/scales of one object) in ONE device batch: every kernel launch covers
+    all of them (grasp b acts on object ``grasp_obj[b]``), which is how the dataset engine fills a GPU.
+
+    Args:
+        meshes: list of ObjectMesh / trimesh / paths (the same object may repeat with other regions).
+        region_faces: list (one per mesh) of face indices or None; None = whole objects.
+        n_grasps: grasps per mesh (int, or a list with one count per mesh).
+    Returns one :class:`GraspResult` per mesh, in order (same seed -> same grasps).
+    """
     cfg = cfg or OptimizeCfg()
     cfg.validate()
-    if int(n_grasps) < 1:
-        raise ValueError(f"n_grasps must be >= 1, got {n_grasps}")
+    objs = [_as_object(m) for m in meshes]
+    if not objs:
+        raise ValueError("optimize_batch needs at least one mesh")
+    if region_faces is None:
+        region_faces = [None] * len(objs)
+    if len(region_faces) != len(objs):
+        raise ValueError(f"region_faces has {len(region_faces)} entries for {len(objs)} meshes")
+    counts = [int(n_grasps)] * len(objs) if np.isscalar(n_grasps) else [int(c) for c in n_grasps]
+    if len(counts) != len(objs) or min(counts) < 1:
+        raise ValueError(f"n_grasps must be >= 1 per mesh, got {n_grasps}")
     t0 = time.perf_counter()
-    obj = _as_object(mesh)
-    rf = check_region_faces(region_faces, len(obj.trimesh.faces))
+    rfs = [check_region_faces(rf, len(o.trimesh.faces)) for o, rf in zip(objs, region_faces)]
     h = load_hand(hand)
     dev = _wp.device(device)
-    B = int(n_grasps)
-    E = GraspEnergy(h, [obj], np.zeros(B, np.int32), cfg.energy, region_faces=[rf], device=dev, seed=seed)
-    wpos, R, q = initial_grasps(h, obj, rf, B, cfg.init, seed=seed)
+    grasp_obj = np.concatenate([np.full(c, k, np.int32) for k, c in enumerate(counts)])
+    B = len(grasp_obj)
+    E = GraspEnergy(h, objs, grasp_obj, cfg.energy, region_faces=rfs, device=dev, seed=seed)
+    inits = [initial_grasps(h, o, rf, c, cfg.init, seed=seed + 1000 * k) for k, (o, rf, c) in enumerate(zip(objs, rfs, counts))]
+    wpos, R, q = (np.concatenate([it[i] for it in inits]) for i in range(3))
     rng = np.random.default_rng(seed + 1)
     p = E.pools
     idx = p.pool[p.start[None, :] + (rng.random((B, p.n)) * p.count[None, :]).astype(np.int64)]
@@ -471,24 +494,31 @@ def optimize(mesh, region_faces=None, *, hand="leap", n_grasps: int = 64, cfg: O
     wrist_pos, rot6, qf = x[:, :3].astype(np.float64), x[:, 3:9].astype(np.float64), x[:, 9:].astype(np.float64)
     Rf = rot6d_to_matrix(rot6)
     qf = np.clip(qf, h.lower, h.upper)
-    # which contacts lie on the region: closest face of each contact point
-    if rf is None:
-        on_region = np.ones(cdist.shape, bool)
-    else:
-        res = obj.sdf(cpos.reshape(-1, 3), device=dev, max_dist=max(1.0, obj.size))
-        on_region = np.isin(res.face, rf).reshape(cdist.shape)
     vc = cfg.validity
     valid = ((max_pen <= vc.max_penetration) & (np.abs(cdist).mean(1) <= vc.max_contact_distance)
              & (terms["fc"] <= vc.max_fc) & (terms["spen"] <= vc.max_spen) & (terms["joints"] <= vc.max_joint_violation)
              & np.isfinite(energy))
     d = h.closing_direction
-    grasps = GraspSet(hand=h.name, joint_names=list(h.joint_names), wrist_pos=wrist_pos, wrist_rot=Rf, grasp_q=qf,
-                      pregrasp_q=np.clip(qf - cfg.pregrasp_open * d, h.lower, h.upper),
-                      squeeze_q=np.clip(qf + cfg.squeeze * d, h.lower, h.upper),
-                      meta={"object": obj.name, "seed": int(seed), "method": cfg.method, "n_iters": int(cfg.n_iters),
-                            "region": "whole" if rf is None else f"{len(rf)} faces", "device": str(dev)})
-    t3 = time.perf_counter()
-    return GraspResult(grasps=grasps, energy=energy, terms=terms, contact_points=cpos, contact_normals=cnrm,
-                       contact_distance=cdist, contact_on_region=on_region, max_penetration=max_pen, valid=valid,
-                       validity=vc, region_faces=rf, timings={"init": t1 - t0, "optimize": t2 - t1, "finalize": t3 - t2},
-                       history=history, contact_idx=idx)
+    results = []
+    for k, (obj, rf) in enumerate(zip(objs, rfs)):
+        sel = np.where(grasp_obj == k)[0]
+        # which contacts lie on the region: closest face of each contact point
+        if rf is None:
+            on_region = np.ones(cdist[sel].shape, bool)
+        else:
+            res = obj.sdf(cpos[sel].reshape(-1, 3), device=dev, max_dist=max(1.0, obj.size))
+            on_region = np.isin(res.face, rf).reshape(cdist[sel].shape)
+        qk = qf[sel]
+        grasps = GraspSet(hand=h.name, joint_names=list(h.joint_names), wrist_pos=wrist_pos[sel], wrist_rot=Rf[sel],
+                          grasp_q=qk, pregrasp_q=np.clip(qk - cfg.pregrasp_open * d, h.lower, h.upper),
+                          squeeze_q=np.clip(qk + cfg.squeeze * d, h.lower, h.upper),
+                          meta={"object": obj.name, "seed": int(seed), "method": cfg.method, "n_iters": int(cfg.n_iters),
+                                "region": "whole" if rf is None else f"{len(rf)} faces", "device": str(dev),
+                                "batch_index": int(k), "batch_objects": len(objs)})
+        results.append(GraspResult(
+            grasps=grasps, energy=energy[sel], terms={n: v[sel] for n, v in terms.items()}, contact_points=cpos[sel],
+            contact_normals=cnrm[sel], contact_distance=cdist[sel], contact_on_region=on_region,
+            max_penetration=max_pen[sel], valid=valid[sel], validity=vc, region_faces=rf,
+            timings={"init": t1 - t0, "optimize": t2 - t1, "finalize": time.perf_counter() - t2},
+            history=history, contact_idx=idx[sel]))
+    return results

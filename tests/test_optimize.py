@@ -5,7 +5,7 @@ import pytest
 
 from ifg_warp import GraspSet, builtin_object, load_object
 from ifg_warp.energy import EnergyCfg, GraspEnergy
-from ifg_warp.optimize import OptimizeCfg, check_region_faces, initial_grasps, optimize
+from ifg_warp.optimize import OptimizeCfg, check_region_faces, initial_grasps, optimize, optimize_batch
 from ifg_warp.hand import load_hand
 
 QUALITY = {"hammer": "handle", "screwdriver": "handle"}
@@ -169,3 +169,21 @@ def test_cuda_optimiser_graph_and_eager(objects):
     assert abs(np.median(a.energy) - np.median(b.energy)) < 0.25 * np.median(b.energy) + 0.05
     assert abs(a.valid.mean() - b.valid.mean()) < 0.15
     assert a.summary()["median_max_penetration_mm"] < 2.0 and a.summary()["valid_contacts_on_region"] >= 0.8
+
+
+def test_several_objects_in_one_batch(objects):
+    """optimize_batch: two objects (different regions and counts) share every launch, each grasp acts
+    on its own object only, and each gets its own result with its metadata."""
+    knife, screw = objects["knife"], objects["screwdriver"]
+    rk = np.where(knife.face_mask("handle"))[0]
+    rs = np.where(screw.face_mask("handle"))[0]
+    res = optimize_batch([knife, screw], [rk, rs], n_grasps=[6, 10], cfg=OptimizeCfg(n_iters=120), seed=0)
+    assert [len(r) for r in res] == [6, 10]
+    for r, obj, rf in zip(res, (knife, screw), (rk, rs)):
+        assert r.grasps.meta["object"] == obj.name
+        sd = obj.sdf(r.contact_points.reshape(-1, 3)).distance.reshape(r.contact_distance.shape)
+        assert np.abs(sd - r.contact_distance).max() < 1e-4  # distances were measured on the grasp's own object
+        assert np.median(np.abs(r.contact_distance)) < 5e-3
+        assert np.array_equal(r.region_faces, rf)
+    with pytest.raises(ValueError, match="entries"):
+        optimize_batch([knife, screw], [rk], n_grasps=2)

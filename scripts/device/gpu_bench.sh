@@ -1,0 +1,19 @@
+#!/bin/bash
+# call 2 on the device: everything that needs the GPU, each step time-boxed, logs under $OUT
+bash scripts/device/gpu_run.sh || exit 3
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/warpcache IFG_WARP_NO_AOT=1
+S=${STAGES:-"tests energy opt quality regions sim"}
+for s in $S; do
+  echo "=== $s $(date +%T)"
+  case $s in
+    tests) timeout 150 python3 -m pytest tests/test_hand.py tests/test_objects.py tests/test_render.py tests/test_optimize.py -q -x -m cuda -p no:cacheprovider --tb=short 2>&1 | tail -25 ;;
+    energy) timeout 120 python3 benchmarks/bench_energy.py --device cuda --batch 1024 4096 --repeats 5 --out $OUT/energy_h100.json 2>&1 | grep -E "^B=|object" ;;
+    opt) timeout 150 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 --iters 200 --objects hammer screwdriver --out $OUT/opt4096_h100.json 2>&1 | grep '^{' ;;
+    quality) timeout 200 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 1024 --iters 300 --whole --out $OUT/quality_h100.json 2>&1 | grep '^{' | cut -c1-420 ;;
+    regions) timeout 90 python3 benchmarks/bench_regions.py --device cuda:0 --out $OUT/regions_h100.json 2>&1 | tail -6 ;;
+    sim) timeout 200 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 512 --perturbations 1 --out $OUT/sim_h100.json 2>&1 | tail -6 ;;
+    simsucc) (cd benchmarks && timeout 250 python3 bench_sim_success.py --device cuda:0 --grasps 256 --out $OUT/sim_success_h100.json 2>&1 | grep '^{' | cut -c1-300) ;;
+    aot) timeout 200 python3 -m pytest tests/test_aot.py -q -m cuda -p no:cacheprovider --tb=short 2>&1 | tail -8 ;;
+  esac
+done
+echo "=== done $(date +%T)"
