@@ -44,6 +44,9 @@ class EnergyCfg:
             None = no quotas (DexGraspNet).
         n_extra_contacts: contacts drawn from all groups on top of the quotas.
         n_object_samples: object surface samples (farthest-point) for the penetration term.
+        region_sample_fraction: share of those samples placed on the region's faces when a region is given
+            (off by default so the published benchmarks hold; 0.5 raised the hammer's valid share 59 -> 78 %
+            in one CPU run, B=32).
         hand_sample_spacing: grid spacing of hand-surface samples on the collision boxes [m].
         table: (normal (3,), offset) plane in the object frame, hand must stay on the +normal side; None = off.
         max_contact_query: BVH query radius for contact distances [m] (larger inits are clamped to it).
@@ -64,6 +67,7 @@ class EnergyCfg:
     contacts_per_group: dict | None = field(default_factory=lambda: {"index": 1, "middle": 1, "ring": 1, "thumb": 1})
     n_extra_contacts: int = 2
     n_object_samples: int = 1024
+    region_sample_fraction: float = 0.0
     hand_sample_spacing: float = 0.015
     table: tuple | None = None
     max_contact_query: float = 1.0
@@ -135,7 +139,8 @@ class ObjectSet:
         self.device = device
         self.region_faces = region_faces
         n = cfg.n_object_samples
-        samples = np.stack([o.sample_surface(n, seed=seed).points for o in objects]).astype(np.float32)
+        samples = np.stack([self._samples(o, rf, n, cfg.region_sample_fraction, seed)
+                            for o, rf in zip(objects, region_faces)]).astype(np.float32)
         self._region_meshes = []
         ids = []
         for o, rf in zip(objects, region_faces):
@@ -160,6 +165,24 @@ class ObjectSet:
         s.samples = wp.array(samples, dtype=wp.vec3, device=device)
         self.samples_np = samples
         self.struct = s
+
+    @staticmethod
+    def _samples(obj, region_faces, n: int, frac: float, seed: int) -> np.ndarray:
+        """Farthest-point surface samples; with a region, ``frac`` of them on the region's faces (where the
+        hand is: thin parts such as a mug handle would otherwise get a few dozen samples)."""
+        import trimesh
+
+        from .objects import farthest_point_sampling
+
+        if region_faces is None or frac <= 0 or len(region_faces) == len(obj.trimesh.faces):
+            return obj.sample_surface(n, seed=seed).points
+        k = int(round(n * frac))
+        rng = np.random.default_rng(seed + 17)
+        w = np.zeros(len(obj.trimesh.faces))
+        w[np.asarray(region_faces)] = obj.trimesh.area_faces[np.asarray(region_faces)]
+        dense, _ = trimesh.sample.sample_surface(obj.trimesh, max(10 * k, 2000), face_weight=w, seed=rng)
+        reg = np.asarray(dense)[farthest_point_sampling(np.asarray(dense), k, start=int(rng.integers(len(dense))))]
+        return np.concatenate([reg, obj.sample_surface(n - k, seed=seed).points])
 
     def bind(self, grasp_obj: np.ndarray):
         from .kernels import energy as ke

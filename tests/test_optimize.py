@@ -187,3 +187,18 @@ def test_several_objects_in_one_batch(objects):
         assert np.array_equal(r.region_faces, rf)
     with pytest.raises(ValueError, match="entries"):
         optimize_batch([knife, screw], [rk], n_grasps=2)
+
+
+def test_region_weighted_object_samples(objects):
+    """region_sample_fraction puts that share of the penetration samples on the region's faces."""
+    from ifg_warp.energy import ObjectSet
+
+    obj = objects["hammer"]
+    rf = np.where(obj.face_mask("handle"))[0]
+    n = 200
+    pts = ObjectSet._samples(obj, rf, n, 0.5, seed=0)
+    assert pts.shape == (n, 3)
+    on = np.isin(obj.sdf(pts).face, rf)
+    assert on[:100].all()  # the region half
+    base = ObjectSet._samples(obj, None, n, 0.5, seed=0)
+    assert np.isin(obj.sdf(base).face, rf).mean() < on.mean()
