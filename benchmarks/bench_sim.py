@@ -27,6 +27,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--tasks", default="lift,pick_shake")
     ap.add_argument("--batch", type=int, default=None, help="trials per batch (cpu_batch_size / gpu_batch_size)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=1, help="CPU worker processes (SimCfg.cpu_workers)")
     ap.add_argument("--out", default="bench_sim.json")
     a = ap.parse_args(argv)
 
@@ -38,6 +39,7 @@ def main(argv=None) -> dict:
     cfg = SimCfg()
     if a.batch:
         cfg.cpu_batch_size = cfg.gpu_batch_size = a.batch
+    cfg.cpu_workers = a.workers
     box, g = box_cage_grasp()
     rng = np.random.default_rng(a.seed)
     n = a.grasps

@@ -117,6 +117,7 @@ class SimCfg:
     nconmax: int | None = None  #: MuJoCo Warp contacts per world (None = Newton's estimate)
     njmax: int | None = None  #: MuJoCo Warp constraint rows per world (None = Newton's estimate)
     cpu_batch_size: int = 32  #: trials packed into one MuJoCo C world
+    cpu_workers: int = 1  #: CPU processes (MuJoCo C is single-threaded: one per core scales ~linearly)
     gpu_batch_size: int = 4096  #: Newton worlds per MuJoCo Warp batch
     copy_spacing: float = 2.0  #: [m] grid spacing of packed CPU copies (> hand + object + motion)
     record_every: int = 5  #: steps between pose checks
@@ -136,7 +137,7 @@ class SimCfg:
             raise ValueError(f"SimCfg.cone must be 'elliptic' or 'pyramidal', got {self.cone!r}")
         if self.backend not in ("auto", "mujoco_c", "mujoco_warp"):
             raise ValueError(f"SimCfg.backend must be 'auto', 'mujoco_c' or 'mujoco_warp', got {self.backend!r}")
-        if self.cpu_batch_size < 1 or self.gpu_batch_size < 1 or self.record_every < 1:
+        if self.cpu_batch_size < 1 or self.gpu_batch_size < 1 or self.record_every < 1 or self.cpu_workers < 1:
             raise ValueError("SimCfg batch sizes and record_every must be >= 1")
         self.shake_axes = tuple(tuple(float(x) for x in a) for a in self.shake_axes)
 
@@ -384,8 +385,40 @@ def _perturbed_targets(grasps: GraspSet, d: int, std: float, lower, upper, seed:
     return gq, sq
 
 
+def _evaluate_chunk(args):
+    """Worker of the multi-process CPU path (top level so that it pickles)."""
+    grasps, mesh, tasks, perturbations, cfg, targets = args
+    return evaluate(grasps, mesh, tasks=tasks, perturbations=perturbations, cfg=cfg, device="cpu", _targets=targets)
+
+
+def _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq) -> EvalResult:
+    """Split the grasps over ``cfg.cpu_workers`` processes (spawned: no fork of Warp/MuJoCo state), merge."""
+    import concurrent.futures as cf
+    import dataclasses
+    import multiprocessing as mp
+
+    t0 = time.perf_counter()
+    B = len(grasps)
+    n = min(int(cfg.cpu_workers), B)
+    cuts = np.linspace(0, B, n + 1).round().astype(int)
+    sub_cfg = dataclasses.replace(cfg, cpu_workers=1)
+    mesh_arg = getattr(mesh, "trimesh", mesh)
+    jobs = [(grasps.subset(np.arange(a, b)), mesh_arg, tasks, perturbations, sub_cfg, (gq[a:b], sq[a:b]))
+            for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+    with cf.ProcessPoolExecutor(len(jobs), mp_context=mp.get_context("spawn")) as ex:
+        parts = list(ex.map(_evaluate_chunk, jobs))
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+    wall = time.perf_counter() - t0
+    settings = dict(parts[0].settings, cpu_workers=len(jobs), n_trials=int(sum(p.settings["n_trials"] for p in parts)),
+                    sim_s=float(sum(p.settings["sim_s"] for p in parts)), wall_s=wall)
+    settings["trials_per_s"] = settings["n_trials"] / max(wall, 1e-9)
+    return EvalResult(parts[0].tasks, cat("success"), cat("reason"), cat("label"), cat("pos_change"), cat("rot_change"),
+                      cat("start_penetration"), cat("palm_rise"), cat("trial_grasp_q"), cat("trial_squeeze_q"),
+                      list(parts[0].joint_names), settings)
+
+
 def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg: SimCfg | None = None,
-             device=None, progress: bool = False) -> EvalResult:
+             device=None, progress: bool = False, _targets=None) -> EvalResult:
     """Simulate every grasp (and ``perturbations`` noisy copies) on ``mesh`` for each task.
 
     Args:
@@ -421,7 +454,12 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                            threshold=cfg.decompose_threshold, max_convex_hull=cfg.decompose_max_hulls)
     planes = hull_planes(pieces)
     template = HandObjectTemplate(pieces, cfg, list(grasps.joint_names))
-    gq, sq = _perturbed_targets(grasps, perturbations, cfg.joint_noise_std, template.lower, template.upper, cfg.seed)
+    if _targets is None:
+        gq, sq = _perturbed_targets(grasps, perturbations, cfg.joint_noise_std, template.lower, template.upper, cfg.seed)
+    else:  # a worker of the multi-process path: the parent drew the perturbations for all grasps
+        gq, sq = _targets
+    if use_cpu and int(cfg.cpu_workers) > 1 and B > 1:
+        return _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq)
     D = perturbations + 1
     T = len(tasks)
     success = np.zeros((B, T, D), bool)

@@ -71,6 +71,21 @@ def test_determinism_and_copies_do_not_interact(cases):
     np.testing.assert_allclose(a.pos_change[0], res.pos_change[0, :1], atol=2e-3)
 
 
+def test_cpu_worker_processes_give_the_same_results(cases):
+    """cpu_workers=2 splits the grasps over two spawned processes: same trials, same outcomes."""
+    import dataclasses
+
+    box, gs, res = cases
+    cfg = dataclasses.replace(SimCfg(), cpu_workers=2)
+    par = evaluate(gs, box, tasks=("lift", "pick_shake"), perturbations=1, cfg=cfg)
+    assert par.settings["cpu_workers"] == 2 and par.settings["n_trials"] == res.success.size
+    np.testing.assert_array_equal(par.reason, res.reason)
+    np.testing.assert_array_equal(par.trial_grasp_q, res.trial_grasp_q)  # perturbations drawn once, by the parent
+    # other copy neighbours, same physics (grasp 3 starts interpenetrating: flagged, its motion is chaotic)
+    np.testing.assert_allclose(par.pos_change[:3], res.pos_change[:3], atol=2e-3)
+    np.testing.assert_array_equal(par.start_penetration, res.start_penetration)
+
+
 def test_sideways_palm_cage_holds():
     R = Rotation.from_euler("x", 90, degrees=True).as_matrix()  # palm faces +y: gravity along the finger row
     box, g = box_cage_grasp(wrist_rot=R)
