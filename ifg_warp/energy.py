@@ -170,18 +170,10 @@ class ObjectSet:
     def _samples(obj, region_faces, n: int, frac: float, seed: int) -> np.ndarray:
         """Farthest-point surface samples; with a region, ``frac`` of them on the region's faces (where the
         hand is: thin parts such as a mug handle would otherwise get a few dozen samples)."""
-        import trimesh
-
-        from .objects import farthest_point_sampling
-
         if region_faces is None or frac <= 0 or len(region_faces) == len(obj.trimesh.faces):
             return obj.sample_surface(n, seed=seed).points
         k = int(round(n * frac))
-        rng = np.random.default_rng(seed + 17)
-        w = np.zeros(len(obj.trimesh.faces))
-        w[np.asarray(region_faces)] = obj.trimesh.area_faces[np.asarray(region_faces)]
-        dense, _ = trimesh.sample.sample_surface(obj.trimesh, max(10 * k, 2000), face_weight=w, seed=rng)
-        reg = np.asarray(dense)[farthest_point_sampling(np.asarray(dense), k, start=int(rng.integers(len(dense))))]
+        reg = obj.sample_surface(k, seed=seed + 17, faces=region_faces).points
         return np.concatenate([reg, obj.sample_surface(n - k, seed=seed).points])
 
     def bind(self, grasp_obj: np.ndarray):
@@ -234,8 +226,8 @@ class GraspEnergy:
                         wp.array(h.spheres.radius.astype(np.float32), dtype=float, device=dev),
                         wp.array(h.sphere_pairs.astype(np.int32), dtype=int, device=dev))
         # bounding sphere of the hand in the root frame over the whole joint range (culls object samples)
-        reach = self._hand_bounding_sphere(h)
-        self.hand_sphere = (wp.vec3(*reach[0].astype(np.float32)), float(reach[1]))
+        centre, radius = h.reach_sphere()
+        self.hand_sphere = (wp.vec3(*centre.astype(np.float32)), radius)
         self.lower = wp.array(h.lower.astype(np.float32), dtype=float, device=dev)
         self.upper = wp.array(h.upper.astype(np.float32), dtype=float, device=dev)
         self.weights = wp.array(cfg.weights(), dtype=float, device=dev)
@@ -266,24 +258,6 @@ class GraspEnergy:
         self.q_grad_limits = z((B, J))
         self.grad_pos, self.grad_rot6, self.grad_q = z(B, wp.vec3), z((B, 6)), z((B, J))
         self.max_pen = z(B)
-
-    @staticmethod
-    def _hand_bounding_sphere(h) -> tuple[np.ndarray, float]:
-        """(centre, radius) in the root frame containing every collision box for any joint values: the
-        root box corners plus, per link, its box corners' distance from the link origin added to the
-        link origin's farthest reach (chain lengths), conservative."""
-        rng = np.random.default_rng(0)
-        qs = rng.uniform(h.lower, h.upper, (512, h.n_joints))
-        qs = np.concatenate([qs, h.lower[None], h.upper[None], h.canonical_q[None]])
-        pos, rot = h.fk_numpy(np.zeros((len(qs), 3)), np.tile(np.eye(3), (len(qs), 1, 1)), qs)
-        signs = np.array([[a, b_, c] for a in (-1, 1) for b_ in (-1, 1) for c in (-1, 1)], float)
-        pts = []
-        for k in range(len(h.box_link)):
-            corners = h.box_pos[k] + (signs * h.box_half[k]) @ h.box_rot[k].T
-            pts.append(pos[:, h.box_link[k]][:, None] + np.einsum("qij,cj->qci", rot[:, h.box_link[k]], corners))
-        pts = np.concatenate(pts, 1).reshape(-1, 3)
-        c = 0.5 * (pts.min(0) + pts.max(0))
-        return c, float(np.linalg.norm(pts - c, axis=1).max() * 1.05 + 0.005)
 
     # ------------------------------------------------------------------ per-term launches
     def _launch_fk(self, wrist_pos, wrist_rot6, q):

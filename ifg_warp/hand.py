@@ -284,6 +284,27 @@ class HandModel:
         cache[key] = ps
         return ps
 
+    def reach_sphere(self) -> tuple[np.ndarray, float]:
+        """(centre, radius) in the root frame of a sphere holding every collision box over the joint range.
+
+        Estimated from 512 seeded random configurations plus the limits and the canonical pose, then grown
+        by 5 % + 5 mm (a culling bound for the penetration kernels, not a proof). Cached per hand."""
+        if getattr(self, "_reach", None) is None:
+            rng = np.random.default_rng(0)
+            qs = np.concatenate([rng.uniform(self.lower, self.upper, (512, self.n_joints)), self.lower[None],
+                                 self.upper[None], self.canonical_q[None]])
+            pos, rot = self.fk_numpy(np.zeros((len(qs), 3)), np.tile(np.eye(3), (len(qs), 1, 1)), qs)
+            signs = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
+            pts = []
+            for k in range(len(self.box_link)):
+                corners = self.box_pos[k] + (signs * self.box_half[k]) @ self.box_rot[k].T
+                li = self.box_link[k]
+                pts.append(pos[:, li][:, None] + np.einsum("qij,cj->qci", rot[:, li], corners))
+            pts = np.concatenate(pts, 1).reshape(-1, 3)
+            c = 0.5 * (pts.min(0) + pts.max(0))
+            self._reach = (c, float(np.linalg.norm(pts - c, axis=1).max() * 1.05 + 0.005))
+        return self._reach[0].copy(), self._reach[1]
+
     # ------------------------------------------------------------------ NumPy float64 reference
     def fk_numpy(self, wrist_pos, wrist_rot, q) -> tuple[np.ndarray, np.ndarray]:
         """Float64 reference FK: (B,3), (B,3,3), (B,J) -> link_pos (B,L,3), link_rot (B,L,3,3)."""

@@ -261,7 +261,8 @@ class ObjectMesh:
         )
 
     # ------------------------------------------------------------------ sampling
-    def sample_surface(self, n: int, seed: int = 0, method: str = "fps", parts=None, oversample: int = 10) -> SurfaceSample:
+    def sample_surface(self, n: int, seed: int = 0, method: str = "fps", parts=None, oversample: int = 10,
+                       faces=None) -> SurfaceSample:
         """``n`` points on the surface, deterministic for a given ``seed``.
 
         Args:
@@ -270,6 +271,7 @@ class ObjectMesh:
             method: "fps" = farthest-point subset of a dense area-uniform sample of ``max(oversample*n, 2000)``
                 points (even coverage); "uniform" = ``n`` area-uniform random points.
             parts: restrict to faces of these parts (names or labels, see :meth:`face_mask`).
+            faces: restrict to these face indices (e.g. a proposed region).
             oversample: dense-sample factor for "fps".
         """
         n = int(n)
@@ -281,8 +283,12 @@ class ObjectMesh:
         weight = np.asarray(mesh.area_faces, dtype=np.float64).copy()
         if parts is not None:
             weight[~self.face_mask(parts)] = 0.0
-            if weight.sum() <= 0:
-                raise ObjectMeshError(f"object {self.name!r}: parts {parts!r} select no surface area")
+        if faces is not None:
+            keep = np.zeros(len(weight), bool)
+            keep[np.asarray(faces, dtype=np.int64)] = True
+            weight[~keep] = 0.0
+        if (parts is not None or faces is not None) and weight.sum() <= 0:
+            raise ObjectMeshError(f"object {self.name!r}: parts {parts!r} / faces select no surface area")
         rng = np.random.default_rng(seed)
         count = n if method == "uniform" else max(int(oversample) * n, 2000)
         pts, fid = trimesh.sample.sample_surface(mesh, count, face_weight=weight, seed=rng)

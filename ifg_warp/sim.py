@@ -449,6 +449,15 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     if cfg.backend == "mujoco_c" and dev.is_cuda:
         raise ValueError("SimCfg.backend='mujoco_c' runs on the CPU; pass device='cpu'")
     use_cpu = (not dev.is_cuda) if cfg.backend == "auto" else cfg.backend == "mujoco_c"
+    if use_cpu and int(cfg.cpu_workers) > 1 and B > 1 and _targets is None:
+        # split before any scene work: each worker decomposes and builds its own scene anyway
+        from .hand import load_hand
+
+        hand = load_hand(grasps.hand)
+        order = [hand.joint_names.index(n) for n in grasps.joint_names]
+        gq, sq = _perturbed_targets(grasps, perturbations, cfg.joint_noise_std, hand.lower[order], hand.upper[order],
+                                    cfg.seed)
+        return _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq)
     t0 = time.perf_counter()
     pieces = object_pieces(mesh, scale=grasps.object_scale, decompose=cfg.decompose,
                            threshold=cfg.decompose_threshold, max_convex_hull=cfg.decompose_max_hulls)
@@ -458,8 +467,6 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
         gq, sq = _perturbed_targets(grasps, perturbations, cfg.joint_noise_std, template.lower, template.upper, cfg.seed)
     else:  # a worker of the multi-process path: the parent drew the perturbations for all grasps
         gq, sq = _targets
-    if use_cpu and int(cfg.cpu_workers) > 1 and B > 1:
-        return _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq)
     D = perturbations + 1
     T = len(tasks)
     success = np.zeros((B, T, D), bool)
