@@ -70,7 +70,7 @@ def _kv_table(d, title, keys):
         return f"### {title}\n\n_not measured yet_\n"
     lines = [f"### {title}", "", "| key | value |", "|---|---|"]
     flat = dict(d)
-    for sub in ("cold", "warm_mean"):
+    for sub in ("cold", "warm_mean", "reference_warm_mean"):
         if isinstance(d.get(sub), dict):
             flat.update({f"{sub}.{k}": v for k, v in d[sub].items() if k != "kind"})
     for k in keys:
@@ -95,7 +95,8 @@ def main():
     for f, t in (("regions_h100.json", "GPU"), ("regions_cpu.json", "CPU")):
         parts.append(_kv_table(_load(f), t, ["device", "device_name", "views", "width", "height", "faces", "rays",
                                                  "cold.total_s", "warm_mean.total_s", "warm_mean.render_s", "warm_mean.segment_s",
-                                                 "warm_mean.clean_s", "warm_mean.deproject_vote_s", "warm_mean.area_iou"]))
+                                                 "warm_mean.clean_s", "warm_mean.deproject_vote_s", "warm_mean.area_iou",
+                                                 "path", "reference_warm_mean.total_s", "matches_reference"]))
     parts.append("## Simulation (issue #5)\n")
     for f, t in (("sim_h100.json", "GPU throughput"), ("sim_cpu.json", "CPU throughput")):
         parts.append(_kv_table(_load(f), t, ["device", "device_name", "backend", "n_trials", "trials_per_s", "trials_per_s_wall",

@@ -19,17 +19,35 @@ Pipeline for each label:
    ``fraction`` of that voted set, by face count (``ceil(fraction * n_voted)``) or, with
    ``area_weighted``, by surface area; ``selection="threshold"`` keeps voted faces whose score is at
    least ``fraction`` x the best score.
+
+**Device pipeline** (``RegionCfg.device_pipeline``, default on): steps 1-5 stay on the Warp device that
+renders (the same kernels on CPU and CUDA, :mod:`ifg_warp.kernels.regions`). The renderer writes only
+the images the segmenter reads (``segmenter.inputs``; the part-label segmenter: face ids only) and
+keeps them on the device; a segmenter with ``device_masks`` (the part-label one without corruption)
+computes the masks there; cleaning (:func:`clean_masks_device`: foreground clip + 8-connected
+component filter by union-find) and the vote (:func:`vote_device`) are kernels, and only the V mask
+sizes and the per-face tallies reach the host. Masks of host segmenters are uploaded; morphological
+opening/closing (``open_px``/``close_px`` > 0) runs on the host with OpenCV. Results are identical to
+the host reference path (``device_pipeline=False``: NumPy/OpenCV): same components, same integer
+tallies, then the same float64 host code for steps 4 and 6. ``RegionResult.masks`` and the
+``RegionResult.render`` images are copied to the host on first access.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import MutableMapping
 from dataclasses import dataclass, field
 
 import numpy as np
+import warp as wp
 
-from .render import Cameras, RenderCfg, RenderResult, dome_cameras, render, sphere_cameras
+from . import _wp
+from .render import (
+    Cameras, RenderCfg, RenderResult, dome_cameras, launch_views, render, row_blocks, run_chunks, sphere_cameras,
+    view_chunks,
+)
 from .segment import PartLabelSegmenter, SegmenterError, check_masks
 
 __all__ = [
@@ -40,6 +58,8 @@ __all__ = [
     "two_means_filter",
     "deproject",
     "clean_masks",
+    "clean_masks_device",
+    "vote_device",
     "select_faces",
     "smooth_face_scores",
 ]
@@ -75,6 +95,9 @@ class RegionCfg:
         min_votes: a face counts as voted when its tally reaches this many pixels.
         smooth_iters: iterations of score smoothing over face adjacency (0 = off).
         smooth_weight: per iteration, score <- (1 - w) score + w mean(neighbour scores).
+        device_pipeline: segment (when the segmenter has ``device_masks``), clean, size and vote on the
+            Warp device (see the module docstring; identical results); False = the host NumPy/OpenCV
+            reference path.
     """
 
     width: int = 128
@@ -95,6 +118,7 @@ class RegionCfg:
     min_votes: int = 1
     smooth_iters: int = 2
     smooth_weight: float = 0.5
+    device_pipeline: bool = True
 
     @classmethod
     def paper(cls, **kw) -> "RegionCfg":
@@ -134,11 +158,13 @@ class RegionResult:
         region_faces: label -> int32 indices of the selected faces (into the mesh's faces), sorted.
         votes: label -> (F,) int64 tally: masked pixels per face over the kept views.
         scores: label -> (F,) float64 ranking score (after smoothing).
-        masks: label -> (V, H, W) bool masks after cleaning (the ones that voted, for kept views).
+        masks: label -> (V, H, W) bool masks after cleaning (the ones that voted, for kept views); with the
+            device pipeline each is copied from the device on first access.
         mask_sizes: label -> (V,) int64 pixel count of each cleaned mask.
         kept_views: label -> sorted int indices of the views the 2-means filter kept.
         parts: label -> part names it resolved to (PartLabelSegmenter only; else empty).
-        render: the views (RGB, depth, face ids, normals, cameras).
+        render: the views (RGB, depth, face ids, normals, cameras), on the rendering device; an image the
+            segmenter did not need (the part-label segmenter reads face ids only) is rendered on first access.
         timings: seconds per stage.
     """
 
@@ -146,7 +172,7 @@ class RegionResult:
     region_faces: dict[str, np.ndarray]
     votes: dict[str, np.ndarray]
     scores: dict[str, np.ndarray]
-    masks: dict[str, np.ndarray]
+    masks: MutableMapping
     mask_sizes: dict[str, np.ndarray]
     kept_views: dict[str, np.ndarray]
     parts: dict[str, list[str]]
@@ -264,28 +290,221 @@ def _views_tally(face_ids, masks, n_faces, views) -> np.ndarray:
     return out
 
 
-def smooth_face_scores(mesh, scores: np.ndarray, iters: int, weight: float = 0.5) -> np.ndarray:
-    """``iters`` rounds of ``s <- (1 - w) s + w * mean over edge-adjacent faces of s``."""
+# ------------------------------------------------------------------------------ device building blocks
+def _device_of(*arrays, device=None):
+    for a in arrays:
+        if isinstance(a, wp.array):
+            return a.device
+    return _wp.device(device)
+
+
+def _as_device(a, dtype, dev, name: str):
+    """``a`` as a 3-D Warp array of ``dtype`` on ``dev`` (NumPy is uploaded; bool masks as uint8)."""
+    if isinstance(a, wp.array):
+        if a.ndim != 3 or a.dtype != dtype:
+            raise RegionError(f"{name} must be a (V, H, W) wp.array of {dtype.__name__}, got {a.ndim}-D {a.dtype.__name__}")
+        return a if a.device == dev else a.to(dev)
+    h = np.asarray(a)
+    if h.ndim != 3:
+        raise RegionError(f"{name} must be (V, H, W), got shape {h.shape}")
+    if dtype == wp.uint8:
+        h = h.astype(bool).view(np.uint8) if h.dtype != np.uint8 else h
+    elif h.dtype != np.int32:
+        if not np.issubdtype(h.dtype, np.integer) or (h.size and (h.min() < -1 or h.max() > np.iinfo(np.int32).max)):
+            raise RegionError(f"{name} must hold integer face ids in [-1, 2**31 - 1], got dtype {h.dtype}")
+        h = h.astype(np.int32)
+    return wp.array(np.ascontiguousarray(h), dtype=dtype, device=dev)
+
+
+def _host_copy(a) -> np.ndarray:
+    h = a.numpy()
+    return h.copy() if a.device.is_cpu else h  # a CPU .numpy() is a view of Warp's buffer
+
+
+def clean_masks_device(masks, face_ids, *, min_component_px: int = 0, min_component_frac: float = 0.0,
+                       device=None, threads: int | None = None):
+    """Device twin of :func:`clean_masks` (no morphology): ``(masks & foreground)``, then drop the 8-connected
+    components smaller than ``max(min_component_px, min_component_frac * largest component of the view)``
+    pixels, exactly as the OpenCV reference (connected-component labelling by union-find on the device).
+
+    Args:
+        masks: (V, H, W) masks: ``wp.array`` of uint8 (0/1) or NumPy bool/0-1 (uploaded).
+        face_ids: (V, H, W) face-id buffer, ``wp.array`` of int32 or NumPy; -1 = background.
+        min_component_px, min_component_frac: see :class:`RegionCfg` ([px], fraction of the largest).
+        device: Warp device when both inputs are NumPy (else the device of the Warp input).
+        threads: CPU devices only: split the views over this many threads (None = all cores).
+
+    Returns ``(cleaned (V, H, W) uint8 wp.array, sizes (V,) int64 masked pixels per view)``.
+    """
+    from .kernels import regions as _k
+
+    if int(min_component_px) < 0 or not float(min_component_frac) >= 0.0:
+        raise RegionError(f"min_component_px and min_component_frac must be >= 0, got {min_component_px}, {min_component_frac}")
+    dev = _device_of(face_ids, masks, device=device)
+    fid = _as_device(face_ids, wp.int32, dev, "face_ids")
+    m_in = _as_device(masks, wp.uint8, dev, "masks")
+    if tuple(m_in.shape) != tuple(fid.shape):
+        raise RegionError(f"face_ids {tuple(fid.shape)} and masks {tuple(m_in.shape)} must both be (V, H, W)")
+    V, H, W = fid.shape
+    out = wp.empty((V, H, W), dtype=wp.uint8, device=dev)
+    sizes = wp.zeros(V, dtype=wp.int32, device=dev)
+    if V == 0:
+        return out, np.zeros(0, dtype=np.int64)
+    if int(min_component_px) == 0 and float(min_component_frac) == 0.0:
+        cols, blocks = row_blocks(dev, W, gpu_cols=32)  # 32 px per CUDA thread: few size atomics
+        launch_views(_k._mask_count_kernel, (V, H, blocks), inputs=[m_in, fid, cols], outputs=[out, sizes], device=dev,
+                     threads=threads)
+        return out, _host_copy(sizes).astype(np.int64)
+    cols, blocks = row_blocks(dev, W)
+    cols_n, blocks_n = row_blocks(dev, W, gpu_cols=32)  # kernels that count pixels: few atomics
+    parent = wp.empty((V, H * W), dtype=wp.int32, device=dev)
+    area = wp.empty((V, H * W), dtype=wp.int32, device=dev)
+    max_area = wp.zeros(V, dtype=wp.int32, device=dev)
+    lo, frac = wp.float64(float(min_component_px)), wp.float64(float(min_component_frac))
+
+    def stages(a: int, b: int) -> None:  # every kernel writes only views [a, b): one thread per chunk on CPU
+        def sl(x):
+            return x[a:b]
+
+        dim, dim_n = (b - a, H, blocks), (b - a, H, blocks_n)
+        wp.launch(_k._cc_init_kernel, dim=dim, inputs=[sl(m_in), sl(fid), cols], outputs=[sl(out), sl(parent), sl(area)],
+                  device=dev)
+        wp.launch(_k._cc_merge_kernel, dim=dim, inputs=[sl(out), cols], outputs=[sl(parent)], device=dev)
+        wp.launch(_k._cc_area_kernel, dim=dim, inputs=[sl(out), cols], outputs=[sl(parent), sl(area)], device=dev)
+        wp.launch(_k._cc_max_area_kernel, dim=dim_n, inputs=[sl(out), sl(parent), sl(area), cols_n],
+                  outputs=[sl(max_area)], device=dev)
+        wp.launch(_k._cc_apply_kernel, dim=dim_n, inputs=[sl(parent), sl(area), sl(max_area), lo, frac, cols_n],
+                  outputs=[sl(out), sl(sizes)], device=dev)
+
+    run_chunks(stages, view_chunks(dev, V, threads))
+    return out, _host_copy(sizes).astype(np.int64)
+
+
+def vote_device(face_ids, masks, n_faces: int, views=None, *, visible: bool = False, views_tally: bool = False,
+                device=None, threads: int | None = None):
+    """Device twin of :func:`deproject` (and of the visible-pixel and per-view tallies), one Warp kernel.
+
+    Args:
+        face_ids: (V, H, W) face-id buffer (``wp.array`` int32 or NumPy; -1 = background).
+        masks: (V, H, W) masks (``wp.array`` uint8 0/1 or NumPy bool/0-1).
+        n_faces: F, the mesh's face count.
+        views: indices of the views that vote (default all; repeats count again, as in :func:`deproject`).
+        visible: also count every foreground pixel per face (``deproject(face_ids, face_ids >= 0, ...)``).
+        views_tally: also count, per face, the voting views with >= 1 masked pixel on it (``_views_tally``).
+        device: Warp device when both inputs are NumPy.
+        threads: CPU devices only: split the views over this many threads (None = all cores).
+
+    Returns ``(votes, visible, views)``, (F,) int64 host arrays [pixels, pixels, views]; the last two are
+    ``None`` unless asked for. Raises :class:`RegionError` on a counted face id >= ``n_faces``.
+    """
+    from .kernels import regions as _k
+
+    F = int(n_faces)
+    if F <= 0:
+        raise RegionError(f"n_faces must be positive, got {n_faces}")
+    dev = _device_of(face_ids, masks, device=device)
+    fid = _as_device(face_ids, wp.int32, dev, "face_ids")
+    m = _as_device(masks, wp.uint8, dev, "masks")
+    if tuple(m.shape) != tuple(fid.shape):
+        raise RegionError(f"face_ids {tuple(fid.shape)} and masks {tuple(m.shape)} must both be (V, H, W)")
+    V, H, W = fid.shape
+    vi = np.arange(V, dtype=np.int64) if views is None else np.asarray(views, dtype=np.int64).reshape(-1)
+    if vi.size and (vi.min() < 0 or vi.max() >= V):
+        raise RegionError(f"view index out of range for {V} views: {vi.min()}..{vi.max()}")
+    T = int(vi.size)
+    chunks = [(c, a, b) for c, (a, b) in enumerate(view_chunks(dev, T, threads))] if T else []
+    C = max(len(chunks), 1)
+    votes = wp.zeros((C, F), dtype=wp.int32, device=dev)
+    vis = wp.zeros((C, F) if visible else (1, 1), dtype=wp.int32, device=dev)
+    seen = wp.zeros((T, F) if views_tally and T else (1, 1), dtype=wp.uint8, device=dev)
+    bad = wp.full(C, -1, dtype=wp.int32, device=dev)
+    vw = wp.array(vi.astype(np.int32), dtype=wp.int32, device=dev)
+
+    cols, blocks = row_blocks(dev, W)
+
+    def launch(c: int, a: int, b: int) -> None:  # chunk c owns its counters (CPU atomics are not thread-safe)
+        wp.launch(_k._vote_kernel, dim=(b - a, H, blocks), inputs=[fid, m, vw[a:b], int(visible), int(views_tally), cols],
+                  outputs=[votes[c], vis[c] if visible else vis[0], seen[a:b] if views_tally else seen, bad[c:c + 1]],
+                  device=dev)
+
+    if T:
+        run_chunks(launch, chunks)
+    worst = int(_host_copy(bad).max())
+    if worst >= F:
+        raise RegionError(f"face id {worst} out of range for {F} faces")
+    out_votes = _host_copy(votes).astype(np.int64).sum(axis=0)
+    out_vis = _host_copy(vis).astype(np.int64).sum(axis=0) if visible else None
+    out_views = None
+    if views_tally:
+        cnt = wp.zeros(F, dtype=wp.int32, device=dev)
+        if T:
+            wp.launch(_k._views_count_kernel, dim=F, inputs=[seen], outputs=[cnt], device=dev)
+        out_views = _host_copy(cnt).astype(np.int64)
+    return out_votes, out_vis, out_views
+
+
+class _LazyMasks(MutableMapping):
+    """label -> (V, H, W) bool masks; a Warp (uint8) mask is copied to the host on first access and cached."""
+
+    def __init__(self):
+        self._d: dict = {}
+
+    def __getitem__(self, key):
+        a = self._d[key]
+        if not isinstance(a, np.ndarray):
+            a = _host_copy(a).view(bool)
+            self._d[key] = a
+        return a
+
+    def __setitem__(self, key, value) -> None:
+        self._d[key] = value
+
+    def __delitem__(self, key) -> None:
+        del self._d[key]
+
+    def __iter__(self):
+        return iter(self._d)
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+    def __repr__(self) -> str:
+        return f"masks({', '.join(map(repr, self._d))})"
+
+
+def _adjacency(mesh):
+    """``(A, deg)``: symmetric (F, F) CSR face adjacency over shared edges and the degree per face, or None."""
     import scipy.sparse as sp
 
     tm = getattr(mesh, "trimesh", mesh)
-    s = np.asarray(scores, dtype=np.float64).copy()
-    if iters <= 0:
-        return s
     adj = np.asarray(tm.face_adjacency, dtype=np.int64).reshape(-1, 2)
     F = len(tm.faces)
     if len(adj) == 0:
-        return s
+        return None
     rows = np.concatenate([adj[:, 0], adj[:, 1]])
     cols = np.concatenate([adj[:, 1], adj[:, 0]])
     A = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(F, F))
-    deg = np.asarray(A.sum(axis=1)).reshape(-1)
+    return A, np.asarray(A.sum(axis=1)).reshape(-1)
+
+
+def _smooth(adjacency, scores: np.ndarray, iters: int, weight: float) -> np.ndarray:
+    s = np.asarray(scores, dtype=np.float64).copy()
+    if iters <= 0 or not adjacency:
+        return s
+    A, deg = adjacency
     has = deg > 0
     for _ in range(int(iters)):
         nb = A @ s
         nb[has] /= deg[has]
         s = np.where(has, (1.0 - weight) * s + weight * nb, s)
     return s
+
+
+def smooth_face_scores(mesh, scores: np.ndarray, iters: int, weight: float = 0.5) -> np.ndarray:
+    """``iters`` rounds of ``s <- (1 - w) s + w * mean over edge-adjacent faces of s``."""
+    if iters <= 0:
+        return np.asarray(scores, dtype=np.float64).copy()
+    return _smooth(_adjacency(mesh), scores, iters, weight)
 
 
 def select_faces(scores: np.ndarray, voted: np.ndarray, *, fraction: float = 0.6, selection: str = "top_fraction",
@@ -364,13 +583,20 @@ def propose_regions(mesh, prompt, *, segmenter=None, n_views: int = 32, cameras=
     if not callable(segmenter):
         raise RegionError(f"segmenter must be callable (Segmenter protocol), got {type(segmenter).__name__}")
 
+    needs = _segmenter_inputs(segmenter)
     if views is None:
         cams = make_cameras(mesh, cameras, n_views, cfg)
         if cams.n_views == 0:
             raise RegionError("zero views: cameras hold no camera")
-        views = render(tm, cams, device=device, cfg=cfg.render)
-    elif views.face_ids.shape[0] == 0:
+        outputs = needs | {"face_ids"} | ({"rgb"} if labeler is not None else set())
+        views = render(tm, cams, device=device, cfg=cfg.render, outputs=tuple(outputs))
+    elif views.n_views == 0:
         raise RegionError("zero views in the given render")
+    dev = fid_dev = None
+    if cfg.device_pipeline:
+        dev = views.device if views.device is not None else _wp.device(device)
+        fid_dev = views.device_array("face_ids", dev)
+        wp.synchronize_device(dev)
     timings["render"] = time.perf_counter() - t0
 
     # labels
@@ -385,11 +611,14 @@ def propose_regions(mesh, prompt, *, segmenter=None, n_views: int = 32, cameras=
         raise RegionError(f"prompt must be a non-empty label or list of non-empty labels, got {prompt!r}")
 
     V = views.n_views
-    shape = views.face_ids.shape
-    fg = views.face_ids >= 0
-    res = RegionResult(labels=labels, region_faces={}, votes={}, scores={}, masks={}, mask_sizes={}, kept_views={},
-                       parts={}, render=views, timings=timings, prompt=prompt)
+    shape = views.shape
+    res = RegionResult(labels=labels, region_faces={}, votes={}, scores={}, masks=_LazyMasks(), mask_sizes={},
+                       kept_views={}, parts={}, render=views, timings=timings, prompt=prompt)
     areas = np.asarray(tm.area_faces, dtype=np.float64) if cfg.area_weighted else None
+    adjacency = None  # face adjacency for smoothing: built once, at the first vote
+    fg = None if cfg.device_pipeline else views.face_ids >= 0
+    threads = cfg.render.cpu_threads
+    morphology = cfg.open_px > 0 or cfg.close_px > 0
     t_seg = t_clean = t_vote = 0.0
     for lab in labels:
         t = time.perf_counter()
@@ -400,33 +629,54 @@ def propose_regions(mesh, prompt, *, segmenter=None, n_views: int = 32, cameras=
                 raise RegionError(str(e)) from e
         else:
             res.parts[lab] = []
-        try:
-            raw = segmenter(views.rgb, lab, depth=views.depth, face_ids=views.face_ids)
-        except SegmenterError as e:
-            raise RegionError(f"segmenter failed for label {lab!r}: {e}") from e
-        raw = check_masks(raw, shape, who=type(segmenter).__name__)
+        raw_dev = _device_masks(segmenter, fid_dev, lab, shape, threads) if cfg.device_pipeline else None
+        if raw_dev is None:
+            try:
+                raw = segmenter(views.rgb if "rgb" in needs else None, lab,
+                                depth=views.depth if "depth" in needs else None, face_ids=views.face_ids)
+            except SegmenterError as e:
+                raise RegionError(f"segmenter failed for label {lab!r}: {e}") from e
+            raw = check_masks(raw, shape, who=type(segmenter).__name__)
+        if dev is not None:
+            wp.synchronize_device(dev)
         t_seg += time.perf_counter() - t
         t = time.perf_counter()
-        m = clean_masks(raw & fg, open_px=cfg.open_px, close_px=cfg.close_px,
-                        min_component_px=cfg.min_component_px, min_component_frac=cfg.min_component_frac)
-        sizes = m.reshape(V, -1).sum(axis=1).astype(np.int64)
+        clean_kw = dict(min_component_px=cfg.min_component_px, min_component_frac=cfg.min_component_frac)
+        if not cfg.device_pipeline or morphology:  # host OpenCV (the reference; morphology has no kernel)
+            if raw_dev is not None:
+                raw = _host_copy(raw_dev).view(bool)
+            if fg is None:
+                fg = views.face_ids >= 0
+            m = clean_masks(raw & fg, open_px=cfg.open_px, close_px=cfg.close_px, **clean_kw)
+            sizes = m.reshape(V, -1).sum(axis=1).astype(np.int64)
+            m_dev = _as_device(m, wp.uint8, dev, "masks") if cfg.device_pipeline else None
+        else:
+            m_dev, sizes = clean_masks_device(raw_dev if raw_dev is not None else raw, fid_dev, threads=threads, **clean_kw)
+            m = m_dev
         t_clean += time.perf_counter() - t
         t = time.perf_counter()
         if not sizes.any():
             raise RegionError(f"label {lab!r}: the segmenter marked no pixel of the object in any of the {V} views")
         kept = two_means_filter(sizes, merge_ratio=cfg.kmeans_merge_ratio) if cfg.kmeans else np.nonzero(sizes > 0)[0]
-        votes = deproject(views.face_ids, m, F, views=kept)
+        if cfg.device_pipeline:
+            votes, visible, n_views_f = vote_device(fid_dev, m_dev, F, kept, visible=cfg.score == "visible_fraction",
+                                                    views_tally=cfg.score == "views", threads=threads)
+        else:
+            votes = deproject(views.face_ids, m, F, views=kept)
+            visible = deproject(views.face_ids, fg, F, views=kept) if cfg.score == "visible_fraction" else None
+            n_views_f = _views_tally(views.face_ids, m, F, kept) if cfg.score == "views" else None
         if cfg.score == "pixels":
             score = votes.astype(np.float64)
         elif cfg.score == "views":
-            score = _views_tally(views.face_ids, m, F, kept).astype(np.float64)
+            score = n_views_f.astype(np.float64)
         else:
-            visible = deproject(views.face_ids, fg, F, views=kept)
             score = np.where(visible > 0, votes / np.maximum(visible, 1), 0.0)
         voted = votes >= cfg.min_votes
         if cfg.smooth_iters > 0:
-            score = smooth_face_scores(tm, score, cfg.smooth_iters, cfg.smooth_weight)
-            voted = voted | (score > 0) & (smooth_face_scores(tm, voted.astype(float), cfg.smooth_iters, cfg.smooth_weight) >= 0.5)
+            if adjacency is None:
+                adjacency = _adjacency(tm) or False
+            score = _smooth(adjacency, score, cfg.smooth_iters, cfg.smooth_weight)
+            voted = voted | (score > 0) & (_smooth(adjacency, voted.astype(float), cfg.smooth_iters, cfg.smooth_weight) >= 0.5)
         faces = select_faces(score, voted, fraction=cfg.fraction, selection=cfg.selection, areas=areas)
         t_vote += time.perf_counter() - t
         res.region_faces[lab] = faces
@@ -437,3 +687,36 @@ def propose_regions(mesh, prompt, *, segmenter=None, n_views: int = 32, cameras=
         res.kept_views[lab] = np.asarray(kept, dtype=np.int64)
     timings.update(segment=t_seg, clean=t_clean, vote=t_vote)
     return res
+
+
+def _segmenter_inputs(segmenter) -> set[str]:
+    """The render outputs a segmenter reads (its ``inputs`` attribute; all of them when absent)."""
+    inputs = getattr(segmenter, "inputs", None)
+    if inputs is None:
+        return {"rgb", "depth", "face_ids"}
+    if isinstance(inputs, str):
+        inputs = (inputs,)
+    bad = set(inputs) - {"rgb", "depth", "face_ids"}
+    if bad:
+        raise RegionError(f"segmenter.inputs must name render outputs among 'rgb', 'depth', 'face_ids', got {sorted(bad)}")
+    return set(inputs)
+
+
+def _device_masks(segmenter, face_ids, label: str, shape, threads):
+    """Masks from ``segmenter.device_masks`` (None when it has none or declines), validated."""
+    fn = getattr(segmenter, "device_masks", None)
+    if fn is None:
+        return None
+    try:
+        m = fn(face_ids, label, threads=threads)
+    except SegmenterError as e:
+        raise RegionError(f"segmenter failed for label {label!r}: {e}") from e
+    if m is None:
+        return None
+    who = type(segmenter).__name__
+    if not isinstance(m, wp.array) or m.dtype != wp.uint8 or tuple(m.shape) != tuple(shape):
+        raise RegionError(f"{who}.device_masks must return a {tuple(shape)} uint8 wp.array (V, H, W), got "
+                          f"{type(m).__name__} {getattr(m, 'shape', '')}")
+    if m.device != face_ids.device:
+        raise RegionError(f"{who}.device_masks returned masks on {m.device}, expected {face_ids.device}")
+    return m

@@ -14,6 +14,10 @@ Conventions (OpenCV pinhole):
   mesh's faces, -1 on background; **normal** = unit geometric normal of the hit face in the world frame,
   oriented by the face winding (outward for a consistently wound closed mesh), zero on background.
 
+Results stay on the rendering Warp device (:class:`RenderResult`): the NumPy images are copied to the
+host on first access, and ``render(..., outputs=("face_ids",))`` writes only what a consumer needs (the
+region pipeline's part-label segmenter reads face ids only); a skipped image is rendered when asked for.
+
 Camera layouts: :func:`sphere_cameras` (Fibonacci sphere around the object, for single objects) and
 :func:`dome_cameras` (a spherical cap above the table, elevation range, for clutter). Both look at the
 bounding-sphere centre with world +z as "up" and place the cameras far enough for the bounding sphere
@@ -23,7 +27,7 @@ to fit the field of view.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 
 import numpy as np
 import warp as wp
@@ -34,7 +38,11 @@ __all__ = [
     "Cameras",
     "RenderCfg",
     "RenderResult",
+    "OUTPUTS",
     "render",
+    "launch_views",
+    "view_chunks",
+    "row_blocks",
     "sphere_cameras",
     "dome_cameras",
     "look_at",
@@ -242,7 +250,8 @@ class RenderCfg:
         max_depth: rays stop after this camera-frame depth [m]; None = far side of the bounding sphere.
         cpu_threads: on a CPU device only, split the views into this many chunks launched from worker
             threads (Warp CPU launches are single-threaded and release the GIL); None = all cores,
-            1 = one launch. On CUDA all views always go in one launch.
+            1 = one launch. On CUDA all views always go in one launch. The device pipeline of
+            :func:`~ifg_warp.regions.propose_regions` splits its mask/cleaning/vote kernels the same way.
     """
 
     ambient: float = 0.3
@@ -252,9 +261,30 @@ class RenderCfg:
     cpu_threads: int | None = None
 
 
-@dataclass
+OUTPUTS = ("rgb", "depth", "face_ids", "normals")
+# Warp dtype and host dtype of each output
+_OUT_DTYPES = {"rgb": (wp.uint8, np.uint8), "depth": (wp.float32, np.float32), "face_ids": (wp.int32, np.int32),
+               "normals": (wp.vec3, np.float32)}
+
+
+def check_outputs(outputs) -> tuple[str, ...]:
+    """Validated render outputs, in :data:`OUTPUTS` order; ``"face_ids"`` is always included."""
+    if isinstance(outputs, str):
+        outputs = (outputs,)
+    bad = [o for o in outputs if o not in OUTPUTS]
+    if bad:
+        raise ValueError(f"unknown render output(s) {bad}; choose among {list(OUTPUTS)}")
+    want = set(outputs) | {"face_ids"}
+    return tuple(o for o in OUTPUTS if o in want)
+
+
 class RenderResult:
-    """Per-view images, all (V, H, W[, C]) NumPy arrays.
+    """Per-view images (V, H, W[, C]), kept on the Warp device that rendered them.
+
+    The NumPy properties copy an image to the host on first access and cache it (treat them as
+    read-only: the device copy is not updated); :meth:`device_array` gives the Warp array (uploaded
+    once, from the host copy, for results built from NumPy arrays). An output that :func:`render`
+    was told to skip (``outputs=``) is rendered on first access (all outputs, same cameras and cfg).
 
     Attributes:
         rgb: uint8 (V, H, W, 3) shaded colour.
@@ -262,22 +292,174 @@ class RenderResult:
         face_ids: int32 (V, H, W) face index, -1 on background.
         normals: float32 (V, H, W, 3) world-frame unit face normal, 0 on background.
         cameras: the cameras that produced them.
+        meta: renderer facts (device, colour mode, outputs).
+
+    ``RenderResult(rgb, depth, face_ids, normals, cameras)`` with NumPy arrays works as before
+    (``None`` for an image you do not have).
     """
 
-    rgb: np.ndarray
-    depth: np.ndarray
-    face_ids: np.ndarray
-    normals: np.ndarray
-    cameras: Cameras
-    meta: dict = field(default_factory=dict)
+    def __init__(self, rgb=None, depth=None, face_ids=None, normals=None, cameras: Cameras | None = None,
+                 meta: dict | None = None, *, device_arrays: dict | None = None, rerender=None):
+        self.cameras = cameras
+        self.meta = dict(meta or {})
+        self._host: dict[str, np.ndarray] = {}
+        self._dev: dict[str, wp.array] = dict(device_arrays or {})
+        self._rerender = rerender
+        for name, a in (("rgb", rgb), ("depth", depth), ("face_ids", face_ids), ("normals", normals)):
+            if a is not None:
+                self._host[name] = np.asarray(a)
+        have = {**self._dev, **self._host}
+        if "face_ids" not in have:
+            raise ValueError("RenderResult needs the face-id buffer (face_ids)")
+        fid = have["face_ids"]
+        if len(fid.shape) != 3:
+            raise ValueError(f"face_ids must be (V, H, W), got shape {tuple(fid.shape)}")
+        self._shape = tuple(int(x) for x in fid.shape)
+
+    # -- host views (lazy copies) --------------------------------------------------------------------
+    def _get_host(self, name: str) -> np.ndarray:
+        a = self._host.get(name)
+        if a is not None:
+            return a
+        d = self._dev.get(name)
+        if d is None:
+            d = self._fill(name)
+        h = d.numpy()
+        if d.device.is_cpu:  # a CPU .numpy() is a view of Warp's buffer
+            h = h.copy()
+        if name == "normals":
+            h = h.reshape(*self._shape, 3)
+        self._host[name] = h
+        return h
+
+    def _set_host(self, name: str, value) -> None:
+        a = np.asarray(value)
+        if name == "face_ids":
+            if a.ndim != 3:
+                raise ValueError(f"face_ids must be (V, H, W), got shape {a.shape}")
+            self._shape = tuple(int(x) for x in a.shape)
+        self._host[name] = a
+        self._dev.pop(name, None)
+
+    def _fill(self, name: str) -> wp.array:
+        if self._rerender is None:
+            raise ValueError(f"this RenderResult holds no {name!r} image (rendered outputs: {self.outputs}); "
+                             f"render with outputs including {name!r}")
+        full = self._rerender()
+        for k, arr in full._dev.items():
+            self._dev.setdefault(k, arr)
+        self.meta["outputs"] = list(self.outputs)
+        return self._dev[name]
+
+    rgb = property(lambda self: self._get_host("rgb"), lambda self, v: self._set_host("rgb", v))
+    depth = property(lambda self: self._get_host("depth"), lambda self, v: self._set_host("depth", v))
+    face_ids = property(lambda self: self._get_host("face_ids"), lambda self, v: self._set_host("face_ids", v))
+    normals = property(lambda self: self._get_host("normals"), lambda self, v: self._set_host("normals", v))
+
+    # -- device side ---------------------------------------------------------------------------------
+    @property
+    def outputs(self) -> tuple[str, ...]:
+        """The images this result holds (on the host or the device), in :data:`OUTPUTS` order."""
+        return tuple(o for o in OUTPUTS if o in self._host or o in self._dev)
+
+    @property
+    def device(self):
+        """Warp device of the device arrays (None when the result was built from NumPy arrays only)."""
+        d = self._dev.get("face_ids")
+        if d is None:
+            d = next(iter(self._dev.values()), None)
+        return d.device if d is not None else None
+
+    def device_array(self, name: str, device=None) -> wp.array:
+        """The Warp array of image ``name`` on ``device`` (default: where it lives, else ``_wp.device()``).
+
+        Rendered arrays are returned as they are (no copy); host images are uploaded once and cached.
+        Dtypes: rgb uint8 (V, H, W, 3), depth float32, face_ids int32 (V, H, W), normals vec3 (V, H, W).
+        """
+        if name not in OUTPUTS:
+            raise ValueError(f"unknown render output {name!r}; choose among {list(OUTPUTS)}")
+        dev = _wp.device(device) if device is not None else self.device
+        if dev is None:
+            dev = _wp.device(None)
+        d = self._dev.get(name)
+        if d is not None and d.device == dev:
+            return d
+        if d is not None and name not in self._host:
+            return d.to(dev)
+        h = self._get_host(name)
+        wdt, ndt = _OUT_DTYPES[name]
+        if name == "face_ids" and h.size and (h.max() > np.iinfo(np.int32).max or h.min() < -1):
+            raise ValueError("face_ids must lie in [-1, 2**31 - 1]")
+        arr = np.ascontiguousarray(h, dtype=ndt)
+        if name == "normals":
+            arr = arr.reshape(*self._shape, 3)
+        out = wp.array(arr, dtype=wdt, device=dev)
+        if d is None:
+            self._dev[name] = out
+        return out
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(V, H, W)."""
+        return self._shape
 
     @property
     def n_views(self) -> int:
-        return int(self.face_ids.shape[0])
+        return int(self._shape[0])
 
     @property
     def foreground(self) -> np.ndarray:
         return self.face_ids >= 0
+
+    def __repr__(self) -> str:
+        where = str(self.device) if self._dev else "the host"
+        return f"RenderResult(views={self._shape[0]}, size={self._shape[2]}x{self._shape[1]}, outputs={list(self.outputs)}, on {where})"
+
+
+def view_chunks(device, n_views: int, threads: int | None = None) -> list[tuple[int, int]]:
+    """``[(start, stop), ...]`` view ranges for launches: one range on CUDA; on a CPU device up to
+    ``threads`` (None = all cores) ranges, one per worker thread (Warp CPU launches are single-threaded)."""
+    n = 1
+    if device.is_cpu:
+        n = int(threads) if threads is not None else (os.cpu_count() or 1)
+        n = max(1, min(n, int(n_views)))
+    cuts = np.linspace(0, n_views, n + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]
+
+
+def row_blocks(device, width: int, gpu_cols: int = 1) -> tuple[int, int]:
+    """``(cols, blocks)``: pixels per thread along an image row and thread blocks per row for the image
+    kernels of :mod:`ifg_warp.kernels.regions` (``gpu_cols`` on CUDA, a whole row on the CPU)."""
+    cols = max(1, int(width)) if device.is_cpu else max(1, int(gpu_cols))
+    return cols, max(1, -(-int(width) // cols))
+
+
+def run_chunks(fn, chunks) -> list:
+    """``[fn(*args) for args in chunks]`` (e.g. ``(start, stop)`` ranges), from worker threads when there
+    are several chunks."""
+    if len(chunks) == 1:
+        return [fn(*chunks[0])]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(len(chunks)) as ex:
+        return list(ex.map(lambda ab: fn(*ab), chunks))
+
+
+def launch_views(kernel, dim, inputs, outputs, device, *, threads: int | None = None, shared=()) -> None:
+    """``wp.launch(kernel, dim, inputs, outputs)`` with ``dim[0]`` = views, split over CPU threads.
+
+    Each chunk gets the arrays sliced along their first (view) axis, except non-arrays and the
+    arguments whose positions (in ``inputs + outputs``) are listed in ``shared``. Only for kernels that
+    write nothing but their own views' slots.
+    """
+    n_in = len(inputs)
+    args = list(inputs) + list(outputs)
+
+    def launch(a: int, b: int) -> None:
+        sl = [x[a:b] if isinstance(x, wp.array) and k not in shared else x for k, x in enumerate(args)]
+        wp.launch(kernel, dim=(b - a, *dim[1:]), inputs=sl[:n_in], outputs=sl[n_in:], device=device)
+
+    run_chunks(launch, view_chunks(device, dim[0], threads))
 
 
 def mesh_colors(mesh) -> tuple[int, np.ndarray | None, np.ndarray | None]:
@@ -318,7 +500,7 @@ def warp_mesh(mesh, device=None) -> wp.Mesh:
 
 
 def render(mesh, cameras: Cameras, *, device=None, cfg: RenderCfg | None = None, wp_mesh: wp.Mesh | None = None,
-           to_numpy: bool = True) -> RenderResult:
+           to_numpy: bool = False, outputs=OUTPUTS) -> RenderResult:
     """Ray-cast all views of ``mesh`` in one Warp launch (dim = views x H x W).
 
     Args:
@@ -327,11 +509,17 @@ def render(mesh, cameras: Cameras, *, device=None, cfg: RenderCfg | None = None,
         device: Warp device (None -> ``ifg_warp._wp.device`` default).
         cfg: shading options.
         wp_mesh: a prebuilt ``wp.Mesh`` of the same vertices/faces on ``device`` (skips the BVH build).
-        to_numpy: copy the images to host NumPy arrays (always True for now; kept for a device-side path).
+        to_numpy: copy every rendered image to the host now (default: on first access of each).
+        outputs: the images to write, a subset of :data:`OUTPUTS` (``"face_ids"`` is always written;
+            the kernel skips shading without ``"rgb"``). A skipped image is rendered when first asked for.
+
+    The images stay on ``device`` as Warp arrays (:meth:`RenderResult.device_array`); the NumPy
+    properties of the result copy them to the host lazily.
     """
     from .kernels import render as _k
 
     cfg = cfg or RenderCfg()
+    outs = check_outputs(outputs)
     tm = _as_trimesh(mesh)
     if len(tm.faces) == 0:
         raise ValueError("mesh is empty (no faces): nothing to render")
@@ -350,7 +538,8 @@ def render(mesh, cameras: Cameras, *, device=None, cfg: RenderCfg | None = None,
     else:
         max_depth = float(cfg.max_depth)
 
-    mode, vc, fc = mesh_colors(tm) if cfg.use_colors else (0, None, None)
+    want_rgb = "rgb" in outs
+    mode, vc, fc = mesh_colors(tm) if (cfg.use_colors and want_rgb) else (0, None, None)
     dummy = np.zeros((1, 3), dtype=np.float32)
     vc_arr = wp.array(vc if vc is not None else dummy, dtype=wp.vec3, device=dev)
     fc_arr = wp.array(fc if fc is not None else dummy, dtype=wp.vec3, device=dev)
@@ -358,41 +547,43 @@ def render(mesh, cameras: Cameras, *, device=None, cfg: RenderCfg | None = None,
     V, H, W = cameras.n_views, cameras.height, cameras.width
     pos = wp.array(cameras.positions.astype(np.float32), dtype=wp.vec3, device=dev)
     rot = wp.array(cameras.rotations.astype(np.float32), dtype=wp.mat33, device=dev)
-    depth = wp.empty((V, H, W), dtype=float, device=dev)
+    # skipped outputs: a one-pixel placeholder the kernel never touches (shared by every chunk)
+    depth = wp.empty((V, H, W) if "depth" in outs else (1, 1, 1), dtype=float, device=dev)
     face = wp.empty((V, H, W), dtype=wp.int32, device=dev)
-    normal = wp.empty((V, H, W), dtype=wp.vec3, device=dev)
-    rgb = wp.empty((V, H, W, 3), dtype=wp.uint8, device=dev)
+    normal = wp.empty((V, H, W) if "normals" in outs else (1, 1, 1), dtype=wp.vec3, device=dev)
+    rgb = wp.empty((V, H, W, 3) if want_rgb else (1, 1, 1, 3), dtype=wp.uint8, device=dev)
     K4 = wp.vec4(cameras.fx, cameras.fy, cameras.cx, cameras.cy)
     bg = wp.vec3(*[float(x) for x in cfg.background])
-
-    def launch(a: int, b: int) -> None:
-        wp.launch(
-            _k._raycast_kernel,
-            dim=(b - a, H, W),
-            inputs=[wm.id, pos[a:b], rot[a:b], K4, max_depth, vc_arr, fc_arr, int(mode), float(cfg.ambient), bg],
-            outputs=[depth[a:b], face[a:b], normal[a:b], rgb[a:b]],
-            device=dev,
-        )
-
-    n_thr = 1
-    if dev.is_cpu:
-        n_thr = int(cfg.cpu_threads) if cfg.cpu_threads is not None else (os.cpu_count() or 1)
-        n_thr = max(1, min(n_thr, V))
-    if n_thr == 1:
-        launch(0, V)  # one launch over (V, H, W)
-    else:
-        from concurrent.futures import ThreadPoolExecutor
-
-        cuts = np.linspace(0, V, n_thr + 1).round().astype(int)
-        with ThreadPoolExecutor(n_thr) as ex:
-            list(ex.map(lambda ab: launch(*ab), zip(cuts[:-1], cuts[1:])))
-    # CPU .numpy() is a view of Warp's buffer (copy it); from CUDA it is already a fresh host array
-    host = (lambda a: a.numpy().copy()) if dev.is_cpu else (lambda a: a.numpy())
-    out = RenderResult(
-        rgb=host(rgb), depth=host(depth), face_ids=host(face),
-        normals=host(normal).reshape(V, H, W, 3), cameras=cameras,
-        meta={"device": str(dev), "color_mode": int(mode)},
+    w_rgb, w_depth, w_normal = int(want_rgb), int("depth" in outs), int("normals" in outs)
+    # arguments 5, 6 (colour tables) and the placeholders of skipped outputs (13 depth, 15 normal,
+    # 16 rgb) are shared by the CPU chunks; the cameras and the written images are split by view
+    shared = (5, 6) + tuple(k for k, on in ((13, w_depth), (15, w_normal), (16, w_rgb)) if not on)
+    launch_views(
+        _k._raycast_kernel, (V, H, W),
+        inputs=[wm.id, pos, rot, K4, max_depth, vc_arr, fc_arr, int(mode), float(cfg.ambient), bg,
+                w_rgb, w_depth, w_normal],
+        outputs=[depth, face, normal, rgb], device=dev, threads=cfg.cpu_threads, shared=shared,
     )
+    dev_arrays = {"face_ids": face}
+    if want_rgb:
+        dev_arrays["rgb"] = rgb
+    if "depth" in outs:
+        dev_arrays["depth"] = depth
+    if "normals" in outs:
+        dev_arrays["normals"] = normal
+    cfg_copy = replace(cfg)
+
+    def rerender() -> RenderResult:
+        return render(tm, cameras, device=dev, cfg=cfg_copy, outputs=OUTPUTS)
+
+    meta = {"device": str(dev), "outputs": list(outs)}
+    if want_rgb:
+        meta["color_mode"] = int(mode)
+    out = RenderResult(cameras=cameras, meta=meta,
+                       device_arrays=dev_arrays, rerender=None if outs == OUTPUTS else rerender)
+    if to_numpy:
+        for name in outs:
+            out._get_host(name)
     return out
 
 

@@ -4,6 +4,14 @@ A *segmenter* is any callable with the :class:`Segmenter` signature::
 
     segmenter(rgb: (V, H, W, 3) uint8, label: str, *, depth=None, face_ids=None) -> (V, H, W) bool
 
+Two optional attributes let :func:`~ifg_warp.regions.propose_regions` stay on the device:
+
+* ``inputs``: the render outputs the segmenter reads, a subset of ``("rgb", "depth", "face_ids")``
+  (absent: all of them); the others are not rendered and are passed as ``None``;
+* ``device_masks(face_ids: wp.array3d(int32), label, *, threads=None) -> wp.array3d(uint8) | None``:
+  the same masks (0/1, on the device of ``face_ids``) computed without leaving the device, or ``None``
+  when this configuration cannot (then ``__call__`` is used).
+
 Implementations here:
 
 * :class:`PartLabelSegmenter` (offline default): for meshes with part labels
@@ -321,6 +329,9 @@ class PartLabelSegmenter:
         corruption: optional :class:`MaskCorruption` applied to the perfect masks.
     """
 
+    #: render outputs read (see the module docstring): only the face-id buffer
+    inputs = ("face_ids",)
+
     def __init__(self, mesh, *, synonyms: dict | None = None, embedding: bool = False, min_similarity: float = 0.5,
                  corruption: MaskCorruption | None = None):
         self.face_labels, self.part_names = part_labels(mesh)
@@ -361,6 +372,42 @@ class PartLabelSegmenter:
             salt = zlib.crc32(str(label).encode())
             masks = corrupt_masks(masks, self.corruption, foreground=fid >= 0, salt=salt)
         return masks
+
+    def device_masks(self, face_ids, label: str, *, threads: int | None = None):
+        """The masks of :meth:`__call__` computed on the device of ``face_ids`` (one Warp kernel).
+
+        Args:
+            face_ids: ``wp.array`` (V, H, W) int32 face-id buffer (-1 on background).
+            label: the part label.
+            threads: CPU devices only: split the views over this many threads (None = all cores).
+
+        Returns a (V, H, W) uint8 ``wp.array`` (1 = part pixel), or ``None`` when a :class:`MaskCorruption`
+        is set (corruption runs on the host with OpenCV: use ``__call__``).
+        """
+        import warp as wp
+
+        from . import _wp
+        from .kernels import regions as _k
+        from .render import launch_views, row_blocks
+
+        if self.corruption is not None:
+            return None
+        if not isinstance(face_ids, wp.array) or face_ids.ndim != 3 or face_ids.dtype != wp.int32:
+            raise SegmenterError("device_masks needs the face-id buffer as a (V, H, W) int32 wp.array")
+        _wp.init()
+        dev = face_ids.device
+        sel = wp.array(self.face_mask(label).astype(np.uint8), dtype=wp.uint8, device=dev)
+        mask = wp.empty(face_ids.shape, dtype=wp.uint8, device=dev)
+        V, H, W = face_ids.shape
+        cols, blocks = row_blocks(dev, W)
+        bad = wp.full(max(V, 1), -1, dtype=wp.int32, device=dev)  # one slot per view: no race between CPU chunks
+        if V:
+            launch_views(_k._part_mask_kernel, (V, H, blocks), inputs=[face_ids, sel, cols], outputs=[mask, bad],
+                         device=dev, threads=threads, shared=(1,))
+        worst = int(bad.numpy().max()) if V else -1
+        if worst >= self.n_faces:
+            raise SegmenterError(f"face id {worst} out of range for a mesh of {self.n_faces} faces")
+        return mask
 
 
 # ------------------------------------------------------------------------------- transformers (OWLv2+SAM)
@@ -421,6 +468,9 @@ class TransformersSegmenter:
         query_template: text query built from the label.
         mask_threshold: SAM logit threshold (0 = the model's decision boundary).
     """
+
+    #: render outputs read: the views and (to clip masks to the object) the face-id buffer
+    inputs = ("rgb", "face_ids")
 
     def __init__(self, detector_dir: str, sam_dir: str, *, device: str = "cpu", box_threshold: float = 0.1,
                  max_boxes: int = 1, query_template: str = "a photo of a {label}", mask_threshold: float = 0.0):

@@ -14,7 +14,9 @@ Camera conventions (OpenCV):
   that depth.
 
 Outputs per pixel: depth (0 on background), face id (-1 on background), unit geometric face normal
-in the world frame as wound by the mesh (zero on background), shaded RGB as uint8.
+in the world frame as wound by the mesh (zero on background), shaded RGB as uint8. The face id is
+always written; ``write_rgb_in`` / ``write_depth_in`` / ``write_normal_in`` = 0 skip the other outputs
+(their arrays are then never touched and may be one-pixel placeholders; no shading without RGB).
 
 Shading: base colour = per-vertex colour interpolated with the hit's barycentrics (``color_mode == 1``),
 per-face colour (``color_mode == 2``) or a uniform grey (``color_mode == 0``), times
@@ -38,6 +40,9 @@ def _raycast_kernel(
     color_mode_in: int,
     ambient_in: float,
     background_in: wp.vec3,
+    write_rgb_in: int,
+    write_depth_in: int,
+    write_normal_in: int,
     depth_out: wp.array3d(dtype=float),
     face_out: wp.array3d(dtype=wp.int32),
     normal_out: wp.array3d(dtype=wp.vec3),
@@ -61,33 +66,38 @@ def _raycast_kernel(
     if q.result:
         depth = q.t
         face = q.face
-        i0 = wp.mesh_get_index(mesh_in, face * 3 + 0)
-        i1 = wp.mesh_get_index(mesh_in, face * 3 + 1)
-        i2 = wp.mesh_get_index(mesh_in, face * 3 + 2)
-        # mesh_get_point takes a face-vertex index (3 * face + k), like mesh_get_index
-        p0 = wp.mesh_get_point(mesh_in, face * 3 + 0)
-        p1 = wp.mesh_get_point(mesh_in, face * 3 + 1)
-        p2 = wp.mesh_get_point(mesh_in, face * 3 + 2)
-        cr = wp.cross(p1 - p0, p2 - p0)
-        ln = wp.length(cr)
-        if ln > 0.0:
-            n = cr / ln
-        base = wp.vec3(0.7, 0.7, 0.7)
-        if color_mode_in == 1:
-            # mesh_eval_position convention: p = u * p0 + v * p1 + (1 - u - v) * p2
-            base = (
-                q.u * vertex_color_in[i0]
-                + q.v * vertex_color_in[i1]
-                + (1.0 - q.u - q.v) * vertex_color_in[i2]
-            )
-        elif color_mode_in == 2:
-            base = face_color_in[face]
-        l_dir = wp.normalize(-d_world)
-        lam = wp.abs(wp.dot(n, l_dir))
-        c = base * (ambient_in + (1.0 - ambient_in) * lam)
-    depth_out[v, i, j] = depth
+        if write_rgb_in != 0 or write_normal_in != 0:
+            # mesh_get_point takes a face-vertex index (3 * face + k), like mesh_get_index
+            p0 = wp.mesh_get_point(mesh_in, face * 3 + 0)
+            p1 = wp.mesh_get_point(mesh_in, face * 3 + 1)
+            p2 = wp.mesh_get_point(mesh_in, face * 3 + 2)
+            cr = wp.cross(p1 - p0, p2 - p0)
+            ln = wp.length(cr)
+            if ln > 0.0:
+                n = cr / ln
+            if write_rgb_in != 0:
+                base = wp.vec3(0.7, 0.7, 0.7)
+                if color_mode_in == 1:
+                    i0 = wp.mesh_get_index(mesh_in, face * 3 + 0)
+                    i1 = wp.mesh_get_index(mesh_in, face * 3 + 1)
+                    i2 = wp.mesh_get_index(mesh_in, face * 3 + 2)
+                    # mesh_eval_position convention: p = u * p0 + v * p1 + (1 - u - v) * p2
+                    base = (
+                        q.u * vertex_color_in[i0]
+                        + q.v * vertex_color_in[i1]
+                        + (1.0 - q.u - q.v) * vertex_color_in[i2]
+                    )
+                elif color_mode_in == 2:
+                    base = face_color_in[face]
+                l_dir = wp.normalize(-d_world)
+                lam = wp.abs(wp.dot(n, l_dir))
+                c = base * (ambient_in + (1.0 - ambient_in) * lam)
     face_out[v, i, j] = wp.int32(face)
-    normal_out[v, i, j] = n
-    for k in range(3):
-        x = wp.clamp(c[k], 0.0, 1.0) * 255.0 + 0.5
-        rgb_out[v, i, j, k] = wp.uint8(int(x))
+    if write_depth_in != 0:
+        depth_out[v, i, j] = depth
+    if write_normal_in != 0:
+        normal_out[v, i, j] = n
+    if write_rgb_in != 0:
+        for k in range(3):
+            x = wp.clamp(c[k], 0.0, 1.0) * 255.0 + 0.5
+            rgb_out[v, i, j, k] = wp.uint8(int(x))

@@ -4,12 +4,13 @@ import numpy as np
 import pytest
 import trimesh
 
+from conftest import DEVICES
 from ifg_warp.builtin_objects import builtin_object
 from ifg_warp.regions import (
-    RegionCfg, RegionError, clean_masks, deproject, propose_regions, select_faces, smooth_face_scores,
-    two_means_filter,
+    RegionCfg, RegionError, _views_tally, clean_masks, clean_masks_device, deproject, propose_regions, select_faces,
+    smooth_face_scores, two_means_filter, vote_device,
 )
-from ifg_warp.render import Cameras, look_at, render
+from ifg_warp.render import Cameras, look_at, render, sphere_cameras
 from ifg_warp.segment import MaskCorruption, PartLabelSegmenter, labelled_mesh
 
 CORRUPT = MaskCorruption(erode_px=2, dilate_px=1, occluder_prob=0.3, blob_prob=0.2, drop_prob=0.15, seed=3)
@@ -202,3 +203,122 @@ def test_object_mesh_duck_typing_and_multiple_labels():
     assert res.labels == ["cap", "neck"]
     assert not (res.face_mask("cap") & res.face_mask("neck")).any()
     assert set(res.all_faces.tolist()) == set(res.region_faces["cap"].tolist()) | set(res.region_faces["neck"].tolist())
+
+
+# ------------------------------------------------------------------------------------- device pipeline
+def _synthetic_views(seed, V=5, H=19, W=23, F=37):
+    """Face ids in [-1, F) in small blocks (several pixels per face per view) and blobby random masks."""
+    rng = np.random.default_rng(seed)
+    blocks = rng.integers(-1, F, size=(V, (H + 2) // 3, (W + 2) // 3))
+    fid = np.repeat(np.repeat(blocks, 3, axis=1), 3, axis=2)[:, :H, :W].astype(np.int32)
+    fid[rng.random(fid.shape) < 0.1] = -1
+    masks = rng.random((V, H, W)) < 0.45  # near the 8-connectivity percolation threshold: tangled components
+    return fid, masks
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_device_vote_equals_numpy_reference(device):
+    F = 37
+    fid, masks = _synthetic_views(0, F=F)
+    V = fid.shape[0]
+    for views in (None, [0, 2, 3], [4], [1, 1, 3]):
+        for threads in (1, 3):
+            votes, visible, n_views = vote_device(fid, masks, F, views, visible=True, views_tally=True, device=device,
+                                                  threads=threads)
+            np.testing.assert_array_equal(votes, deproject(fid, masks, F, views=views))
+            np.testing.assert_array_equal(visible, deproject(fid, fid >= 0, F, views=views))
+            np.testing.assert_array_equal(n_views, _views_tally(fid, masks, F, range(V) if views is None else views))
+            assert votes.dtype == np.int64 and votes.shape == (F,)
+    only, none1, none2 = vote_device(fid, masks, F, device=device)
+    assert none1 is None and none2 is None and only.sum() == int((masks & (fid >= 0)).sum())
+    # out-of-range face ids are reported like deproject does
+    bad = fid.copy()
+    bad[0, 0, 0] = F + 4
+    m = masks.copy()
+    m[0, 0, 0] = True
+    with pytest.raises(RegionError, match=f"face id {F + 4} out of range"):
+        vote_device(bad, m, F, device=device)
+    with pytest.raises(RegionError, match="out of range"):
+        deproject(bad, m, F)
+    with pytest.raises(RegionError, match="view index"):
+        vote_device(fid, masks, F, [V], device=device)
+    with pytest.raises(RegionError, match="must both be"):
+        vote_device(fid, masks[:, :-1], F, device=device)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_device_cleaning_equals_opencv(device):
+    fid, masks = _synthetic_views(1, V=6, H=41, W=53)
+    fid[:, 10:30, 10:40] = 3  # a big foreground block, so that one component dominates some views
+    masks[:3, 12:28, 12:38] = True
+    ref_fg = masks & (fid >= 0)
+    for min_px, frac in ((0, 0.0), (4, 0.0), (0, 0.05), (4, 0.05), (30, 0.5), (1, 1.5)):
+        ref = clean_masks(ref_fg, min_component_px=min_px, min_component_frac=frac)
+        for threads in (1, 4):
+            out, sizes = clean_masks_device(masks, fid, min_component_px=min_px, min_component_frac=frac, device=device,
+                                            threads=threads)
+            got = out.numpy().view(bool)
+            np.testing.assert_array_equal(got, ref, err_msg=f"min_px={min_px} frac={frac}")
+            np.testing.assert_array_equal(sizes, ref.reshape(len(ref), -1).sum(axis=1))
+    with pytest.raises(RegionError, match="must both be"):
+        clean_masks_device(masks[:2], fid, device=device)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_device_pipeline_equals_host_path(device):
+    tm = builtin_object("mug")
+    views = render(tm, sphere_cameras(tm, 12, width=80, height=80), device=device, outputs=("face_ids",))
+    cases = [  # (segmenter, cfg overrides): device masks, host corruption, morphology on the host, a plain callable
+        (PartLabelSegmenter(tm), {}),
+        (PartLabelSegmenter(tm, corruption=CORRUPT), {}),
+        (PartLabelSegmenter(tm, corruption=CORRUPT), {"open_px": 1, "close_px": 1, "score": "views"}),
+        (lambda rgb, label, **kw: PartLabelSegmenter(tm)(rgb, label, **kw) | (kw["face_ids"] % 7 == 0),
+         {"score": "pixels", "selection": "top_fraction"}),
+    ]
+    for seg, kw in cases:
+        fast = propose_regions(tm, "handle", segmenter=seg, views=views, cfg=RegionCfg(**kw))
+        slow = propose_regions(tm, "handle", segmenter=seg, views=views, cfg=RegionCfg(device_pipeline=False, **kw))
+        for key in ("region_faces", "votes", "scores", "mask_sizes", "kept_views"):
+            np.testing.assert_array_equal(getattr(fast, key)["handle"], getattr(slow, key)["handle"], err_msg=key)
+        np.testing.assert_array_equal(fast.masks["handle"], slow.masks["handle"])
+        assert fast.masks["handle"].dtype == bool and fast.region_faces["handle"].size > 0
+
+
+def test_fast_path_renders_only_face_ids_and_matches_slow_path_on_builtin():
+    tm = builtin_object("hammer")
+    cfg = RegionCfg(width=96, height=96)
+    fast = propose_regions(tm, "grip", n_views=16, cfg=cfg)
+    slow = propose_regions(tm, "grip", n_views=16, cfg=RegionCfg(width=96, height=96, device_pipeline=False))
+    np.testing.assert_array_equal(fast.region_faces["grip"], slow.region_faces["grip"])
+    np.testing.assert_array_equal(fast.votes["grip"], slow.votes["grip"])
+    assert fast.render.meta["outputs"] == ["face_ids"]  # the part-label segmenter reads only face ids
+    # images nobody rendered are rendered on first access, identical to a full render
+    np.testing.assert_array_equal(fast.render.face_ids, slow.render.face_ids)
+    full = render(tm, fast.render.cameras)
+    np.testing.assert_array_equal(fast.render.rgb, full.rgb)
+    np.testing.assert_array_equal(fast.render.depth, full.depth)
+
+
+def test_device_masks_protocol_errors():
+    tm = builtin_object("mug")
+
+    class BadDevice:
+        inputs = ("face_ids",)
+
+        def __call__(self, rgb, label, **kw):  # pragma: no cover - never reached
+            raise AssertionError
+
+        def device_masks(self, face_ids, label, threads=None):
+            return np.zeros(face_ids.shape, bool)  # NumPy, not a wp.array
+
+    with pytest.raises(RegionError, match="device_masks must return"):
+        propose_regions(tm, "handle", segmenter=BadDevice(), n_views=2, cfg=RegionCfg(width=16, height=16))
+
+    class BadInputs:
+        inputs = ("rgb", "mask")
+
+        def __call__(self, rgb, label, **kw):  # pragma: no cover - never reached
+            raise AssertionError
+
+    with pytest.raises(RegionError, match="segmenter.inputs"):
+        propose_regions(tm, "handle", segmenter=BadInputs(), n_views=2)

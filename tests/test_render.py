@@ -169,3 +169,39 @@ def test_cpu_thread_split_equals_single_launch():
     np.testing.assert_array_equal(a.face_ids, b.face_ids)
     np.testing.assert_array_equal(a.rgb, b.rgb)
     np.testing.assert_array_equal(a.depth, b.depth)
+
+
+def test_outputs_subset_device_arrays_and_lazy_host_copies():
+    import warp as wp
+
+    from ifg_warp.render import RenderResult
+
+    m = trimesh.creation.torus(major_radius=0.06, minor_radius=0.02)
+    m.visual.vertex_colors = np.tile([0, 200, 0, 255], (len(m.vertices), 1))
+    cams = sphere_cameras(m, 3, width=20, height=16)
+    full = render(m, cams, cfg=RenderCfg(cpu_threads=2))
+    only = render(m, cams, outputs=("face_ids",), cfg=RenderCfg(cpu_threads=2))
+    assert only.outputs == ("face_ids",) and only.shape == (3, 16, 20) and only.n_views == 3
+    d = only.device_array("face_ids")
+    assert isinstance(d, wp.array) and d.dtype == wp.int32 and d.shape == (3, 16, 20)
+    np.testing.assert_array_equal(only.face_ids, full.face_ids)
+    assert only.face_ids is only.face_ids  # copied once, cached
+    # a skipped image is rendered on first access, equal to the full render's
+    for name in ("rgb", "depth", "normals"):
+        np.testing.assert_array_equal(getattr(only, name), getattr(full, name))
+    part = render(m, cams, outputs=("depth", "normals"))  # face ids always come along
+    assert part.outputs == ("depth", "face_ids", "normals")
+    np.testing.assert_array_equal(part.normals, full.normals)
+    eager = render(m, cams, to_numpy=True)
+    np.testing.assert_array_equal(eager.rgb, full.rgb)
+    # built from NumPy arrays: device arrays are uploaded on request
+    host = RenderResult(full.rgb, full.depth, full.face_ids, full.normals, cams)
+    np.testing.assert_array_equal(host.device_array("normals").numpy(), full.normals)
+    assert host.device is not None
+    no_rgb = RenderResult(None, None, full.face_ids, None, cams)
+    with pytest.raises(ValueError, match="holds no 'rgb'"):
+        _ = no_rgb.rgb
+    with pytest.raises(ValueError, match="face_ids"):
+        RenderResult(full.rgb, None, None, None, cams)
+    with pytest.raises(ValueError, match="unknown render output"):
+        render(m, cams, outputs=("rgb", "albedo"))

@@ -79,6 +79,32 @@ def test_part_masks_follow_face_ids_and_corruption(mug_views):
     assert dil.sum() in (16, 36, 32)  # radius 0 -> 16 px, radius 1 (cross-ish ellipse) -> 32 or 36 px
 
 
+
+def test_device_masks_equal_host_masks(mug_views):
+    import warp as wp
+
+    tm, views = mug_views
+    seg = PartLabelSegmenter(tm)
+    assert seg.inputs == ("face_ids",)
+    fid = views.device_array("face_ids")
+    for label in ("handle", "body"):
+        for threads in (1, 4):
+            d = seg.device_masks(fid, label, threads=threads)
+            assert isinstance(d, wp.array) and d.dtype == wp.uint8 and d.shape == fid.shape
+            np.testing.assert_array_equal(d.numpy().view(bool), seg(None, label, face_ids=views.face_ids))
+    # corruption stays on the host: the device path declines
+    assert PartLabelSegmenter(tm, corruption=MaskCorruption(drop_prob=0.5)).device_masks(fid, "handle") is None
+    bad = views.face_ids.copy()
+    bad[0, 0, 0] = len(tm.faces) + 2
+    with pytest.raises(SegmenterError, match=f"face id {len(tm.faces) + 2} out of range"):
+        seg.device_masks(wp.array(bad, dtype=wp.int32), "handle")
+    with pytest.raises(SegmenterError, match="out of range"):
+        seg(None, "handle", face_ids=bad)
+    with pytest.raises(SegmenterError, match="int32 wp.array"):
+        seg.device_masks(views.face_ids, "handle")
+    with pytest.raises(SegmenterError, match="matches no part"):
+        seg.device_masks(fid, "propeller")
+
 def test_component_labels():
     a = trimesh.creation.box(extents=(1, 1, 1))
     b = trimesh.creation.icosphere(radius=0.2)
