@@ -29,7 +29,8 @@ class EnergyCfg:
         w_fc: force-closure residual weight (dimensionless; torque normalised by object size).
         w_dis: contact distance weight [1/m].
         w_pen: penetration weight [1/m] (object samples in hand boxes + hand samples in the object).
-        w_spen: self-penetration weight [1/m] (sphere pairs of non-adjacent links).
+        w_spen: self-penetration weight [1/m] (sphere pairs of non-adjacent links); 50 (DexGraspNet: 10)
+            removed the 8-14 % of grasps that failed the self-penetration threshold (CPU, B=64, 4 objects).
         w_joints: joint-limit violation weight [1/rad].
         w_table: hand-below-table weight [1/m] (used only when ``table`` is set).
         w_scene: hand-inside-scene-mesh weight [1/m] (clutter; used only with scene meshes).
@@ -55,7 +56,7 @@ class EnergyCfg:
     w_fc: float = 1.0
     w_dis: float = 100.0
     w_pen: float = 100.0
-    w_spen: float = 10.0
+    w_spen: float = 50.0
     w_joints: float = 1.0
     w_table: float = 100.0
     w_scene: float = 100.0
@@ -163,6 +164,13 @@ class ObjectSet:
         s.upper = wp.array(np.array([o.bounds[1] + 1e-4 for o in objects], np.float32), dtype=wp.vec3, device=device)
         s.region_mesh = wp.array(np.array(ids, np.uint64), dtype=wp.uint64, device=device)
         s.samples = wp.array(samples, dtype=wp.vec3, device=device)
+        grids = [o.coarse_sdf(device=device) for o in objects]
+        starts = np.cumsum([0] + [g.values.size for g in grids[:-1]])
+        s.grid = wp.array(np.concatenate([g.values.reshape(-1) for g in grids]), dtype=float, device=device)
+        s.grid_start = wp.array(starts.astype(np.int32), dtype=int, device=device)
+        s.grid_dims = wp.array(np.array([g.dims for g in grids], np.int32), dtype=wp.vec3i, device=device)
+        s.grid_origin = wp.array(np.array([g.origin for g in grids], np.float32), dtype=wp.vec3, device=device)
+        s.grid_h = wp.array(np.array([g.h for g in grids], np.float32), dtype=float, device=device)
         self.samples_np = samples
         self.struct = s
 
@@ -180,7 +188,8 @@ class ObjectSet:
         from .kernels import energy as ke
 
         s = ke.ObjectBatch()
-        for k in ("mesh", "winding", "com", "inv_size", "max_dist", "lower", "upper", "region_mesh", "samples"):
+        for k in ("mesh", "winding", "com", "inv_size", "max_dist", "lower", "upper", "region_mesh", "samples",
+                  "grid", "grid_start", "grid_dims", "grid_origin", "grid_h"):
             setattr(s, k, getattr(self.struct, k))
         s.grasp_obj = wp.array(np.asarray(grasp_obj, np.int32), dtype=int, device=self.device)
         return s
@@ -338,6 +347,18 @@ class GraspEnergy:
         self._launch_self_penetration(grad)
         self._launch_joint_limits(q)
         self._launch_scene(grad)
+        wp.launch(ke._total_kernel, dim=self.B, device=self.device, inputs=[self.terms, self.weights], outputs=[self.energy])
+        return self.energy
+
+    def forward_contacts(self, contact_idx: wp.array) -> wp.array:
+        """Energy with another contact selection at the configuration of the last :meth:`forward` /
+        :meth:`value_and_grad`: only the contact terms (E_fc, E_dis, E_region, E_align) are recomputed,
+        the link poses and the other terms are reused (a contact-resampling proposal leaves them unchanged,
+        and they are ~3/4 of a forward pass). Overwrites the contact buffers; returns :attr:`energy`."""
+        from .kernels import energy as ke
+
+        wp.launch(ke._zero_contact_terms_kernel, dim=self.B, device=self.device, outputs=[self.terms])
+        self._launch_contacts(contact_idx, False)
         wp.launch(ke._total_kernel, dim=self.B, device=self.device, inputs=[self.terms, self.weights], outputs=[self.energy])
         return self.energy
 

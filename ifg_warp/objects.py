@@ -116,6 +116,20 @@ class SurfaceSample(NamedTuple):
     face_ids: np.ndarray
 
 
+class CoarseSDF(NamedTuple):
+    """Signed distances on a regular grid of nodes ``origin + h * (i, j, k)`` over the object's bounding box
+    (padded by one cell), used by the energy kernels as an exact cull: the SDF is 1-Lipschitz, so a point p
+    whose nearest node c has ``sdf(c) > |p - c|`` is outside the object and needs no BVH query.
+
+    Attributes: origin (3,) [m]; h cell size [m]; dims (3,) node counts; values (nx, ny, nz) float32 [m].
+    """
+
+    origin: np.ndarray
+    h: float
+    dims: np.ndarray
+    values: np.ndarray
+
+
 class ObjectMesh:
     """A validated object mesh (see :func:`load_object`).
 
@@ -151,6 +165,8 @@ class ObjectMesh:
         self.part_names = part_names
         self.device = device
         self._warp_meshes: dict[str, object] = {}
+        self._samples_cache: dict[tuple, SurfaceSample] = {}
+        self._coarse_sdf: dict[int, CoarseSDF] = {}
         if mesh.is_volume:
             self._centroid = np.asarray(mesh.center_mass, dtype=np.float64)
         else:
@@ -260,6 +276,29 @@ class ObjectMesh:
             face=f.numpy().copy(),
         )
 
+    def coarse_sdf(self, max_nodes: int = 65536, device=None) -> CoarseSDF:
+        """Signed distances on a grid of at most ``max_nodes`` nodes (cubic cells, <= 64 cells along the
+        longest side) over the padded bounding box; computed once (on ``device``) and cached."""
+        hit = self._coarse_sdf.get(int(max_nodes))
+        if hit is not None:
+            return hit
+        lo, hi = self.bounds
+        ext = np.maximum(hi - lo, 1e-6)
+        h = max(float(ext.max()) / 64.0, float(np.prod(ext) / max_nodes) ** (1.0 / 3.0))
+        for _ in range(8):  # padding adds nodes: grow h until the count fits
+            dims = np.ceil(ext / h).astype(np.int64) + 3
+            if np.prod(dims) <= max_nodes:
+                break
+            h *= 1.1
+        origin = lo - h
+        ii, jj, kk = np.meshgrid(*(np.arange(d) for d in dims), indexing="ij")
+        nodes = origin + h * np.stack([ii, jj, kk], -1).reshape(-1, 3)
+        vals = self.sdf(nodes, device=device, max_dist=max(10.0 * self.size, 1.0)).distance
+        out = CoarseSDF(origin.astype(np.float64), float(h), dims.astype(np.int32),
+                        np.asarray(vals, np.float32).reshape(tuple(dims)))
+        self._coarse_sdf[int(max_nodes)] = out
+        return out
+
     # ------------------------------------------------------------------ sampling
     def sample_surface(self, n: int, seed: int = 0, method: str = "fps", parts=None, oversample: int = 10,
                        faces=None) -> SurfaceSample:
@@ -279,6 +318,18 @@ class ObjectMesh:
             raise ValueError(f"sample_surface needs n >= 1, got {n}")
         if method not in ("fps", "uniform"):
             raise ValueError(f"sample_surface method must be 'fps' or 'uniform', got {method!r}")
+        # deterministic in its arguments: cache (the optimiser asks for the same samples on every call)
+        key = (n, int(seed), method, None if parts is None else repr(parts), int(oversample),
+               None if faces is None else hash(np.asarray(faces, dtype=np.int64).tobytes()))
+        hit = self._samples_cache.get(key)
+        if hit is None:
+            hit = self._sample_surface(n, seed, method, parts, oversample, faces)
+            if len(self._samples_cache) > 32:
+                self._samples_cache.clear()
+            self._samples_cache[key] = hit
+        return SurfaceSample(*(a.copy() for a in hit))
+
+    def _sample_surface(self, n, seed, method, parts, oversample, faces) -> SurfaceSample:
         mesh = self.trimesh
         weight = np.asarray(mesh.area_faces, dtype=np.float64).copy()
         if parts is not None:
@@ -308,11 +359,19 @@ def farthest_point_sampling(points: np.ndarray, n: int, start: int = 0) -> np.nd
         return np.arange(m)
     sel = np.empty(n, dtype=np.int64)
     sel[0] = start
-    d2 = np.sum((pts - pts[start]) ** 2, axis=1)
+    x, y, z = (np.ascontiguousarray(pts[:, k]) for k in range(3))  # column-wise: ~6x faster than axis sums
+    d2 = (x - x[start]) ** 2 + (y - y[start]) ** 2 + (z - z[start]) ** 2
+    t, u = np.empty_like(d2), np.empty_like(d2)
     for i in range(1, n):
         j = int(np.argmax(d2))
         sel[i] = j
-        np.minimum(d2, np.sum((pts - pts[j]) ** 2, axis=1), out=d2)
+        np.subtract(x, x[j], out=t)
+        np.multiply(t, t, out=u)
+        np.subtract(y, y[j], out=t)
+        u += t * t
+        np.subtract(z, z[j], out=t)
+        u += t * t
+        np.minimum(d2, u, out=d2)
     return sel
 
 

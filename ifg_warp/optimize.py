@@ -70,6 +70,9 @@ class OptimizeCfg:
         n_iters: optimisation steps.
         lr_pos, lr_rot, lr_joint: Adam step sizes for translation [m], 6-D rotation, joints [rad].
         lr_final: the step sizes decay exponentially to ``lr * lr_final`` at the last step.
+        joint_margin: Adam projects the joints onto [lower - margin, upper + margin] after every step
+            (projected gradient) [rad]; 0 keeps them within the limits, so E_joints stays 0 and the
+            returned joints need no clipping (0.05 let E_joints fail 15-30 % of grasps, CPU B=64).
         resample_every: steps between contact-resampling proposals (adam).
         resample_prob: probability that each contact slot is redrawn in a proposal.
         temperature: (T0, decay, period) Metropolis temperature schedule, T_k = T0 * decay^(k // period).
@@ -89,6 +92,7 @@ class OptimizeCfg:
     lr_final: float = 0.05
     beta1: float = 0.9
     beta2: float = 0.99
+    joint_margin: float = 0.0
     resample_every: int = 2
     resample_prob: float = 0.25
     temperature: tuple = (1.0, 0.8, 25)
@@ -331,19 +335,20 @@ class GraspOptimizer:
         self._evaluate(self.x, self.idx, True, self.e_cur)
         wp.launch(ko._track_best_kernel, dim=B, inputs=[self.e_cur, self.x, self.idx], outputs=[self.best_e, self.best_x, self.best_idx], device=dev)
         if (k + 1) % cfg.resample_every == 0:
-            # contact proposal at the same x: one extra forward, no gradient; the step below uses the
-            # gradient of the old contacts (one step stale when accepted)
+            # contact proposal at the same x: only the contact terms are re-evaluated; the step below uses
+            # the gradient of the old contacts (one step stale when accepted)
             t0, decay, period = cfg.temperature
             wp.launch(ko._temperature_kernel, dim=1, inputs=[self.step, float(t0), float(decay), int(period)],
                       outputs=[self.temperature], device=dev)
             wp.launch(ko._resample_contacts_kernel, dim=self.idx.shape, inputs=[self.idx, *self.pool, cfg.resample_prob, self.seed, self.step],
                       outputs=[self.idx_new], device=dev)
-            self._evaluate(self.x, self.idx_new, False, self.e_new)
+            self.E.forward_contacts(self.idx_new)  # same x: only the contact terms change
+            wp.copy(self.e_new, self.E.energy)
             wp.launch(ko._metropolis_kernel, dim=B, inputs=[self.e_cur, self.e_new, self.temperature, self.seed, self.step], outputs=[self.accept], device=dev)
             wp.launch(ko._select_rows_int_kernel, dim=self.idx.shape, inputs=[self.accept, self.idx_new], outputs=[self.idx], device=dev)
         wp.launch(ko._adam_kernel, dim=(B, P), inputs=[self.grad, self.lr, self.step, int(cfg.n_iters), float(cfg.lr_final), cfg.beta1, cfg.beta2, 1e-8],
                   outputs=[self.x, self.m, self.v], device=dev)
-        wp.launch(ko._clamp_joints_kernel, dim=(B, self.E.hand.n_joints), inputs=[self.E.lower, self.E.upper, 0.05], outputs=[self.x], device=dev)
+        wp.launch(ko._clamp_joints_kernel, dim=(B, self.E.hand.n_joints), inputs=[self.E.lower, self.E.upper, float(cfg.joint_margin)], outputs=[self.x], device=dev)
         wp.launch(ko._increment_kernel, dim=1, outputs=[self.step], device=dev)
 
     def _anneal_iteration(self, k: int):

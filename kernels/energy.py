@@ -54,6 +54,11 @@ class ObjectBatch:
     upper: wp.array(dtype=wp.vec3)
     region_mesh: wp.array(dtype=wp.uint64)  # (O,) region sub-mesh id, 0 = none
     samples: wp.array2d(dtype=wp.vec3)  # (O, N_o) surface samples [m]
+    grid: wp.array(dtype=float)  # coarse SDF node values of all objects, concatenated [m]
+    grid_start: wp.array(dtype=int)  # (O,) first node of each object in ``grid``
+    grid_dims: wp.array(dtype=wp.vec3i)  # (O,) node counts (x fastest last: index = (i*ny + j)*nz + k)
+    grid_origin: wp.array(dtype=wp.vec3)  # (O,) position of node (0, 0, 0) [m]
+    grid_h: wp.array(dtype=float)  # (O,) node spacing [m]
     grasp_obj: wp.array(dtype=int)  # (B,)
 
 
@@ -120,6 +125,20 @@ def inside_query(mesh: wp.uint64, winding: int, p: wp.vec3, near: float, far: fl
         if inside == 1:
             q = signed_distance(mesh, winding, p, far)
     return q
+
+
+@wp.func
+def surely_outside(obj: ObjectBatch, o: int, p: wp.vec3) -> bool:
+    """Exact cull from the coarse SDF grid: with c the node nearest to p, sdf(p) >= sdf(c) - |p - c|
+    (the SDF is 1-Lipschitz), so ``sdf(c) > |p - c|`` proves p is outside the object."""
+    dims = obj.grid_dims[o]
+    u = (p - obj.grid_origin[o]) / obj.grid_h[o]
+    i = wp.clamp(int(wp.round(u[0])), 0, dims[0] - 1)
+    j = wp.clamp(int(wp.round(u[1])), 0, dims[1] - 1)
+    k = wp.clamp(int(wp.round(u[2])), 0, dims[2] - 1)
+    c = obj.grid_origin[o] + obj.grid_h[o] * wp.vec3(float(i), float(j), float(k))
+    v = obj.grid[obj.grid_start[o] + (i * dims[1] + j) * dims[2] + k]
+    return v > wp.length(p - c)
 
 
 @wp.func
@@ -319,7 +338,8 @@ def _hand_points_kernel(
     o = obj.grasp_obj[b]
     g = wp.vec3(0.0)
     active = int(0)
-    if in_box(h, obj.lower[o], obj.upper[o]):  # outside the AABB nothing can penetrate: skip the BVH
+    # outside the AABB, or proven outside by the coarse grid, nothing penetrates: skip the BVH
+    if in_box(h, obj.lower[o], obj.upper[o]) and not surely_outside(obj, o, h):
         q = inside_query(obj.mesh[o], obj.winding[o], h, NEAR_QUERY, obj.max_dist[o])
         if q.hit == 1 and q.d < 0.0:
             wp.atomic_add(terms_out, b, TERM_PEN, -q.d)
@@ -488,6 +508,16 @@ def _joint_limits_kernel(
         wp.atomic_add(terms_out, b, TERM_JOINTS, lo)
         g = -weights_in[TERM_JOINTS]
     q_grad_out[b, j] = g
+
+
+@wp.kernel
+def _zero_contact_terms_kernel(terms_out: wp.array2d(dtype=float)):
+    """Clear the terms that depend on the contact selection (E_fc, E_dis, E_region, E_align)."""
+    b = wp.tid()
+    terms_out[b, TERM_FC] = 0.0
+    terms_out[b, TERM_DIS] = 0.0
+    terms_out[b, TERM_REGION] = 0.0
+    terms_out[b, TERM_ALIGN] = 0.0
 
 
 @wp.kernel

@@ -317,3 +317,49 @@ def test_bad_inputs_raise(setup):
         TorchGraspEnergy(s["hand"], [s["mug"]], [1], s["cfg"])
     with pytest.raises(ValueError, match="dtype"):
         TorchGraspEnergy(s["hand"], [s["mug"]], [0], s["cfg"], dtype=torch.float16)
+
+
+def test_coarse_grid_cull_is_exact(setup):
+    """Hand samples culled by the coarse SDF grid (ObjectMesh.coarse_sdf) would have contributed nothing:
+    the energy, its gradient and the max penetration are unchanged when the grid is disabled (every node
+    set to -inf, so nothing is culled), at hand poses that touch and penetrate the mug."""
+    s = setup
+    hand, mug = s["hand"], s["mug"]
+    rng = np.random.default_rng(3)
+    n = 32
+    R = random_rotations(n, rng)
+    # palms 2-6 cm from the centre: fingers straddle the surface (inside, near and far samples)
+    wpos = mug.center_of_mass + rng.normal(size=(n, 3)) * 0.04
+    q = np.clip(hand.canonical_q + rng.normal(size=(n, hand.n_joints)) * 0.3, hand.lower, hand.upper)
+    cfg = EnergyCfg(n_object_samples=64)
+    out = []
+    for disable in (False, True):
+        ge = GraspEnergy(hand, [mug], np.zeros(n, int), cfg, device="cpu")
+        if disable:
+            ge.obj_struct.grid.fill_(-np.inf)
+        ci = _draw_contacts(ge.pools, n, np.random.default_rng(0))
+        wi = _wp_inputs(wpos, matrix_to_rot6d(R), q, ci)
+        ge.value_and_grad(*wi)
+        out.append((ge.terms.numpy().copy(), ge.max_penetration(), wi[0].grad.numpy().copy(), wi[2].grad.numpy().copy()))
+    pen = TERM_NAMES.index("pen")
+    assert (out[1][0][:, pen] > 1e-3).sum() >= 4  # the poses really penetrate
+    for a, b in zip(out[0], out[1]):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
+def test_forward_contacts_equals_full_forward(setup):
+    """A contact-resampling proposal re-evaluates only the contact terms; it must equal a full forward
+    pass with the new contacts at the same configuration (terms and total)."""
+    s = setup
+    ge = s["ge"]
+    wi = _wp_inputs(s["wpos"], s["r6"], s["q"], s["ci"])
+    ge.value_and_grad(*wi)
+    ci2 = _draw_contacts(ge.pools, B, np.random.default_rng(11))
+    assert (ci2 != s["ci"]).any()
+    idx2 = wp.array(ci2.astype(np.int32), dtype=int)
+    e_fast = ge.forward_contacts(idx2).numpy().copy()
+    t_fast = ge.terms.numpy().copy()
+    e_full = ge.forward(wi[0], wi[1], wi[2], idx2).numpy().copy()
+    np.testing.assert_allclose(ge.terms.numpy(), t_fast, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(e_full, e_fast, rtol=1e-6, atol=1e-6)
+    assert not np.allclose(e_fast, s["warp"]["energy"])  # the new contacts really change the energy

@@ -565,3 +565,43 @@ def test_self_intersecting_surface_switches_to_winding_signs():
     assert bad.sign_mode == "winding"
     assert any("winding number" in r for r in bad.report.repairs)
     assert _sign_disagreement(load_object(builtin_object("mug"), simplify_to=400, check_signs=False)) > 0.02
+
+
+def test_coarse_sdf_grid_is_a_valid_cull():
+    """Node values are the signed distances at the nodes; the grid covers the padded bounds within the node
+    budget; and the Lipschitz cull ``sdf(c) > |p - c|`` never flags a point that is inside (checked
+    against trimesh's independent inside test on random points around the object)."""
+    import trimesh
+
+    from ifg_warp.builtin_objects import builtin_object
+
+    obj = load_object(builtin_object("mug"), name="mug")
+    g = obj.coarse_sdf()
+    assert int(np.prod(g.dims)) <= 65536 and g.values.shape == tuple(g.dims)
+    lo, hi = obj.bounds
+    assert np.all(g.origin < lo) and np.all(g.origin + g.h * (g.dims - 1) > hi)
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, g.dims, size=(200, 3))
+    nodes = g.origin + g.h * idx
+    np.testing.assert_allclose(g.values[idx[:, 0], idx[:, 1], idx[:, 2]], obj.sdf(nodes).distance, atol=1e-6)
+    pts = rng.uniform(lo - 0.01, hi + 0.01, size=(4000, 3))
+    k = np.clip(np.round((pts - g.origin) / g.h).astype(int), 0, g.dims - 1)
+    c = g.origin + g.h * k
+    culled = g.values[k[:, 0], k[:, 1], k[:, 2]] > np.linalg.norm(pts - c, axis=1)
+    inside = trimesh.proximity.ProximityQuery(obj.trimesh).signed_distance(pts) > 1e-6  # trimesh: + inside
+    assert culled.sum() > 1000 and inside.sum() > 100  # the test exercises both
+    assert not np.any(culled & inside)
+    assert obj.coarse_sdf() is g  # cached
+
+
+def test_sample_surface_is_cached_and_copied():
+    from ifg_warp.builtin_objects import builtin_object
+
+    obj = load_object(builtin_object("hammer"), name="hammer")
+    a = obj.sample_surface(128, seed=3)
+    a.points[:] = 0.0  # callers may modify what they get
+    b = obj.sample_surface(128, seed=3)
+    assert np.abs(b.points).max() > 0.01
+    c = obj.sample_surface(128, seed=4)
+    assert not np.allclose(b.points, c.points)
+    np.testing.assert_array_equal(b.points, obj._sample_surface(128, 3, "fps", None, 10, None).points)

@@ -6,14 +6,16 @@ S=${STAGES:-"tests energy opt quality regions sim"}
 for s in $S; do
   echo "=== $s $(date +%T)"
   case $s in
-    tests) timeout 150 python3 -m pytest tests/test_hand.py tests/test_objects.py tests/test_render.py tests/test_optimize.py -q -x -m cuda -p no:cacheprovider --tb=short 2>&1 | tail -25 ;;
+    tests) timeout 200 python3 -m pytest tests/test_hand.py tests/test_objects.py tests/test_render.py tests/test_optimize.py tests/test_regions.py tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -25 ;;
     energy) timeout 120 python3 benchmarks/bench_energy.py --device cuda --batch 1024 4096 --repeats 5 --out $OUT/energy_h100.json 2>&1 | grep -E "^B=|object" ;;
-    opt) timeout 150 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 --iters 200 --objects hammer screwdriver --out $OUT/opt4096_h100.json 2>&1 | grep '^{' ;;
+    opt) timeout 150 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 8192 --iters 200 --objects hammer screwdriver --out $OUT/opt4096_h100.json 2>&1 | grep '^{' | cut -c1-400 ;;
+    prof) (cd benchmarks && timeout 120 python3 profile_optimize.py --device cuda:0 --batch 4096 --iters 50 --out $OUT/profile_optimize_h100.json 2>&1 | grep '^{' | cut -c1-3000) ;;
+    simprof) (cd benchmarks && timeout 240 python3 profile_sim_step.py --device cuda:0 --out $OUT/profile_sim_h100.json 2>&1 | tail -30 | cut -c1-600) ;;
     quality) timeout 200 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 1024 --iters 300 --whole --out $OUT/quality_h100.json 2>&1 | grep '^{' | cut -c1-420 ;;
     regions) timeout 90 python3 benchmarks/bench_regions.py --device cuda:0 --out $OUT/regions_h100.json 2>&1 | tail -6 ;;
     sim) timeout 200 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 512 --perturbations 1 --out $OUT/sim_h100.json 2>&1 | tail -6 ;;
     simsucc) (cd benchmarks && timeout 250 python3 bench_sim_success.py --device cuda:0 --grasps 256 --out $OUT/sim_success_h100.json 2>&1 | grep '^{' | cut -c1-300) ;;
-    aot) timeout 200 python3 -m pytest tests/test_aot.py -q -m cuda -p no:cacheprovider --tb=short 2>&1 | tail -8 ;;
+    aot) timeout 200 python3 -m pytest tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -8 ;;
   esac
 done
 echo "=== done $(date +%T)"
