@@ -2,10 +2,17 @@
 
 Workload: the analytic box-cage grasp (``ifg_warp.sim.box_cage_grasp``) with seeded wrist jitter, so the
 trials differ; ``--grasps`` grasps x ``--perturbations`` + 1 trials x tasks. Writes JSON with the device,
-trials/s, steps per trial, the success rate and the SimCfg used.
+trials/s, ms per simulation step (one step advances every trial of a batch), steps per trial, the success
+rate / failure reasons (so that a faster setting that changes outcomes shows) and the SimCfg used.
+
+Sweeps: ``--grasps`` takes several values (e.g. ``--grasps 1024 4096 8192``); each value is one run. The
+top-level JSON fields are those of the first run (the format of single runs, unchanged); ``runs`` lists
+every run's summary.
 
     python benchmarks/bench_sim.py --device cpu --grasps 16 --out bench_sim_cpu.json
     python benchmarks/bench_sim.py --device cuda:0 --grasps 1024 --out bench_sim_h100.json
+    python benchmarks/bench_sim.py --device cuda:0 --grasps 1024 4096 8192 --iterations 10 --ls-iterations 5
+    python benchmarks/bench_sim.py --device cuda:0 --grasps 1024 --no-graph   # eager stepping, for comparison
 """
 
 from __future__ import annotations
@@ -18,31 +25,37 @@ import time
 
 import numpy as np
 
+SUMMARY_KEYS = ("grasps", "n_trials", "trials_per_s", "trials_per_s_wall", "step_ms", "graph_used",
+                "solver_iterations", "solver_ls_iterations", "dt", "success_rate", "success_fraction")
 
-def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--device", default=None, help="Warp device (default cpu / $IFG_WARP_DEVICE)")
-    ap.add_argument("--grasps", type=int, default=16)
-    ap.add_argument("--perturbations", type=int, default=1)
-    ap.add_argument("--tasks", default="lift,pick_shake")
-    ap.add_argument("--batch", type=int, default=None, help="trials per batch (cpu_batch_size / gpu_batch_size)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--workers", type=int, default=1, help="CPU worker processes (SimCfg.cpu_workers)")
-    ap.add_argument("--out", default="bench_sim.json")
-    a = ap.parse_args(argv)
 
-    from ifg_warp import _wp
+def _one_run(a, n: int, dev) -> dict:
     from ifg_warp.grasps import GraspSet
     from ifg_warp.sim import SimCfg, box_cage_grasp, evaluate, schedule
 
-    dev = _wp.device(a.device)
     cfg = SimCfg()
     if a.batch:
         cfg.cpu_batch_size = cfg.gpu_batch_size = a.batch
     cfg.cpu_workers = a.workers
+    if a.dt is not None:
+        cfg.dt = a.dt
+    cfg.cuda_graph = not a.no_graph
+    if a.graph_steps is not None:
+        cfg.graph_steps = a.graph_steps
+    gpu_backend = dev.is_cuda  # backend "auto": MuJoCo Warp on CUDA, MuJoCo C on the CPU
+    if a.iterations is not None:
+        if gpu_backend:
+            cfg.gpu_iterations = a.iterations
+        else:
+            cfg.iterations = a.iterations
+    if a.ls_iterations is not None:
+        if gpu_backend:
+            cfg.gpu_ls_iterations = a.ls_iterations
+        else:
+            cfg.ls_iterations = a.ls_iterations
+    cfg.__post_init__()  # validate the edited fields
     box, g = box_cage_grasp()
     rng = np.random.default_rng(a.seed)
-    n = a.grasps
     gs = GraspSet(g.hand, g.joint_names, g.wrist_pos + rng.uniform(-0.003, 0.003, (n, 3)),
                   np.repeat(g.wrist_rot, n, 0), np.repeat(g.grasp_q, n, 0), np.repeat(g.pregrasp_q, n, 0),
                   np.repeat(g.squeeze_q, n, 0))
@@ -52,16 +65,60 @@ def main(argv=None) -> dict:
     wall = time.perf_counter() - t0
     n_trials = int(res.success.size)
     steps = {t: schedule(t, cfg)["n_steps"] for t in tasks}
-    out = {
+    st = res.settings
+    reasons, counts = np.unique(res.reason, return_counts=True)
+    return {
         "device": str(dev), "device_name": getattr(dev, "name", str(dev)), "host": platform.node(),
-        "cpu_count": os.cpu_count(), "backend": res.settings["backend"], "n_trials": n_trials,
-        "trials_per_s": n_trials / res.settings["sim_s"], "trials_per_s_wall": n_trials / wall,
-        "wall_s": wall, "sim_s": res.settings["sim_s"], "setup_s": res.settings["setup_s"],
+        "cpu_count": os.cpu_count(), "backend": st["backend"], "grasps": n, "n_trials": n_trials,
+        "trials_per_s": n_trials / st["sim_s"], "trials_per_s_wall": n_trials / wall,
+        "wall_s": wall, "sim_s": st["sim_s"], "setup_s": st["setup_s"],
         "steps_per_trial": steps, "dt": cfg.dt,
-        "copy_steps_per_s": sum(steps[t] for t in tasks) * n_trials / len(tasks) / res.settings["sim_s"],
+        "copy_steps_per_s": sum(steps[t] for t in tasks) * n_trials / len(tasks) / st["sim_s"],
         "success_rate": {t: float(res.success[:, i].mean()) for i, t in enumerate(tasks)},
-        "settings": res.settings,
+        # added fields (the ones above keep the format of earlier files)
+        "success_fraction": float(res.success.mean()),
+        "reasons": {str(r): int(c) for r, c in zip(reasons, counts)},
+        "label_mean": {t: float(res.label[:, i].mean()) for i, t in enumerate(tasks)},
+        "step_ms": st.get("step_ms"), "step_s": st.get("step_s"), "capture_s": st.get("capture_s"),
+        "build_s": st.get("build_s"), "start_check_s": st.get("start_check_s"),
+        "batch_steps": st.get("batch_steps"), "graph_used": st.get("graph_used"),
+        "graph_errors": st.get("graph_errors"), "solver_iterations": st.get("solver_iterations"),
+        "solver_ls_iterations": st.get("solver_ls_iterations"),
+        "batch": cfg.cpu_batch_size if st["backend"] == "mujoco_c" else cfg.gpu_batch_size,
+        "settings": st,
     }
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default=None, help="Warp device (default cpu / $IFG_WARP_DEVICE)")
+    ap.add_argument("--grasps", type=int, nargs="+", default=[16], help="grasp counts; several values = a sweep")
+    ap.add_argument("--perturbations", type=int, default=1)
+    ap.add_argument("--tasks", default="lift,pick_shake")
+    ap.add_argument("--batch", type=int, default=None, help="trials per batch (cpu_batch_size / gpu_batch_size)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=1, help="CPU worker processes (SimCfg.cpu_workers)")
+    ap.add_argument("--iterations", type=int, default=None,
+                    help="solver iterations of the backend that runs (CUDA: SimCfg.gpu_iterations; CPU: iterations)")
+    ap.add_argument("--ls-iterations", type=int, default=None,
+                    help="line-search iterations (CUDA: SimCfg.gpu_ls_iterations; CPU: ls_iterations)")
+    ap.add_argument("--dt", type=float, default=None, help="time step [s] (SimCfg.dt; default 0.002)")
+    ap.add_argument("--no-graph", action="store_true", help="no CUDA graph: step eagerly (SimCfg.cuda_graph=False)")
+    ap.add_argument("--graph-steps", type=int, default=None, help="steps per captured graph (SimCfg.graph_steps)")
+    ap.add_argument("--out", default="bench_sim.json")
+    a = ap.parse_args(argv)
+
+    from ifg_warp import _wp
+
+    dev = _wp.device(a.device)
+    runs = []
+    for n in a.grasps:
+        r = _one_run(a, n, dev)
+        runs.append(r)
+        print(json.dumps({k: r[k] for k in SUMMARY_KEYS}), flush=True)
+    out = dict(runs[0])
+    out["runs"] = [{k: v for k, v in r.items() if k != "settings"} for r in runs]
+    out["argv"] = vars(a)
     tmp = a.out + ".tmp"
     with open(tmp, "w") as f:
         json.dump(out, f, indent=2, default=str)

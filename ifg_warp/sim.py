@@ -25,6 +25,11 @@ grasp and squeeze joint targets get seeded Gaussian noise (``joint_noise_std``),
 
 Backends: CPU -> MuJoCo C (``SolverMuJoCo(use_mujoco_cpu=True)``), trials packed into one world in batches
 of ``cpu_batch_size``; CUDA -> MuJoCo Warp, one Newton world per trial (batches of ``gpu_batch_size``).
+The step loop is device-resident on both: the schedule is uploaded once, Warp kernels
+(``ifg_warp.kernels.sim``) write the PD targets of step k from a device step counter and track the object
+pose in the palm frame on the device, results come back once per batch. On CUDA the steps are replayed from
+a captured CUDA graph (``SimCfg.cuda_graph``, ``graph_steps``); ``gpu_iterations`` / ``gpu_ls_iterations``
+set MuJoCo Warp's solver effort independently of the CPU defaults.
 """
 
 from __future__ import annotations
@@ -121,6 +126,13 @@ class SimCfg:
     gpu_batch_size: int = 4096  #: Newton worlds per MuJoCo Warp batch
     copy_spacing: float = 2.0  #: [m] grid spacing of packed CPU copies (> hand + object + motion)
     record_every: int = 5  #: steps between pose checks
+    # --- MuJoCo Warp (GPU) speed knobs; the MuJoCo C backend ignores them ---
+    gpu_iterations: int | None = None  #: MuJoCo Warp solver iterations (None = ``iterations``)
+    gpu_ls_iterations: int | None = None  #: MuJoCo Warp line-search iterations (None = ``ls_iterations``)
+    cuda_graph: bool = True  #: on CUDA, capture ``graph_steps`` steps into one CUDA graph and replay it
+    graph_steps: int = 10  #: steps per captured graph (even: the two state buffers swap back)
+    gpu_iteration_warnings: bool = False  #: let MuJoCo Warp printf "solver/linesearch iterations limit reached"
+    #: (per world and step; a flood with reduced iterations; the limits are an accuracy knob, not an error)
 
     def __post_init__(self) -> None:
         for name in ("dt", "close_time", "lift_time", "shake_frequency", "max_pos_change", "max_rot_change",
@@ -139,6 +151,12 @@ class SimCfg:
             raise ValueError(f"SimCfg.backend must be 'auto', 'mujoco_c' or 'mujoco_warp', got {self.backend!r}")
         if self.cpu_batch_size < 1 or self.gpu_batch_size < 1 or self.record_every < 1 or self.cpu_workers < 1:
             raise ValueError("SimCfg batch sizes and record_every must be >= 1")
+        for name in ("gpu_iterations", "gpu_ls_iterations"):
+            v = getattr(self, name)
+            if v is not None and (int(v) != v or v < 1):
+                raise ValueError(f"SimCfg.{name} must be None or a positive integer, got {v}")
+        if int(self.graph_steps) != self.graph_steps or self.graph_steps < 2 or self.graph_steps % 2:
+            raise ValueError(f"SimCfg.graph_steps must be an even integer >= 2, got {self.graph_steps}")
         self.shake_axes = tuple(tuple(float(x) for x in a) for a in self.shake_axes)
 
 
@@ -286,92 +304,198 @@ def _resolve_device(device):
     return _wp.device(device)
 
 
+def _quiet_iteration_warnings(solver) -> None:
+    """Clear MuJoCo Warp's printf warnings for reaching the solver / line-search iteration limits (the
+    overflow bits are still recorded); capacity overflows (contacts, constraint rows) keep warning."""
+    mjw_model = getattr(solver, "mjw_model", None)
+    if mjw_model is None:
+        return
+    try:
+        import mujoco_warp
+
+        ot = mujoco_warp.OverflowType
+        mjw_model.opt.warn_overflow = int(mjw_model.opt.warn_overflow) & ~int(ot.ITERATIONS | ot.LS_ITERATIONS)
+    except Exception:  # another mujoco_warp layout: keep its warnings
+        pass
+
+
+# Warp graphs: capture CUDA steps by default; CPU graphs (Warp APIC replay, MuJoCo Warp only) are a test
+# hook of the capture code path on machines without a GPU.
+_CPU_GRAPH_CAPTURE = False
+
+
 class _Batch:
-    """One batch of trials of one task: model, solver, per-step control, pose tracking."""
+    """One batch of trials of one task: model, solver, per-step control, pose tracking.
+
+    Everything per step runs on the model's device (``ifg_warp.kernels.sim``): the schedule is uploaded once,
+    a 1-element step counter selects the step, ``sim_targets`` writes the PD targets and the weight
+    compensation, ``sim_track`` updates per-trial pose-change maxima, ``sim_advance`` increments the counter.
+    With MuJoCo Warp on CUDA (``SimCfg.cuda_graph``), ``graph_steps`` such steps are captured once into a CUDA
+    graph and replayed; the step results come back to the host once, at the end of :meth:`run`.
+    """
 
     def __init__(self, template, wrist_pos, wrist_rot, pre_q, grasp_q, squeeze_q, task, cfg, device, use_cpu):
         import newton
+        import warp as wp
 
         self.cfg, self.task = cfg, task
+        self.use_cpu = use_cpu
         self.model, self.layout = template.build(wrist_pos, wrist_rot, pre_q, separate_worlds=not use_cpu,
                                                  device=device)
         m, L = self.model, self.layout
+        if use_cpu:
+            iters, ls_iters = cfg.iterations, cfg.ls_iterations
+        else:
+            iters = cfg.iterations if cfg.gpu_iterations is None else cfg.gpu_iterations
+            ls_iters = cfg.ls_iterations if cfg.gpu_ls_iterations is None else cfg.gpu_ls_iterations
+        self.iterations, self.ls_iterations = int(iters), int(ls_iters)
         self.solver = newton.solvers.SolverMuJoCo(
             m, use_mujoco_cpu=use_cpu, separate_worlds=not use_cpu, solver=cfg.solver, integrator=cfg.integrator,
-            cone=cfg.cone, impratio=cfg.impratio, iterations=cfg.iterations, ls_iterations=cfg.ls_iterations,
+            cone=cfg.cone, impratio=cfg.impratio, iterations=self.iterations, ls_iterations=self.ls_iterations,
             use_mujoco_contacts=True, nconmax=None if use_cpu else cfg.nconmax, njmax=None if use_cpu else cfg.njmax)
+        if not use_cpu and not cfg.gpu_iteration_warnings:
+            _quiet_iteration_warnings(self.solver)
         self.s0, self.s1, self.ctl = m.state(), m.state(), m.control()
         newton.eval_fk(m, m.joint_q, m.joint_qd, self.s0)
-        self.sched = schedule(task, cfg)
+        self.sched = sc = schedule(task, cfg)
         n = L.n
         self.pre, self.grasp, self.squeeze = pre_q, grasp_q, squeeze_q
         self.R = np.asarray(wrist_rot)
-        self.tgt_q = m.joint_q.numpy().astype(np.float32).copy()
-        self.tgt_qd = np.zeros(m.joint_dof_count, np.float32)
-        self.tgt_q[L.wrist_coords.reshape(-1)] = 0.0
+        dev = m.device
+        # constant parts of the targets: initial coords, wrist D6 offsets 0 (angles stay 0), velocities 0
+        tgt_q = m.joint_q.numpy().astype(np.float32).copy()
+        tgt_q[L.wrist_coords.reshape(-1)] = 0.0
+        self.ctl.joint_target_q.assign(tgt_q)
+        self.ctl.joint_target_qd.assign(np.zeros(m.joint_dof_count, np.float32))
         # wrist dofs == wrist coords (D6: one coord per dof); finger dof index == coord index - copy shift
         self.wrist_dofs = (np.arange(n)[:, None] * L.dofs_per_copy + (L.wrist_coords[0] - 0)[None]).reshape(-1)
-        # object weight compensation wrench (world frame, at COM)
         body_mass = m.body_mass.numpy()
-        self.f_on = np.zeros((m.body_count, 6), np.float32)
-        self.f_off = np.zeros((m.body_count, 6), np.float32)
-        self.f_on[L.object_body, 2] = body_mass[L.object_body] * 9.81
         obj_com = m.body_com.numpy()[L.object_body]
         self.com = obj_com.astype(np.float64)
+        for s in (self.s0, self.s1):
+            if s.body_f is not None:
+                s.body_f.zero_()
         self.body_q0 = self.s0.body_q.numpy().copy()
+        i32 = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.int32), dtype=wp.int32, device=dev)  # noqa: E731
+        f64 = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.float64), dtype=wp.float64, device=dev)  # noqa: E731
+        # schedule (uploaded once)
+        self.d_s_close, self.d_s_squeeze = f64(sc["s_close"]), f64(sc["s_squeeze"])
+        self.d_disp = wp.array(np.asarray(sc["disp"], np.float64), dtype=wp.vec3d, device=dev)
+        self.d_vel = wp.array(np.asarray(sc["vel"], np.float64), dtype=wp.vec3d, device=dev)
+        self.d_gravity = i32(np.asarray(sc["gravity"], bool))
+        # per-trial drive data
+        pre64 = np.asarray(pre_q, np.float64)
+        self.d_pre = wp.array(pre64, dtype=wp.float64, device=dev)
+        self.d_dpg = wp.array(np.asarray(grasp_q, np.float64) - pre64, dtype=wp.float64, device=dev)
+        self.d_dgs = wp.array(np.asarray(squeeze_q, np.float64) - np.asarray(grasp_q, np.float64), dtype=wp.float64,
+                              device=dev)
+        self.d_finger_coords = wp.array(L.finger_coords.astype(np.int32), dtype=wp.int32, device=dev)
+        self.d_rot_t = wp.array(np.ascontiguousarray(self.R.transpose(0, 2, 1), np.float64), dtype=wp.mat33d, device=dev)
+        self.d_wrist_coords = wp.array(np.ascontiguousarray(L.wrist_coords[:, :3], np.int32), dtype=wp.int32, device=dev)
+        self.d_wrist_dofs = wp.array(np.ascontiguousarray(self.wrist_dofs.reshape(n, 6)[:, :3], np.int32),
+                                     dtype=wp.int32, device=dev)
+        self.d_object_body = i32(L.object_body)
+        self.d_palm_body = i32(L.palm_body)
+        self.d_weight = wp.array((body_mass[L.object_body] * 9.81).astype(np.float32), dtype=wp.float32, device=dev)
+        self.d_com = wp.array(self.com, dtype=wp.vec3d, device=dev)
+        # step counter and tracking state
+        self.d_step = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.d_p_ref = wp.zeros(n, dtype=wp.vec3d, device=dev)
+        self.d_R_ref = wp.zeros(n, dtype=wp.mat33d, device=dev)
+        self.d_max_dp = wp.zeros(n, dtype=wp.float64, device=dev)
+        self.d_max_dr = wp.zeros(n, dtype=wp.float64, device=dev)
+        self.d_last_dp = wp.zeros(n, dtype=wp.float64, device=dev)
+        self.d_nan = wp.zeros(n, dtype=wp.int32, device=dev)
         self.steps_done = 0
+        self.graph_used = False
+        self.graph_error = None
+        self.capture_s = 0.0
+        self.step_s = 0.0
 
-    def _set_force(self, on: bool):
+    # -- one simulation step, no host data: targets(k) -> solver -> track(k) -> k += 1 ----------------------
+    def _step(self):
         import warp as wp
 
-        f = self.f_on if on else self.f_off
-        for s in (self.s0, self.s1):
-            if s.body_f is None:
-                continue
-            s.body_f.assign(wp.array(f, dtype=wp.spatial_vector, device=self.model.device))
+        from .kernels import sim as K
+
+        cfg, sc, L, dev = self.cfg, self.sched, self.layout, self.model.device
+        n = L.n
+        nst = int(sc["n_steps"])
+        fa = self.s0.body_f if self.s0.body_f is not None else self.s1.body_f
+        fb = self.s1.body_f if self.s1.body_f is not None else fa
+        wp.launch(K.sim_targets, dim=n, device=dev,
+                  inputs=[self.d_step, nst, self.d_s_close, self.d_s_squeeze, self.d_disp, self.d_vel, self.d_gravity,
+                          self.d_pre, self.d_dpg, self.d_dgs, self.d_finger_coords, self.d_rot_t, self.d_wrist_coords,
+                          self.d_wrist_dofs, self.d_object_body, self.d_weight],
+                  outputs=[self.ctl.joint_target_q, self.ctl.joint_target_qd, fa, fb])
+        self.solver.step(self.s0, self.s1, self.ctl, None, cfg.dt)
+        self.s0, self.s1 = self.s1, self.s0
+        wp.launch(K.sim_track, dim=n, device=dev,
+                  inputs=[self.d_step, nst, int(sc["ref_step"]), int(cfg.record_every), self.s0.body_q,
+                          int(L.bodies_per_copy), self.d_palm_body, self.d_object_body, self.d_com],
+                  outputs=[self.d_p_ref, self.d_R_ref, self.d_max_dp, self.d_max_dr, self.d_last_dp, self.d_nan])
+        wp.launch(K.sim_advance, dim=1, device=dev, inputs=[self.d_step])
+
+    def _capture(self, n_steps: int):
+        """Record ``n_steps`` (even: the s0/s1 swap returns to the same buffers) steps into a Warp graph.
+        Returns the graph, or None (with ``graph_error`` set) when capture fails; nothing runs during capture."""
+        import warp as wp
+
+        s0, s1 = self.s0, self.s1
+        t0 = time.perf_counter()
+        try:
+            with wp.ScopedCapture(device=self.model.device) as cap:
+                for _ in range(n_steps):
+                    self._step()
+            graph = cap.graph
+        except Exception as e:  # capture unsupported here: fall back to uncaptured steps
+            self.s0, self.s1 = s0, s1
+            self.graph_error = f"{type(e).__name__}: {e}"
+            import warnings
+
+            warnings.warn(f"ifg_warp.evaluate: graph capture failed, stepping without it ({self.graph_error})",
+                          RuntimeWarning, stacklevel=3)
+            return None
+        assert self.s0 is s0 and self.s1 is s1
+        self.capture_s = time.perf_counter() - t0
+        return graph
+
+    def _use_graph(self) -> bool:
+        dev = self.model.device
+        if self.use_cpu or not self.cfg.cuda_graph:
+            return False
+        return bool(dev.is_cuda or _CPU_GRAPH_CAPTURE)
 
     def run(self):
-        cfg, sc, L = self.cfg, self.sched, self.layout
-        n = L.n
-        fc = L.finger_coords.reshape(-1)
-        wc = L.wrist_coords[:, :3].reshape(-1)
-        wd = self.wrist_dofs.reshape(n, 6)[:, :3].reshape(-1)
-        d_pre_g = (self.grasp - self.pre).reshape(-1)
-        d_g_s = (self.squeeze - self.grasp).reshape(-1)
-        pre = self.pre.reshape(-1)
-        max_dp = np.zeros(n)
-        max_dr = np.zeros(n)
-        nan = np.zeros(n, bool)
-        p_ref = R_ref = None
-        grav_prev = None
-        last_dp = np.zeros(n)
-        for k in range(sc["n_steps"]):
-            g = bool(sc["gravity"][k])
-            if g != grav_prev:
-                self._set_force(not g)
-                grav_prev = g
-            self.tgt_q[fc] = pre + sc["s_close"][k] * d_pre_g + sc["s_squeeze"][k] * d_g_s
-            # world displacement -> palm-frame D6 offsets: d_palm = R^T d
-            self.tgt_q[wc] = (self.R.transpose(0, 2, 1) @ sc["disp"][k]).reshape(-1)
-            self.tgt_qd[wd] = (self.R.transpose(0, 2, 1) @ sc["vel"][k]).reshape(-1)
-            self.ctl.joint_target_q.assign(self.tgt_q)
-            self.ctl.joint_target_qd.assign(self.tgt_qd)
-            self.solver.step(self.s0, self.s1, self.ctl, None, cfg.dt)
-            self.s0, self.s1 = self.s1, self.s0
-            if k >= sc["ref_step"] and ((k - sc["ref_step"]) % cfg.record_every == 0 or k == sc["n_steps"] - 1):
-                bq = self.s0.body_q.numpy().astype(np.float64)
-                p, R = _rel_pose(bq, L.palm_body, L.object_body, self.com)
-                nan |= ~np.isfinite(bq.reshape(n, -1)).all(1) | ~np.isfinite(p).all(1)
-                p = np.nan_to_num(p)
-                R = np.nan_to_num(R)
-                if p_ref is None:
-                    p_ref, R_ref = p, R
-                last_dp = np.linalg.norm(p - p_ref, axis=1)
-                max_dp = np.maximum(max_dp, last_dp)
-                max_dr = np.maximum(max_dr, _rot_angle_deg(R_ref, R))
-        self.steps_done = sc["n_steps"]
+        import warp as wp
+
+        sc, L = self.sched, self.layout
+        nst = int(sc["n_steps"])
+        chunk = int(self.cfg.graph_steps)
+        t0 = time.perf_counter()
+        k = 0
+        if self._use_graph() and nst > chunk:
+            # the first step runs eagerly (kernel loading, solver lazy set-up), then whole captured chunks
+            self._step()
+            k = 1
+            n_chunks = (nst - k) // chunk
+            graph = self._capture(chunk) if n_chunks > 0 else None
+            if graph is not None:
+                self.graph_used = True
+                for _ in range(n_chunks):
+                    wp.capture_launch(graph)
+                k += n_chunks * chunk
+        for _ in range(k, nst):
+            self._step()
+        wp.synchronize_device(self.model.device)
+        self.step_s = time.perf_counter() - t0 - self.capture_s
+        self.steps_done = nst
         bq = self.s0.body_q.numpy()
         self.palm_rise = np.nan_to_num(bq[L.palm_body, 2] - self.body_q0[L.palm_body, 2])
+        max_dp = self.d_max_dp.numpy().copy()
+        max_dr = self.d_max_dr.numpy().copy()
+        last_dp = self.d_last_dp.numpy().copy()
+        nan = self.d_nan.numpy() != 0
         return max_dp, max_dr, last_dp, nan
 
 
@@ -482,6 +606,9 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     bb, kk = bb.reshape(-1), kk.reshape(-1)
     steps = 0
     t_sim = 0.0
+    t_step = t_capture = t_batch_build = t_pen = 0.0
+    batch_steps = 0  # sum over batches of steps (one step advances every trial of a batch)
+    graph_used, graph_errors, solver_iters = [], [], None
     pen_done = np.zeros(B, bool)
     for ti, task in enumerate(tasks):
         for s in range(0, len(bb), batch):
@@ -489,6 +616,8 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
             ts = time.perf_counter()
             run = _Batch(template, grasps.wrist_pos[b_idx], grasps.wrist_rot[b_idx], grasps.pregrasp_q[b_idx],
                          gq[b_idx, k_idx], sq[b_idx, k_idx], task, cfg, dev, use_cpu)
+            t_batch_build += time.perf_counter() - ts
+            tp = time.perf_counter()
             # start collision (pregrasp placement is the same for all trials of a grasp): first copy per grasp
             todo = [i for i, b in enumerate(b_idx) if not pen_done[b] and (i == 0 or b_idx[i - 1] != b)]
             if todo:
@@ -498,9 +627,17 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                 for i, p in zip(todo, pen):
                     start_pen[b_idx[i]] = p
                     pen_done[b_idx[i]] = True
+            t_pen += time.perf_counter() - tp
             max_dp, max_dr, last_dp, nan = run.run()
             t_sim += time.perf_counter() - ts
             steps += run.sched["n_steps"]
+            batch_steps += run.sched["n_steps"]
+            t_step += run.step_s
+            t_capture += run.capture_s
+            graph_used.append(run.graph_used)
+            if run.graph_error:
+                graph_errors.append(run.graph_error)
+            solver_iters = (run.iterations, run.ls_iterations)
             for i, (b, k) in enumerate(zip(b_idx, k_idx)):
                 pos_change[b, ti, k], rot_change[b, ti, k] = max_dp[i], max_dr[i]
                 palm_rise[b, ti, k] = run.palm_rise[i]
@@ -524,7 +661,12 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     n_trials = B * T * D
     settings = dict(asdict(cfg), backend="mujoco_c" if use_cpu else "mujoco_warp", device=str(dev),
                     n_trials=n_trials, object_pieces=len(pieces), object_mass=float(template.object_mass),
-                    setup_s=t_build, sim_s=t_sim, trials_per_s=n_trials / max(t_sim, 1e-9))
+                    setup_s=t_build, sim_s=t_sim, trials_per_s=n_trials / max(t_sim, 1e-9),
+                    build_s=t_batch_build, start_check_s=t_pen, step_s=t_step, capture_s=t_capture,
+                    batch_steps=batch_steps,
+                    step_ms=1e3 * t_step / max(batch_steps, 1), graph_used=bool(graph_used) and all(graph_used),
+                    graph_errors=graph_errors, solver_iterations=solver_iters[0] if solver_iters else None,
+                    solver_ls_iterations=solver_iters[1] if solver_iters else None)
     return EvalResult(tasks, success, reason.astype(str), label, pos_change, rot_change, start_pen, palm_rise, gq, sq,
                       list(grasps.joint_names), settings)
 

@@ -203,3 +203,157 @@ def test_cuda_known_cases(cases):
     res = evaluate(gs, box, tasks=("lift", "pick_shake"), perturbations=1, device="cuda:0")
     assert res.settings["backend"] == "mujoco_warp"
     np.testing.assert_array_equal(res.reason, res_cpu.reason)
+
+
+# ----------------------------------------------------------------------------------------------
+# device-side step loop (ifg_warp.kernels.sim): schedule targets, pose tracking, graph capture
+# ----------------------------------------------------------------------------------------------
+
+def _unit_quats(rng, n):
+    q = rng.normal(size=(n, 4))
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def test_device_tracking_matches_numpy_reference():
+    """``sim_track`` (float64 on the device) against the numpy ``_rel_pose`` / ``_rot_angle_deg`` loop it
+    replaced: record steps, the reference at ``ref_step``, max / last displacement, max angle, NaN flags."""
+    import warp as wp
+
+    from ifg_warp import _wp
+    from ifg_warp.kernels import sim as K
+    from ifg_warp.sim import _rel_pose, _rot_angle_deg
+
+    dev = _wp.device("cpu")
+    rng = np.random.default_rng(3)
+    n, nb, T, ref_step, every = 4, 3, 23, 4, 5  # last step 22 is off the record grid: recorded as the last
+    palm, obj = np.arange(n) * nb, np.arange(n) * nb + 2
+    com = rng.normal(scale=0.02, size=(n, 3))
+    base = np.concatenate([rng.normal(scale=0.3, size=(n * nb, 3)), _unit_quats(rng, n * nb)], 1)
+    traj = []
+    for k in range(T):  # smooth-ish random motion so that angles span small and large values
+        bq = base.copy()
+        bq[:, :3] += 0.01 * k * rng.normal(size=(n * nb, 3))
+        bq[:, 3:] = base[:, 3:] + 0.05 * k * rng.normal(size=(n * nb, 4))
+        bq[:, 3:] /= np.linalg.norm(bq[:, 3:], axis=1, keepdims=True)
+        traj.append(bq.astype(np.float32))
+    traj[2][1 * nb + 1, 0] = np.nan  # before the reference: not a record step, no flag
+    traj[14][3 * nb + 1, 5] = np.nan  # a non-palm/object body of trial 3 on a record step (14 = 4 + 2*5)
+    traj[16][2 * nb + 0, 1] = np.inf  # trial 2's palm, off the record grid: no flag
+    # numpy reference (the former host loop)
+    max_dp, max_dr, last_dp, nan = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, bool)
+    p_ref = R_ref = None
+    for k in range(T):
+        if k >= ref_step and ((k - ref_step) % every == 0 or k == T - 1):
+            bq = traj[k].astype(np.float64)
+            p, R = _rel_pose(bq, palm, obj, com)
+            nan |= ~np.isfinite(bq.reshape(n, -1)).all(1) | ~np.isfinite(p).all(1)
+            p, R = np.nan_to_num(p), np.nan_to_num(R)
+            if p_ref is None:
+                p_ref, R_ref = p, R
+            last_dp = np.linalg.norm(p - p_ref, axis=1)
+            max_dp = np.maximum(max_dp, last_dp)
+            max_dr = np.maximum(max_dr, _rot_angle_deg(R_ref, R))
+    # device
+    step = wp.zeros(1, dtype=wp.int32, device=dev)
+    i32 = lambda a: wp.array(np.asarray(a, np.int32), dtype=wp.int32, device=dev)  # noqa: E731
+    out = dict(p_ref=wp.zeros(n, dtype=wp.vec3d, device=dev), R_ref=wp.zeros(n, dtype=wp.mat33d, device=dev),
+               max_dp=wp.zeros(n, dtype=wp.float64, device=dev), max_dr=wp.zeros(n, dtype=wp.float64, device=dev),
+               last_dp=wp.zeros(n, dtype=wp.float64, device=dev), nan=wp.zeros(n, dtype=wp.int32, device=dev))
+    body_q = wp.zeros(n * nb, dtype=wp.transform, device=dev)
+    com_d = wp.array(com, dtype=wp.vec3d, device=dev)
+    for k in range(T):
+        body_q.assign(traj[k])
+        wp.launch(K.sim_track, dim=n, device=dev,
+                  inputs=[step, T, ref_step, every, body_q, nb, i32(palm), i32(obj), com_d],
+                  outputs=[out["p_ref"], out["R_ref"], out["max_dp"], out["max_dr"], out["last_dp"], out["nan"]])
+        wp.launch(K.sim_advance, dim=1, device=dev, inputs=[step])
+    assert int(step.numpy()[0]) == T
+    np.testing.assert_array_equal(out["nan"].numpy() != 0, nan)
+    assert nan.tolist() == [False, False, False, True]
+    ok = ~nan  # the NaN trial's numbers are not compared (numpy propagates NaN through maxima)
+    np.testing.assert_allclose(out["max_dp"].numpy()[ok], max_dp[ok], rtol=0, atol=1e-12)  # [m]
+    np.testing.assert_allclose(out["last_dp"].numpy()[ok], last_dp[ok], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out["max_dr"].numpy()[ok], max_dr[ok], rtol=0, atol=1e-6)  # [deg] (acos near 1)
+    assert max_dr[ok].min() > 1.0 and max_dp[ok].min() > 0.01  # the test moved things
+    np.testing.assert_allclose(out["p_ref"].numpy()[ok], _rel_pose(traj[ref_step].astype(np.float64), palm, obj,
+                                                                   com)[0][ok], rtol=0, atol=1e-12)
+
+
+def test_device_targets_match_host_formula():
+    """``sim_targets``: fingers = pre + s_close (grasp - pre) + s_squeeze (squeeze - grasp), wrist R^T disp and
+    R^T vel, weight compensation while gravity is off; float32 targets equal to the float64 host formula."""
+    import warp as wp
+
+    from ifg_warp import _wp
+    from ifg_warp.kernels import sim as K
+
+    dev = _wp.device("cpu")
+    rng = np.random.default_rng(5)
+    n, J, nc, nd = 3, 16, 30, 28
+    sc = schedule("pick_shake", SimCfg())
+    fc = np.stack([rng.permutation(np.arange(i * nc + 6, i * nc + 6 + J)) for i in range(n)])
+    wc = np.arange(n)[:, None] * nc + np.arange(3)[None]
+    wd = np.arange(n)[:, None] * nd + np.arange(3)[None]
+    obj_body = np.arange(n) * 5 + 4
+    weight = rng.uniform(0.1, 2.0, n).astype(np.float32)
+    R = Rotation.random(n, random_state=1).as_matrix()
+    pre, grasp, squeeze = (rng.uniform(-0.5, 1.5, (n, J)) for _ in range(3))
+    f64 = lambda a: wp.array(np.asarray(a, np.float64), dtype=wp.float64, device=dev)  # noqa: E731
+    i32 = lambda a: wp.array(np.asarray(a, np.int32), dtype=wp.int32, device=dev)  # noqa: E731
+    tq = wp.zeros(n * nc, dtype=wp.float32, device=dev)
+    tqd = wp.zeros(n * nd, dtype=wp.float32, device=dev)
+    fa = wp.zeros(n * 5, dtype=wp.spatial_vector, device=dev)
+    fb = wp.zeros(n * 5, dtype=wp.spatial_vector, device=dev)
+    step = wp.zeros(1, dtype=wp.int32, device=dev)
+    ks = [0, 50, sc["ref_step"] - 1, sc["ref_step"], 400, 640, sc["n_steps"] - 1]
+    for k in ks:
+        step.assign(np.array([k], np.int32))
+        wp.launch(K.sim_targets, dim=n, device=dev,
+                  inputs=[step, sc["n_steps"], f64(sc["s_close"]), f64(sc["s_squeeze"]),
+                          wp.array(sc["disp"], dtype=wp.vec3d, device=dev), wp.array(sc["vel"], dtype=wp.vec3d, device=dev),
+                          i32(sc["gravity"]), f64(pre), f64(grasp - pre), f64(squeeze - grasp), i32(fc),
+                          wp.array(R.transpose(0, 2, 1).copy(), dtype=wp.mat33d, device=dev), i32(wc), i32(wd),
+                          i32(obj_body), wp.array(weight, dtype=wp.float32, device=dev)],
+                  outputs=[tq, tqd, fa, fb])
+        fingers = (pre.reshape(-1) + sc["s_close"][k] * (grasp - pre).reshape(-1)
+                   + sc["s_squeeze"][k] * (squeeze - grasp).reshape(-1)).astype(np.float32)
+        np.testing.assert_allclose(tq.numpy()[fc.reshape(-1)], fingers, rtol=1e-7, atol=1e-7)
+        np.testing.assert_allclose(tq.numpy()[wc.reshape(-1)], (R.transpose(0, 2, 1) @ sc["disp"][k]).reshape(-1),
+                                   rtol=0, atol=1e-7)
+        np.testing.assert_allclose(tqd.numpy()[wd.reshape(-1)], (R.transpose(0, 2, 1) @ sc["vel"][k]).reshape(-1),
+                                   rtol=0, atol=1e-6)
+        for f in (fa.numpy(), fb.numpy()):
+            expect = np.zeros((n * 5, 6), np.float32)
+            expect[obj_body, 2] = 0.0 if sc["gravity"][k] else weight
+            np.testing.assert_array_equal(f, expect)
+    assert np.abs(sc["disp"][ks]).max() > 0.01 and not sc["gravity"][0] and sc["gravity"][-1]
+
+
+def test_graph_capture_path_on_cpu_matches_eager(cases, monkeypatch):
+    """The CUDA-graph code path (capture ``graph_steps`` steps once, replay) exercised with Warp's CPU graphs
+    and MuJoCo Warp on the CPU: same trials, bit-identical to eager stepping."""
+    import ifg_warp.sim as S
+
+    box, gs, _ = cases
+    cfg = SimCfg(backend="mujoco_warp", lift_height=0.05, lift_time=0.2, hold_time=0.1, graph_steps=6)
+    eager = evaluate(gs.subset([0, 1]), box, tasks=("lift",), perturbations=0, cfg=cfg)
+    assert eager.settings["graph_used"] is False  # no CPU capture by default
+    monkeypatch.setattr(S, "_CPU_GRAPH_CAPTURE", True)
+    graph = evaluate(gs.subset([0, 1]), box, tasks=("lift",), perturbations=0, cfg=cfg)
+    assert graph.settings["graph_used"] is True and not graph.settings["graph_errors"]
+    assert (schedule("lift", cfg)["n_steps"] - 1) % cfg.graph_steps != 0  # 1 eager step, graphs, eager tail
+    np.testing.assert_array_equal(graph.reason, eager.reason)
+    assert graph.reason[:, 0, 0].tolist() == ["success", "dropped"]
+    np.testing.assert_allclose(graph.pos_change, eager.pos_change, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(graph.rot_change, eager.rot_change, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(graph.palm_rise, eager.palm_rise, rtol=0, atol=1e-9)
+
+
+def test_gpu_knobs_validated_and_cpu_defaults_kept():
+    cfg = SimCfg()
+    assert cfg.gpu_iterations is None and cfg.gpu_ls_iterations is None and cfg.cuda_graph is True
+    assert (cfg.iterations, cfg.ls_iterations, cfg.dt) == (50, 20, 0.002)
+    with pytest.raises(ValueError, match="graph_steps"):
+        SimCfg(graph_steps=5)
+    with pytest.raises(ValueError, match="gpu_iterations"):
+        SimCfg(gpu_iterations=0)

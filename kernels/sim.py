@@ -1,0 +1,177 @@
+"""Device side of the grasp-evaluation loop (``ifg_warp.sim``): per-step drive targets and pose tracking.
+
+The whole trial schedule lives on the device and a 1-element step counter says which step runs, so one
+simulation step is a fixed sequence of launches with no host data: ``sim_targets`` (finger / wrist PD
+targets and the object's weight compensation for step k) -> ``solver.step`` -> ``sim_track`` (object
+pose in the palm frame, on record steps) -> ``sim_advance`` (k += 1). That sequence is what the evaluator
+captures into a CUDA graph; on the CPU (MuJoCo C) the same kernels run uncaptured.
+
+Arithmetic is float64 where the host code it replaces was float64 (the schedule blend, R^T d, the
+palm-frame pose and its angle), so that targets cast to float32 match the former host values and the
+tracked quantities match the numpy reference (``ifg_warp.sim._rel_pose`` / ``_rot_angle_deg``).
+"""
+
+import warp as wp
+
+DBL_MAX = wp.constant(wp.float64(1.7976931348623157e308))
+RAD2DEG = wp.constant(wp.float64(57.29577951308232))
+
+
+@wp.kernel
+def sim_targets(
+    step_in: wp.array(dtype=wp.int32),
+    n_steps: int,
+    s_close_in: wp.array(dtype=wp.float64),
+    s_squeeze_in: wp.array(dtype=wp.float64),
+    disp_in: wp.array(dtype=wp.vec3d),
+    vel_in: wp.array(dtype=wp.vec3d),
+    gravity_in: wp.array(dtype=wp.int32),
+    pre_in: wp.array2d(dtype=wp.float64),
+    d_pre_grasp_in: wp.array2d(dtype=wp.float64),
+    d_grasp_squeeze_in: wp.array2d(dtype=wp.float64),
+    finger_coords_in: wp.array2d(dtype=wp.int32),
+    wrist_rot_t_in: wp.array(dtype=wp.mat33d),
+    wrist_coords_in: wp.array2d(dtype=wp.int32),
+    wrist_dofs_in: wp.array2d(dtype=wp.int32),
+    object_body_in: wp.array(dtype=wp.int32),
+    object_weight_in: wp.array(dtype=wp.float32),
+    target_q_out: wp.array(dtype=wp.float32),
+    target_qd_out: wp.array(dtype=wp.float32),
+    body_f_a_out: wp.array(dtype=wp.spatial_vector),
+    body_f_b_out: wp.array(dtype=wp.spatial_vector),
+):
+    """One thread per trial: fingers = pre + s_close (grasp - pre) + s_squeeze (squeeze - grasp);
+    wrist D6 linear coords = R^T disp, their velocity targets = R^T vel (palm frame); the object's weight is
+    cancelled (+z force at the COM, written to both states' ``body_f``) while gravity is off."""
+    i = wp.tid()
+    k = step_in[0]
+    if k >= n_steps:
+        k = n_steps - 1
+    sc = s_close_in[k]
+    ss = s_squeeze_in[k]
+    for j in range(finger_coords_in.shape[1]):
+        v = pre_in[i, j] + sc * d_pre_grasp_in[i, j] + ss * d_grasp_squeeze_in[i, j]
+        target_q_out[finger_coords_in[i, j]] = wp.float32(v)
+    Rt = wrist_rot_t_in[i]
+    d = Rt * disp_in[k]
+    w = Rt * vel_in[k]
+    for a in range(3):
+        target_q_out[wrist_coords_in[i, a]] = wp.float32(d[a])
+        target_qd_out[wrist_dofs_in[i, a]] = wp.float32(w[a])
+    fz = wp.float32(0.0)
+    if gravity_in[k] == 0:
+        fz = object_weight_in[i]
+    f = wp.spatial_vector(0.0, 0.0, fz, 0.0, 0.0, 0.0)
+    b = object_body_in[i]
+    body_f_a_out[b] = f
+    body_f_b_out[b] = f
+
+
+@wp.kernel
+def sim_advance(step_io: wp.array(dtype=wp.int32)):
+    step_io[0] = step_io[0] + 1
+
+
+@wp.func
+def _quat_to_mat_d(x: wp.float64, y: wp.float64, z: wp.float64, w: wp.float64) -> wp.mat33d:
+    """Same formula as ``ifg_warp.sim_scene._quat_to_mat`` (x, y, z, w; unit quaternion assumed)."""
+    one = wp.float64(1.0)
+    two = wp.float64(2.0)
+    return wp.mat33d(
+        one - two * (y * y + z * z), two * (x * y - z * w), two * (x * z + y * w),
+        two * (x * y + z * w), one - two * (x * x + z * z), two * (y * z - x * w),
+        two * (x * z - y * w), two * (y * z + x * w), one - two * (x * x + y * y),
+    )
+
+
+@wp.func
+def _nan_to_num_d(v: wp.float64) -> wp.float64:
+    """numpy.nan_to_num for one float64: NaN -> 0, +-inf -> +-DBL_MAX."""
+    if wp.isnan(v):
+        return wp.float64(0.0)
+    if wp.isinf(v):
+        if v > wp.float64(0.0):
+            return DBL_MAX
+        return -DBL_MAX
+    return v
+
+
+@wp.func
+def _body_pose_d(body_q: wp.array(dtype=wp.transform), b: int):
+    t = body_q[b]
+    p = wp.vec3d(wp.float64(t[0]), wp.float64(t[1]), wp.float64(t[2]))
+    R = _quat_to_mat_d(wp.float64(t[3]), wp.float64(t[4]), wp.float64(t[5]), wp.float64(t[6]))
+    return p, R
+
+
+@wp.func
+def rel_pose_d(body_q: wp.array(dtype=wp.transform), palm: int, obj: int, com: wp.vec3d):
+    """Object COM position and rotation in the palm frame (float64), as ``ifg_warp.sim._rel_pose``."""
+    pp, Rp = _body_pose_d(body_q, palm)
+    po, Ro = _body_pose_d(body_q, obj)
+    c = po + Ro * com
+    Rpt = wp.transpose(Rp)
+    return Rpt * (c - pp), Rpt * Ro
+
+
+@wp.func
+def rot_angle_deg_d(Ra: wp.mat33d, Rb: wp.mat33d) -> wp.float64:
+    """Angle of Ra^T Rb [deg] from the trace (``ifg_warp.sim._rot_angle_deg``)."""
+    tr = wp.float64(0.0)
+    for r in range(3):
+        for c in range(3):
+            tr += Ra[r, c] * Rb[r, c]
+    x = wp.clamp((tr - wp.float64(1.0)) / wp.float64(2.0), wp.float64(-1.0), wp.float64(1.0))
+    return wp.acos(x) * RAD2DEG
+
+
+@wp.kernel
+def sim_track(
+    step_in: wp.array(dtype=wp.int32),
+    n_steps: int,
+    ref_step: int,
+    record_every: int,
+    body_q_in: wp.array(dtype=wp.transform),
+    bodies_per_copy: int,
+    palm_body_in: wp.array(dtype=wp.int32),
+    object_body_in: wp.array(dtype=wp.int32),
+    com_in: wp.array(dtype=wp.vec3d),
+    p_ref_io: wp.array(dtype=wp.vec3d),
+    R_ref_io: wp.array(dtype=wp.mat33d),
+    max_dp_io: wp.array(dtype=wp.float64),
+    max_dr_io: wp.array(dtype=wp.float64),
+    last_dp_io: wp.array(dtype=wp.float64),
+    nan_io: wp.array(dtype=wp.int32),
+):
+    """After step k (the counter, not yet advanced): on record steps (k >= ref_step and (k - ref_step) %
+    record_every == 0, or the last step) update max / last COM displacement and max rotation vs the pose at
+    ``ref_step`` (stored then), and flag non-finite poses of any body of the trial's copy."""
+    i = wp.tid()
+    k = step_in[0]
+    if k < ref_step or k >= n_steps:
+        return
+    if (k - ref_step) % record_every != 0 and k != n_steps - 1:
+        return
+    finite = int(1)
+    for j in range(bodies_per_copy):
+        t = body_q_in[i * bodies_per_copy + j]
+        for e in range(7):
+            if not wp.isfinite(t[e]):
+                finite = 0
+    p, R = rel_pose_d(body_q_in, palm_body_in[i], object_body_in[i], com_in[i])
+    for a in range(3):
+        if not wp.isfinite(p[a]):
+            finite = 0
+        p[a] = _nan_to_num_d(p[a])
+    for r in range(3):
+        for c in range(3):
+            R[r, c] = _nan_to_num_d(R[r, c])
+    if finite == 0:
+        nan_io[i] = 1
+    if k == ref_step:
+        p_ref_io[i] = p
+        R_ref_io[i] = R
+    dp = wp.length(p - p_ref_io[i])
+    last_dp_io[i] = dp
+    max_dp_io[i] = wp.max(max_dp_io[i], dp)
+    max_dr_io[i] = wp.max(max_dr_io[i], rot_angle_deg_d(R_ref_io[i], R))
