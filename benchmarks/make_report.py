@@ -53,8 +53,9 @@ def _quality_table(d, title):
 def _sim_success_table(d, title):
     if d is None:
         return f"### {title}\n\n_not measured yet_\n"
+    note = f" _Note: {d['note']}._" if d.get("note") else ""
     lines = [f"### {title}", "", f"Device: **{d.get('device_name', d.get('device'))}**; date {d.get('date')}; raw optimiser grasps "
-             f"({d['iters']} steps), perturbations d = {d['perturbations']}.", "",
+             f"({d['iters']} steps), perturbations d = {d['perturbations']}.{note}", "",
              "| object | region | grasps | Lift | Pick & Shake | Lift (valid only) | trials/s |", "|---|---|---|---|---|---|---|"]
     for r in d["rows"]:
         lines.append(f"| {r['object']} | {r['region']} | {r['grasps']} | {r['lift']:.0%} | {r['pick_shake']:.0%} | "
@@ -62,6 +63,22 @@ def _sim_success_table(d, title):
     m = d["mean"]
     lines.append(f"| **mean** | region | | **{m['region']['lift']:.0%}** | **{m['region']['pick_shake']:.0%}** | | |")
     lines.append(f"| **mean** | whole | | **{m['whole']['lift']:.0%}** | **{m['whole']['pick_shake']:.0%}** | | |")
+    return "\n".join(lines) + "\n"
+
+
+def _sim_runs_table(d, title):
+    if d is None or not d.get("runs"):
+        return ""
+    lines = [f"### {title}: sweep", "", f"Device: **{d.get('device_name')}**; scene: the box cage grasp (one convex piece), "
+             f"dt {d.get('dt')} s, steps per trial {d.get('steps_per_trial')}.", "",
+             "| grasps | trials | worlds per batch | trials/s (sim) | trials/s (wall) | ms per step | build s | start check s | CUDA graph | Lift | P&S |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in d["runs"]:
+        sr = r.get("success_rate", {})
+        lines.append(f"| {r['grasps']} | {r['n_trials']} | {min(r.get('batch', 0), r['n_trials'] // 2)} | {r['trials_per_s']:.0f} | "
+                     f"{r['trials_per_s_wall']:.0f} | {r.get('step_ms', float('nan')):.2f} | {r.get('build_s', float('nan')):.1f} | "
+                     f"{r.get('start_check_s', float('nan')):.1f} | {r.get('graph_used')} | {sr.get('lift', float('nan')):.0%} | "
+                     f"{sr.get('pick_shake', float('nan')):.0%} |")
     return "\n".join(lines) + "\n"
 
 
@@ -88,21 +105,34 @@ def main():
     parts.append(_energy_table(_load("energy_h100_tape_adjoints.json"),
                                "GPU, earlier version with Warp-generated (wp.Tape) adjoints, for comparison"))
     parts.append("## Whole optimisation: quality and throughput (issue #3)\n")
-    parts.append(_quality_table(_load("opt4096_h100.json"), "GPU, large batch (throughput)"))
-    parts.append(_quality_table(_load("quality_h100.json"), "GPU, all built-in objects"))
+    parts.append(_quality_table(_load("opt4096_h100.json"), "H100, large batch (throughput)"))
+    parts.append(_quality_table(_load("opt4096_h100_before.json"), "H100, large batch, previous version (same card kind, earlier session)"))
+    parts.append(_quality_table(_load("opt4096_h200.json"), "H200, large batch (throughput)"))
+    parts.append(_quality_table(_load("opt4096_h200_before.json"), "H200, large batch, previous version (same machine, same call)"))
+    parts.append(_quality_table(_load("quality_h200.json"), "GPU (H200), all built-in objects"))
+    parts.append(_quality_table(_load("quality_h100_before.json"),
+                                "GPU (H100), all built-in objects, previous version (penetration measured with the optimiser's sparse samples)"))
     parts.append(_quality_table(_load("quality_cpu.json"), "CPU, all built-in objects"))
     parts.append("## Region proposal (issue #4)\n")
-    for f, t in (("regions_h100.json", "GPU"), ("regions_cpu.json", "CPU")):
-        parts.append(_kv_table(_load(f), t, ["device", "device_name", "views", "width", "height", "faces", "rays",
-                                                 "cold.total_s", "warm_mean.total_s", "warm_mean.render_s", "warm_mean.segment_s",
-                                                 "warm_mean.clean_s", "warm_mean.deproject_vote_s", "warm_mean.area_iou",
-                                                 "path", "reference_warm_mean.total_s", "matches_reference"]))
+    keys = ["device", "device_name", "views", "width", "height", "faces", "rays", "cold.total_s", "warm_mean.total_s",
+            "warm_mean.render_s", "warm_mean.segment_s", "warm_mean.clean_s", "warm_mean.deproject_vote_s", "warm_mean.area_iou",
+            "path", "reference_warm_mean.total_s", "matches_reference"]
+    for f, t in (("regions_h100.json", "H100"), ("regions_h200.json", "H200"), ("regions_cpu.json", "CPU"),
+                 ("regions_h100_before.json", "H100, previous version (host-side segmentation/cleaning/voting)")):
+        parts.append(_kv_table(_load(f), t, keys))
     parts.append("## Simulation (issue #5)\n")
-    for f, t in (("sim_h100.json", "GPU throughput"), ("sim_cpu.json", "CPU throughput")):
-        parts.append(_kv_table(_load(f), t, ["device", "device_name", "backend", "n_trials", "trials_per_s", "trials_per_s_wall",
-                                                 "copy_steps_per_s", "setup_s", "sim_s", "dt", "success_rate"]))
+    simkeys = ["device", "device_name", "backend", "n_trials", "trials_per_s", "trials_per_s_wall", "copy_steps_per_s", "setup_s",
+               "sim_s", "step_ms", "dt", "success_rate"]
+    for f, t in (("sim_h100.json", "H100 throughput"), ("sim_h100_before.json", "H100 throughput, previous version (host-driven steps)"),
+                 ("sim_cpu.json", "CPU throughput")):
+        parts.append(_kv_table(_load(f), t, simkeys))
+        parts.append(_sim_runs_table(_load(f), t))
+    parts.append("Solver-step profile (H200, `benchmarks/profile_sim_step.py`, JSON lines in `docs/bench/profile_sim_h200.jsonl`): "
+                 "1,024 worlds 23 ms eager vs 2.0 ms captured per step (50/20 iterations), 4,096 worlds 22.6 vs 5.3 ms; "
+                 "10/5 iterations 5.2 ms and 4/2 iterations 4.5 ms captured at 4,096 worlds (the solver converges in ~4 iterations "
+                 "here, so the iteration cap matters little once the step is graph-captured).\n")
     parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU"))
-    parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU"))
+    parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU (previous version)"))
     (ROOT / "docs" / "benchmarks.md").write_text("\n".join(parts))
     print("wrote docs/benchmarks.md")
 

@@ -48,6 +48,8 @@ class EnergyCfg:
         region_sample_fraction: share of those samples placed on the region's faces when a region is given
             (off by default so the published benchmarks hold; 0.5 raised the hammer's valid share 59 -> 78 %
             in one CPU run, B=32).
+        object_sample_method: "fps" (farthest-point, even coverage; the optimiser) or "uniform" (area-uniform
+            random points, cheap for the many samples of the final penetration check).
         hand_sample_spacing: grid spacing of hand-surface samples on the collision boxes [m].
         table: (normal (3,), offset) plane in the object frame, hand must stay on the +normal side; None = off.
         max_contact_query: BVH query radius for contact distances [m] (larger inits are clamped to it).
@@ -69,6 +71,7 @@ class EnergyCfg:
     n_extra_contacts: int = 2
     n_object_samples: int = 1024
     region_sample_fraction: float = 0.0
+    object_sample_method: str = "fps"
     hand_sample_spacing: float = 0.015
     table: tuple | None = None
     max_contact_query: float = 1.0
@@ -91,6 +94,8 @@ class EnergyCfg:
                 raise ValueError(f"EnergyCfg.{name} must be a finite non-negative weight, got {v}")
         if not (0.0 <= self.fc_min_force <= 1.0):
             raise ValueError(f"EnergyCfg.fc_min_force must be in [0, 1], got {self.fc_min_force}")
+        if self.object_sample_method not in ("fps", "uniform"):
+            raise ValueError(f"EnergyCfg.object_sample_method must be 'fps' or 'uniform', got {self.object_sample_method!r}")
         if self.n_object_samples < 1 or self.hand_sample_spacing <= 0:
             raise ValueError("EnergyCfg.n_object_samples must be >= 1 and hand_sample_spacing > 0")
 
@@ -140,7 +145,7 @@ class ObjectSet:
         self.device = device
         self.region_faces = region_faces
         n = cfg.n_object_samples
-        samples = np.stack([self._samples(o, rf, n, cfg.region_sample_fraction, seed)
+        samples = np.stack([self._samples(o, rf, n, cfg.region_sample_fraction, seed, cfg.object_sample_method)
                             for o, rf in zip(objects, region_faces)]).astype(np.float32)
         self._region_meshes = []
         ids = []
@@ -175,14 +180,14 @@ class ObjectSet:
         self.struct = s
 
     @staticmethod
-    def _samples(obj, region_faces, n: int, frac: float, seed: int) -> np.ndarray:
-        """Farthest-point surface samples; with a region, ``frac`` of them on the region's faces (where the
-        hand is: thin parts such as a mug handle would otherwise get a few dozen samples)."""
+    def _samples(obj, region_faces, n: int, frac: float, seed: int, method: str = "fps") -> np.ndarray:
+        """Surface samples (farthest-point or uniform); with a region, ``frac`` of them on the region's faces
+        (where the hand is: thin parts such as a mug handle would otherwise get a few dozen samples)."""
         if region_faces is None or frac <= 0 or len(region_faces) == len(obj.trimesh.faces):
-            return obj.sample_surface(n, seed=seed).points
+            return obj.sample_surface(n, seed=seed, method=method).points
         k = int(round(n * frac))
-        reg = obj.sample_surface(k, seed=seed + 17, faces=region_faces).points
-        return np.concatenate([reg, obj.sample_surface(n - k, seed=seed).points])
+        reg = obj.sample_surface(k, seed=seed + 17, faces=region_faces, method=method).points
+        return np.concatenate([reg, obj.sample_surface(n - k, seed=seed, method=method).points])
 
     def bind(self, grasp_obj: np.ndarray):
         from .kernels import energy as ke

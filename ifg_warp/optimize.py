@@ -54,7 +54,11 @@ class InitCfg:
 class ValidityCfg:
     """Thresholds that make a grasp *valid* (documented defaults; see README)."""
 
-    max_penetration: float = 0.003  # [m] deepest hand/object interpenetration (hand samples and object samples)
+    max_penetration: float = 0.003  # [m] deepest hand/object interpenetration (dense check, see below)
+    # The penetration of the result is measured with denser samples than the optimiser uses (1.5 cm hand grid,
+    # 1024 object samples miss box edges/corners between samples: 2-4x deeper penetration found densely).
+    check_hand_spacing: float = 0.004  # [m] hand-surface sample spacing of the final check
+    check_object_samples: int = 16384  # area-uniform object samples of the final check
     max_contact_distance: float = 0.005  # [m] mean |signed distance| of the grasp's contacts
     max_fc: float = 0.6  # force-closure residual |sum n|^2 + |sum (x-c) x n / s|^2 (DexGraspNet logs < 0.3 for 4 contacts)
     max_spen: float = 0.002  # [m] summed self-penetration
@@ -113,6 +117,8 @@ class OptimizeCfg:
             raise ValueError(f"OptimizeCfg.n_iters must be >= 0, got {self.n_iters}")
         if self.resample_every < 1:
             raise ValueError("OptimizeCfg.resample_every must be >= 1")
+        if not (self.validity.check_hand_spacing > 0 and int(self.validity.check_object_samples) >= 1):
+            raise ValueError("ValidityCfg.check_hand_spacing must be > 0 and check_object_samples >= 1")
         self.energy.validate()
 
 
@@ -127,7 +133,8 @@ class GraspResult:
             normals at their closest points (object frame).
         contact_distance: (B, n) signed distances of the contacts [m].
         contact_on_region: (B, n) whether the closest object face of each contact is in ``region_faces``.
-        max_penetration: (B,) deepest interpenetration [m].
+        max_penetration: (B,) deepest interpenetration [m], measured with the dense samples of ``validity``
+            (``check_hand_spacing``, ``check_object_samples``), not the optimiser's sparser ones.
         valid: (B,) bool against ``validity`` thresholds; validity: the thresholds used.
         region_faces: the region used (None = whole object).
         timings: seconds spent in init / optimisation / evaluation; history: (n_iters//10+1,) mean energy.
@@ -429,6 +436,20 @@ class GraspOptimizer:
         return np.array(history)
 
 
+def _dense_penetration(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspOptimizer, device, seed: int) -> np.ndarray:
+    """(B,) deepest penetration [m] of the best states, with the dense samples of ``cfg.validity`` (hand-surface
+    grid of ``check_hand_spacing``, ``check_object_samples`` area-uniform object samples): the same kernels as
+    the optimiser's E_pen, another sample set."""
+    import dataclasses
+
+    vc = cfg.validity
+    ecfg = dataclasses.replace(cfg.energy, hand_sample_spacing=vc.check_hand_spacing, n_object_samples=vc.check_object_samples,
+                               object_sample_method="uniform", region_sample_fraction=0.0, table=None)
+    Ev = GraspEnergy(hand, objs, grasp_obj, ecfg, region_faces=rfs, device=device, seed=seed + 7)
+    Ev.forward(opt.pos, opt.rot6, opt.q, opt.best_idx)  # opt.pos/rot6/q hold the unpacked best state
+    return Ev.max_penetration()
+
+
 def optimize(mesh, region_faces=None, *, hand="leap", n_grasps: int = 64, cfg: OptimizeCfg | None = None,
              device=None, seed: int = 0) -> GraspResult:
     """Synthesise ``n_grasps`` grasps of ``hand`` on ``mesh``, seeded on the region ``region_faces``.
@@ -492,10 +513,10 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
     opt._evaluate(opt.best_x, opt.best_idx, False, opt.e_cur)
     energy = opt.e_cur.numpy().copy()
     terms = E.terms_numpy()
-    max_pen = E.max_penetration()
     cpos = E.contact_pos.numpy().copy()
     cdist = E.contact_dist.numpy().copy()
     cnrm = E.obj_normal.numpy().copy()
+    max_pen = _dense_penetration(h, objs, grasp_obj, rfs, cfg, opt, dev, seed)
     wrist_pos, rot6, qf = x[:, :3].astype(np.float64), x[:, 3:9].astype(np.float64), x[:, 9:].astype(np.float64)
     Rf = rot6d_to_matrix(rot6)
     qf = np.clip(qf, h.lower, h.upper)

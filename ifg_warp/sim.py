@@ -529,8 +529,14 @@ def _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq) -> EvalR
     mesh_arg = getattr(mesh, "trimesh", mesh)
     jobs = [(grasps.subset(np.arange(a, b)), mesh_arg, tasks, perturbations, sub_cfg, (gq[a:b], sq[a:b]))
             for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
-    with cf.ProcessPoolExecutor(len(jobs), mp_context=mp.get_context("spawn")) as ex:
-        parts = list(ex.map(_evaluate_chunk, jobs))
+    try:
+        with cf.ProcessPoolExecutor(len(jobs), mp_context=mp.get_context("spawn")) as ex:
+            parts = list(ex.map(_evaluate_chunk, jobs))
+    except cf.process.BrokenProcessPool as e:
+        raise RuntimeError(
+            "SimCfg.cpu_workers > 1: a worker process died. Spawned workers re-import the calling script, so a "
+            "script must guard its entry point with `if __name__ == \"__main__\":` (see the multiprocessing "
+            "docs); otherwise use cpu_workers=1") from e
     cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
     wall = time.perf_counter() - t0
     settings = dict(parts[0].settings, cpu_workers=len(jobs), n_trials=int(sum(p.settings["n_trials"] for p in parts)),

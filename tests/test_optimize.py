@@ -59,9 +59,21 @@ def test_result_fields_and_joint_configurations(quality_runs):
     for k in ("fc", "dis", "pen", "spen", "joints", "region"):
         assert res.terms[k].shape == (32,) and np.all(np.isfinite(res.terms[k]))
     assert res.contact_points.shape == res.contact_normals.shape == (32, res.contact_idx.shape[1], 3)
-    # the deepest penetration is one of the summed penetrations: positive exactly when E_pen is
-    assert np.all(res.max_penetration <= res.terms["pen"] + 1e-7)
-    assert np.array_equal(res.terms["pen"] > 0, res.max_penetration > 0)
+    # the reported penetration is the dense check: numpy reference with the same samples (hand grid of
+    # check_hand_spacing against the object SDF, area-uniform object samples against the hand boxes)
+    vc = res.validity
+    lp, lr = hand.fk_numpy(g.wrist_pos, g.wrist_rot, g.grasp_q)
+    hs, _ = hand.points_numpy(lp, lr, hand.surface_samples(vc.check_hand_spacing))
+    pen_h = np.maximum(-obj.sdf(hs.reshape(-1, 3)).distance.reshape(len(g), -1).min(1), 0.0)
+    op = obj.sample_surface(vc.check_object_samples, seed=0 + 7, method="uniform").points
+    pen_o = np.zeros(len(g))
+    for k, l in enumerate(hand.box_link):
+        Rb = lr[:, l] @ hand.box_rot[k]
+        c = lp[:, l] + np.einsum("bij,j->bi", lr[:, l], hand.box_pos[k])
+        loc = np.einsum("bji,bnj->bni", Rb, op[None] - c[:, None])
+        pen_o = np.maximum(pen_o, (hand.box_half[k] - np.abs(loc)).min(-1).max(-1))
+    np.testing.assert_allclose(res.max_penetration, np.maximum(pen_h, pen_o), atol=2e-5)
+    assert (res.max_penetration > 0).any()
     # the reported contact distances are the object SDF at the reported contact points
     sd = obj.sdf(res.contact_points.reshape(-1, 3)).distance.reshape(res.contact_distance.shape)
     assert np.abs(sd - res.contact_distance).max() < 1e-4
