@@ -44,7 +44,9 @@ class EnergyCfg:
         contacts_per_group: minimum number of contacts drawn from each finger group ("palm" allowed);
             None = no quotas (DexGraspNet).
         n_extra_contacts: contacts drawn from all groups on top of the quotas.
-        n_object_samples: object surface samples (farthest-point) for the penetration term.
+        n_object_samples: object surface samples (farthest-point) for the penetration term. 2048 with
+            ``hand_sample_spacing`` 0.01 (was 1024 / 0.015) cut the dense-check median penetration on the pan
+            handle 2.8 -> 1.7 mm and on the mug handle 3.1 -> 2.3 mm (CPU, B=64) for ~20 % more time per step.
         region_sample_fraction: share of those samples placed on the region's faces when a region is given
             (off by default so the published benchmarks hold; 0.5 raised the hammer's valid share 59 -> 78 %
             in one CPU run, B=32).
@@ -69,10 +71,10 @@ class EnergyCfg:
     contact_set: str = "power"
     contacts_per_group: dict | None = field(default_factory=lambda: {"index": 1, "middle": 1, "ring": 1, "thumb": 1})
     n_extra_contacts: int = 2
-    n_object_samples: int = 1024
+    n_object_samples: int = 2048
     region_sample_fraction: float = 0.0
     object_sample_method: str = "fps"
-    hand_sample_spacing: float = 0.015
+    hand_sample_spacing: float = 0.01
     table: tuple | None = None
     max_contact_query: float = 1.0
 

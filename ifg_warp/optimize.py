@@ -55,8 +55,8 @@ class ValidityCfg:
     """Thresholds that make a grasp *valid* (documented defaults; see README)."""
 
     max_penetration: float = 0.003  # [m] deepest hand/object interpenetration (dense check, see below)
-    # The penetration of the result is measured with denser samples than the optimiser uses (1.5 cm hand grid,
-    # 1024 object samples miss box edges/corners between samples: 2-4x deeper penetration found densely).
+    # The penetration of the result is measured with denser samples than the optimiser uses (its 1-1.5 cm hand
+    # grid and 1-2k object samples miss box edges/corners between samples: up to 2-4x deeper found densely).
     check_hand_spacing: float = 0.004  # [m] hand-surface sample spacing of the final check
     check_object_samples: int = 16384  # area-uniform object samples of the final check
     max_contact_distance: float = 0.005  # [m] mean |signed distance| of the grasp's contacts

@@ -298,6 +298,16 @@ def _device_of(*arrays, device=None):
     return _wp.device(device)
 
 
+def _face_ids_and_masks(face_ids, masks, device):
+    """Both (V, H, W) buffers on one device as Warp arrays (int32 face ids, uint8 masks)."""
+    dev = _device_of(face_ids, masks, device=device)
+    fid = _as_device(face_ids, wp.int32, dev, "face_ids")
+    m = _as_device(masks, wp.uint8, dev, "masks")
+    if tuple(m.shape) != tuple(fid.shape):
+        raise RegionError(f"face_ids {tuple(fid.shape)} and masks {tuple(m.shape)} must both be (V, H, W)")
+    return dev, fid, m
+
+
 def _as_device(a, dtype, dev, name: str):
     """``a`` as a 3-D Warp array of ``dtype`` on ``dev`` (NumPy is uploaded; bool masks as uint8)."""
     if isinstance(a, wp.array):
@@ -340,11 +350,7 @@ def clean_masks_device(masks, face_ids, *, min_component_px: int = 0, min_compon
 
     if int(min_component_px) < 0 or not float(min_component_frac) >= 0.0:
         raise RegionError(f"min_component_px and min_component_frac must be >= 0, got {min_component_px}, {min_component_frac}")
-    dev = _device_of(face_ids, masks, device=device)
-    fid = _as_device(face_ids, wp.int32, dev, "face_ids")
-    m_in = _as_device(masks, wp.uint8, dev, "masks")
-    if tuple(m_in.shape) != tuple(fid.shape):
-        raise RegionError(f"face_ids {tuple(fid.shape)} and masks {tuple(m_in.shape)} must both be (V, H, W)")
+    dev, fid, m_in = _face_ids_and_masks(face_ids, masks, device)
     V, H, W = fid.shape
     out = wp.empty((V, H, W), dtype=wp.uint8, device=dev)
     sizes = wp.zeros(V, dtype=wp.int32, device=dev)
@@ -402,11 +408,7 @@ def vote_device(face_ids, masks, n_faces: int, views=None, *, visible: bool = Fa
     F = int(n_faces)
     if F <= 0:
         raise RegionError(f"n_faces must be positive, got {n_faces}")
-    dev = _device_of(face_ids, masks, device=device)
-    fid = _as_device(face_ids, wp.int32, dev, "face_ids")
-    m = _as_device(masks, wp.uint8, dev, "masks")
-    if tuple(m.shape) != tuple(fid.shape):
-        raise RegionError(f"face_ids {tuple(fid.shape)} and masks {tuple(m.shape)} must both be (V, H, W)")
+    dev, fid, m = _face_ids_and_masks(face_ids, masks, device)
     V, H, W = fid.shape
     vi = np.arange(V, dtype=np.int64) if views is None else np.asarray(views, dtype=np.int64).reshape(-1)
     if vi.size and (vi.min() < 0 or vi.max() >= V):
