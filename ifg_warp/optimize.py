@@ -81,7 +81,10 @@ class OptimizeCfg:
         resample_prob: probability that each contact slot is redrawn in a proposal.
         temperature: (T0, decay, period) Metropolis temperature schedule, T_k = T0 * decay^(k // period).
         anneal_step: (s0, decay, period) DexGraspNet step schedule (anneal).
-        pregrasp_open: pregrasp = grasp opened by this angle along each joint's closing direction [rad].
+        pregrasp_open: pregrasp = grasp opened by this angle along each joint's closing direction [rad]; per
+            grasp the largest of (1, 2/3, 1/3, 0) x this opening whose dense penetration check passes
+            ``validity.max_penetration`` is used (opening can swing fingers into the object, e.g. into a pan
+            body under its handle, and a simulator then starts in collision).
         squeeze: squeeze = grasp closed by this angle [rad] (the fingers press when driven there).
         energy: EnergyCfg; init: InitCfg; validity: ValidityCfg.
         progress: show a progress bar.
@@ -447,7 +450,28 @@ def _dense_penetration(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspO
                                object_sample_method="uniform", region_sample_fraction=0.0, table=None)
     Ev = GraspEnergy(hand, objs, grasp_obj, ecfg, region_faces=rfs, device=device, seed=seed + 7)
     Ev.forward(opt.pos, opt.rot6, opt.q, opt.best_idx)  # opt.pos/rot6/q hold the unpacked best state
-    return Ev.max_penetration()
+    return Ev.max_penetration(), Ev
+
+
+def _pregrasp_openings(hand, E_dense: GraspEnergy, opt: GraspOptimizer, q: np.ndarray, idx, cfg: OptimizeCfg) -> np.ndarray:
+    """(B,) opening angle per grasp: the largest of (1, 2/3, 1/3) x ``cfg.pregrasp_open`` whose opened hand
+    passes the dense penetration check (``validity.max_penetration``), else 0 (pregrasp = grasp)."""
+    B = len(q)
+    chosen = np.zeros(B)
+    todo = np.ones(B, bool)
+    if cfg.pregrasp_open <= 0:
+        return chosen
+    d = hand.closing_direction
+    for f in (1.0, 2.0 / 3.0, 1.0 / 3.0):
+        o = cfg.pregrasp_open * f
+        opt.q.assign(np.clip(q - o * d, hand.lower, hand.upper).astype(np.float32))
+        E_dense.forward(opt.pos, opt.rot6, opt.q, idx)
+        ok = todo & (E_dense.max_penetration() <= cfg.validity.max_penetration)
+        chosen[ok] = o
+        todo &= ~ok
+        if not todo.any():
+            break
+    return chosen
 
 
 def optimize(mesh, region_faces=None, *, hand="leap", n_grasps: int = 64, cfg: OptimizeCfg | None = None,
@@ -516,10 +540,11 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
     cpos = E.contact_pos.numpy().copy()
     cdist = E.contact_dist.numpy().copy()
     cnrm = E.obj_normal.numpy().copy()
-    max_pen = _dense_penetration(h, objs, grasp_obj, rfs, cfg, opt, dev, seed)
+    max_pen, Ev = _dense_penetration(h, objs, grasp_obj, rfs, cfg, opt, dev, seed)
     wrist_pos, rot6, qf = x[:, :3].astype(np.float64), x[:, 3:9].astype(np.float64), x[:, 9:].astype(np.float64)
     Rf = rot6d_to_matrix(rot6)
     qf = np.clip(qf, h.lower, h.upper)
+    opening = _pregrasp_openings(h, Ev, opt, qf, opt.best_idx, cfg)
     vc = cfg.validity
     valid = ((max_pen <= vc.max_penetration) & (np.abs(cdist).mean(1) <= vc.max_contact_distance)
              & (terms["fc"] <= vc.max_fc) & (terms["spen"] <= vc.max_spen) & (terms["joints"] <= vc.max_joint_violation)
@@ -536,7 +561,7 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
             on_region = np.isin(res.face, rf).reshape(cdist[sel].shape)
         qk = qf[sel]
         grasps = GraspSet(hand=h.name, joint_names=list(h.joint_names), wrist_pos=wrist_pos[sel], wrist_rot=Rf[sel],
-                          grasp_q=qk, pregrasp_q=np.clip(qk - cfg.pregrasp_open * d, h.lower, h.upper),
+                          grasp_q=qk, pregrasp_q=np.clip(qk - opening[sel, None] * d, h.lower, h.upper),
                           squeeze_q=np.clip(qk + cfg.squeeze * d, h.lower, h.upper),
                           meta={"object": obj.name, "seed": int(seed), "method": cfg.method, "n_iters": int(cfg.n_iters),
                                 "region": "whole" if rf is None else f"{len(rf)} faces", "device": str(dev),

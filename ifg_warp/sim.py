@@ -79,8 +79,10 @@ class SimCfg:
     object_density: float = 500.0  #: [kg/m^3] (Get a Grip: 500)
     object_mass: float | None = None  #: [kg] overrides the density when set (DexGraspBench: 0.1)
     decompose: str = "auto"  #: convex decomposition: "auto" (when concave), "always", "never"
-    decompose_threshold: float = 0.05  #: coacd concavity threshold
-    decompose_max_hulls: int = 16  #: coacd max convex hulls
+    #: coacd concavity threshold: 0.05 gave the knife ONE hull of 1.44x its volume (raw-grasp Lift 44 -> 62 %
+    #: at 0.02 on 16 grasps, CPU); 0.02 keeps hull volume within ~0-18 % on the built-in objects
+    decompose_threshold: float = 0.02
+    decompose_max_hulls: int = 32  #: coacd max convex hulls
     table_height: float | None = None  #: z of a static table top in the object frame [m]; None = no table
     gravity_during_close: bool = False  #: if False, the object's weight is cancelled while the hand closes
     # --- hand drives (LEAP: Dynamixel XC330, 0.95 N*m) ---

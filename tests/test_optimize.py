@@ -62,21 +62,38 @@ def test_result_fields_and_joint_configurations(quality_runs):
     # the reported penetration is the dense check: numpy reference with the same samples (hand grid of
     # check_hand_spacing against the object SDF, area-uniform object samples against the hand boxes)
     vc = res.validity
-    lp, lr = hand.fk_numpy(g.wrist_pos, g.wrist_rot, g.grasp_q)
+    np.testing.assert_allclose(res.max_penetration, _dense_penetration_reference(hand, obj, g.wrist_pos, g.wrist_rot, g.grasp_q, vc),
+                               atol=2e-5)
+    assert (res.max_penetration > 0).any()
+    # pregrasp: the largest of (1, 2/3, 1/3, 0) x pregrasp_open that passes the same check
+    full = OptimizeCfg().pregrasp_open
+    opening = np.max(np.abs(g.pregrasp_q - g.grasp_q), axis=1)  # clipping at limits only shrinks some joints
+    pen_pre = _dense_penetration_reference(hand, obj, g.wrist_pos, g.wrist_rot, g.pregrasp_q, vc)
+    opened = opening > 1e-6
+    assert np.all(pen_pre[opened] <= vc.max_penetration + 2e-5)
+    pen_full = _dense_penetration_reference(hand, obj, g.wrist_pos, g.wrist_rot,
+                                            np.clip(g.grasp_q - full * d, hand.lower, hand.upper), vc)
+    partial = opening < full - 1e-6
+    assert np.all(pen_full[partial] > vc.max_penetration - 2e-5)  # the full opening was tried and failed
+    # the reported contact distances are the object SDF at the reported contact points
+    sd = obj.sdf(res.contact_points.reshape(-1, 3)).distance.reshape(res.contact_distance.shape)
+    assert np.abs(sd - res.contact_distance).max() < 1e-4
+
+
+def _dense_penetration_reference(hand, obj, wrist_pos, wrist_rot, q, vc, seed=0):
+    """numpy reference of the final penetration check: hand grid of check_hand_spacing against the object SDF,
+    area-uniform object samples (optimize's seed + 7) against the hand boxes; (B,) deepest [m]."""
+    lp, lr = hand.fk_numpy(wrist_pos, wrist_rot, q)
     hs, _ = hand.points_numpy(lp, lr, hand.surface_samples(vc.check_hand_spacing))
-    pen_h = np.maximum(-obj.sdf(hs.reshape(-1, 3)).distance.reshape(len(g), -1).min(1), 0.0)
-    op = obj.sample_surface(vc.check_object_samples, seed=0 + 7, method="uniform").points
-    pen_o = np.zeros(len(g))
+    pen_h = np.maximum(-obj.sdf(hs.reshape(-1, 3)).distance.reshape(len(q), -1).min(1), 0.0)
+    op = obj.sample_surface(vc.check_object_samples, seed=seed + 7, method="uniform").points
+    pen_o = np.zeros(len(q))
     for k, l in enumerate(hand.box_link):
         Rb = lr[:, l] @ hand.box_rot[k]
         c = lp[:, l] + np.einsum("bij,j->bi", lr[:, l], hand.box_pos[k])
         loc = np.einsum("bji,bnj->bni", Rb, op[None] - c[:, None])
         pen_o = np.maximum(pen_o, (hand.box_half[k] - np.abs(loc)).min(-1).max(-1))
-    np.testing.assert_allclose(res.max_penetration, np.maximum(pen_h, pen_o), atol=2e-5)
-    assert (res.max_penetration > 0).any()
-    # the reported contact distances are the object SDF at the reported contact points
-    sd = obj.sdf(res.contact_points.reshape(-1, 3)).distance.reshape(res.contact_distance.shape)
-    assert np.abs(sd - res.contact_distance).max() < 1e-4
+    return np.maximum(pen_h, pen_o)
 
 
 def test_same_seed_same_grasps_on_cpu(objects):
