@@ -75,11 +75,18 @@ def main(argv=None):
                        "median_fc": s["median_fc"]}
                 rows.append(row)
                 print(json.dumps(row), flush=True)
+                _write(args, dev, rows)  # after every row: a time-boxed run keeps what it measured
+
+
+def _write(args, dev, rows) -> None:
+    """Atomically (tmp + rename) write the JSON of the rows so far."""
     out = {"device": str(dev), "device_name": getattr(dev, "name", str(dev)), "date": datetime.date.today().isoformat(),
            "overrides": args.set, "rows": rows}
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out, "w") as f:
+    tmp = f"{args.out}.tmp"
+    with open(tmp, "w") as f:
         json.dump(out, f, indent=1)
+    os.replace(tmp, args.out)
 
 
 if __name__ == "__main__":

@@ -55,16 +55,25 @@ def main(argv=None):
                    "trials_per_s": float(np.asarray(ev.success).size) / t_sim}
             rows.append(row)
             print(json.dumps(row), flush=True)
+            _write(args, dev, rows)  # after every row: a time-boxed run keeps what it measured
+    print(json.dumps(_write(args, dev, rows)["mean"]))
+
+
+def _write(args, dev, rows) -> dict:
+    """Atomically (tmp + rename) write the JSON of the rows so far; returns it."""
     summary = {}
     for tag in ("region", "whole"):
         sel = [r for r in rows if r["region"] == tag]
-        summary[tag] = {k: float(np.mean([r[k] for r in sel])) for k in ("lift", "pick_shake")}
+        if sel:
+            summary[tag] = {k: float(np.mean([r[k] for r in sel])) for k in ("lift", "pick_shake")}
     out = {"device": str(dev), "device_name": getattr(dev, "name", str(dev)), "date": datetime.date.today().isoformat(),
-           "iters": args.iters, "perturbations": args.perturbations, "rows": rows, "mean": summary}
-    print(json.dumps(summary))
+           "iters": args.iters, "perturbations": args.perturbations, "objects": args.objects, "rows": rows, "mean": summary}
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out, "w") as f:
+    tmp = f"{args.out}.tmp"
+    with open(tmp, "w") as f:
         json.dump(out, f, indent=1)
+    os.replace(tmp, args.out)
+    return out
 
 
 if __name__ == "__main__":

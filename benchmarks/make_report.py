@@ -60,9 +60,8 @@ def _sim_success_table(d, title):
     for r in d["rows"]:
         lines.append(f"| {r['object']} | {r['region']} | {r['grasps']} | {r['lift']:.0%} | {r['pick_shake']:.0%} | "
                      f"{r['lift_valid_only']:.0%} | {r['trials_per_s']:.1f} |")
-    m = d["mean"]
-    lines.append(f"| **mean** | region | | **{m['region']['lift']:.0%}** | **{m['region']['pick_shake']:.0%}** | | |")
-    lines.append(f"| **mean** | whole | | **{m['whole']['lift']:.0%}** | **{m['whole']['pick_shake']:.0%}** | | |")
+    for tag, m in d["mean"].items():  # a time-boxed run may lack one of them
+        lines.append(f"| **mean** | {tag} | | **{m['lift']:.0%}** | **{m['pick_shake']:.0%}** | | |")
     return "\n".join(lines) + "\n"
 
 
