@@ -631,7 +631,8 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
             if todo:
                 m = run.model
                 pen = start_penetration(run.body_q0, m.shape_body.numpy(), m.shape_transform.numpy(),
-                                        m.shape_scale.numpy(), run.layout, pieces, planes, copies=todo)
+                                        m.shape_scale.numpy(), run.layout, pieces, planes, copies=todo,
+                                        device=m.device)  # CUDA: Warp kernels; CPU: NumPy loop
                 for i, p in zip(todo, pen):
                     start_pen[b_idx[i]] = p
                     pen_done[b_idx[i]] = True

@@ -283,20 +283,99 @@ def hull_planes(pieces: list[trimesh.Trimesh]) -> list[np.ndarray]:
     return [ConvexHull(np.asarray(p.vertices, np.float64)).equations for p in pieces]
 
 
+def _box_lattice(grid: int) -> np.ndarray:
+    """(L, 3) points in [-1, 1]^3: the box faces (+-1) and ``grid`` cell centres per axis."""
+    g = (np.arange(grid) + 0.5) / grid * 2 - 1 if grid > 1 else np.zeros(1)
+    g = np.concatenate([[-1.0], g, [1.0]])
+    return np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+
+
+def _boxes_in_object_frames(body_q, shape_body, shape_tf, shape_half, layout: SceneLayout, copies: np.ndarray):
+    """Hand collision boxes of the given copies in each copy's object frame (float64, vectorised).
+
+    Returns R (m, S, 3, 3) box rotation, c (m, S, 3) box centre, h (m, S, 3) half extents: a box point
+    with box-local coordinates u is at ``c + R u`` in the object frame. Same poses as the NumPy loop of
+    :func:`start_penetration` (world box pose = body pose * shape transform, then into the object frame).
+    """
+    body_q = np.asarray(body_q, np.float64)
+    shapes = layout.hand_box_shapes[None, :] + copies[:, None] * layout.shapes_per_copy  # (m, S)
+    bq = body_q[np.asarray(shape_body)[shapes]]  # (m, S, 7)
+    Rb, pb = _quat_to_mat(bq[..., 3:]), bq[..., :3]
+    st = np.asarray(shape_tf, np.float64)[shapes]
+    Rs, ps = _quat_to_mat(st[..., 3:]), st[..., :3]
+    R = Rb @ Rs  # world
+    c = pb + np.einsum("msij,msj->msi", Rb, ps)
+    h = np.asarray(shape_half, np.float64)[shapes]
+    oq = body_q[layout.object_body[copies]]  # (m, 7)
+    Ro, po = _quat_to_mat(oq[:, 3:]), oq[:, :3]
+    R_o = np.einsum("mji,msjk->msik", Ro, R)  # Ro^T R
+    c_o = np.einsum("mji,msj->msi", Ro, c - po[:, None, :])  # Ro^T (c - po)
+    return R_o, c_o, h
+
+
+def _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, pieces, planes, grid, copies,
+                            device) -> np.ndarray:
+    """Warp path of :func:`start_penetration` (``ifg_warp.kernels.sim``): float32 on ``device``."""
+    import warp as wp
+
+    from . import _wp
+    from .kernels import sim as K
+
+    dev = _wp.device(device)
+    m = len(copies)
+    if m == 0:
+        return np.zeros(0)
+    R, c, h = _boxes_in_object_frames(body_q, shape_body, shape_tf, shape_half, layout, copies)
+    S = R.shape[1]
+    f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
+    lat = _box_lattice(grid)
+    counts = np.array([len(pl) for pl in planes], np.int32)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int32)
+    flat = np.concatenate([np.zeros((0, 4))] + [np.asarray(pl, np.float64).reshape(-1, 4) for pl in planes], 0)
+    verts = np.concatenate([np.zeros((0, 3))] + [np.asarray(p.vertices, np.float64) for p in pieces], 0)
+    d_R = wp.array(f32(R), dtype=wp.mat33, device=dev)
+    d_c = wp.array(f32(c), dtype=wp.vec3, device=dev)
+    d_h = wp.array(f32(h), dtype=wp.vec3, device=dev)
+    depth = wp.zeros(m, dtype=wp.float32, device=dev)
+    if S and len(counts):
+        wp.launch(K.start_pen_box_points, dim=(m, S, len(lat)), device=dev,
+                  inputs=[d_R, d_c, d_h, wp.array(f32(lat), dtype=wp.vec3, device=dev),
+                          wp.array(f32(flat), dtype=wp.vec4, device=dev), wp.array(starts, dtype=wp.int32, device=dev),
+                          wp.array(counts, dtype=wp.int32, device=dev)],
+                  outputs=[depth])
+    if S and len(verts):
+        wp.launch(K.start_pen_object_verts, dim=(m, S, len(verts)), device=dev,
+                  inputs=[d_R, d_c, d_h, wp.array(f32(verts), dtype=wp.vec3, device=dev)], outputs=[depth])
+    return depth.numpy().astype(np.float64)
+
+
+def _device_is_cuda(device) -> bool:
+    from . import _wp
+
+    return bool(_wp.device(device).is_cuda)
+
+
 def start_penetration(body_q: np.ndarray, shape_body: np.ndarray, shape_tf: np.ndarray, shape_half: np.ndarray,
                       layout: SceneLayout, pieces: list[trimesh.Trimesh], planes: list[np.ndarray],
-                      grid: int = 5, copies=None) -> np.ndarray:
+                      grid: int = 5, copies=None, *, device=None, use_warp: bool | None = None) -> np.ndarray:
     """Deepest interpenetration [m] between each copy's hand collision boxes and its object (0 = none).
 
     Two one-sided checks, both exact for the sampled points: points on a ``grid^3`` lattice of every hand
     box tested against every convex piece (depth = distance to the nearest face plane), and the object
     pieces' vertices tested against every box (depth = smallest distance to a box face).
     ``copies``: indices of the copies to check (default all); the result has one entry per checked copy.
+
+    ``use_warp``: run the Warp kernels (``ifg_warp.kernels.sim.start_pen_*``, float32, one thread per
+    (copy, box, point)) on ``device`` instead of the float64 NumPy loop over copies. ``None`` (default):
+    Warp when ``device`` is a CUDA device, NumPy otherwise (the CPU evaluator keeps the float64 loop).
     """
-    copies = np.arange(layout.n) if copies is None else np.asarray(copies, int)
-    g = (np.arange(grid) + 0.5) / grid * 2 - 1 if grid > 1 else np.zeros(1)
-    g = np.concatenate([[-1.0], g, [1.0]])
-    lat = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)  # (L, 3) in [-1, 1]^3
+    copies = np.arange(layout.n) if copies is None else np.asarray(copies, int).reshape(-1)
+    if use_warp is None:
+        use_warp = device is not None and _device_is_cuda(device)
+    if use_warp:
+        return _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, pieces, planes, grid,
+                                       copies, device)
+    lat = _box_lattice(grid)  # (L, 3) in [-1, 1]^3
     verts = np.concatenate([np.asarray(p.vertices, np.float64) for p in pieces], 0)  # object frame
     out = np.zeros(len(copies))
     for j, i in enumerate(copies):

@@ -175,3 +175,57 @@ def sim_track(
     last_dp_io[i] = dp
     max_dp_io[i] = wp.max(max_dp_io[i], dp)
     max_dr_io[i] = wp.max(max_dr_io[i], rot_angle_deg_d(R_ref_io[i], R))
+
+
+# ----------------------------------------------------------------------------------------------
+# start-collision check (``ifg_warp.sim_scene.start_penetration``, Warp path)
+# ----------------------------------------------------------------------------------------------
+# Inputs are in each copy's *object frame* (the host folds body, shape and object poses together in
+# float64), so float32 here only rounds object-sized coordinates, not the packed copies' grid offsets.
+
+
+@wp.kernel
+def start_pen_box_points(
+    box_R_in: wp.array2d(dtype=wp.mat33),
+    box_c_in: wp.array2d(dtype=wp.vec3),
+    box_h_in: wp.array2d(dtype=wp.vec3),
+    lattice_in: wp.array(dtype=wp.vec3),
+    planes_in: wp.array(dtype=wp.vec4),
+    piece_start_in: wp.array(dtype=wp.int32),
+    piece_count_in: wp.array(dtype=wp.int32),
+    depth_out: wp.array(dtype=wp.float32),
+):
+    """One thread per (copy i, box s, lattice point l): the point's depth inside the convex pieces
+    (max over pieces of -max_f(n_f . x + d_f), positive inside), atomic max into depth_out[i]."""
+    i, s, l = wp.tid()
+    x = box_c_in[i, s] + box_R_in[i, s] * wp.cw_mul(lattice_in[l], box_h_in[i, s])
+    best = float(0.0)
+    for k in range(piece_start_in.shape[0]):
+        start = piece_start_in[k]
+        m = float(-1.0e30)  # max over the piece's planes of n.x + d (= -depth)
+        for f in range(piece_count_in[k]):
+            pl = planes_in[start + f]
+            m = wp.max(m, pl[0] * x[0] + pl[1] * x[1] + pl[2] * x[2] + pl[3])
+            if m >= -best:  # this piece cannot beat the best depth so far (outside when best = 0)
+                break
+        best = wp.max(best, -m)
+    if best > 0.0:
+        wp.atomic_max(depth_out, i, best)
+
+
+@wp.kernel
+def start_pen_object_verts(
+    box_R_in: wp.array2d(dtype=wp.mat33),
+    box_c_in: wp.array2d(dtype=wp.vec3),
+    box_h_in: wp.array2d(dtype=wp.vec3),
+    verts_in: wp.array(dtype=wp.vec3),
+    depth_out: wp.array(dtype=wp.float32),
+):
+    """One thread per (copy i, box s, object vertex v): the vertex's depth inside the box
+    (min_a(h_a - |local_a|), positive inside), atomic max into depth_out[i]."""
+    i, s, v = wp.tid()
+    loc = wp.transpose(box_R_in[i, s]) * (verts_in[v] - box_c_in[i, s])
+    h = box_h_in[i, s]
+    d = wp.min(wp.min(h[0] - wp.abs(loc[0]), h[1] - wp.abs(loc[1])), h[2] - wp.abs(loc[2]))
+    if d > 0.0:
+        wp.atomic_max(depth_out, i, d)

@@ -357,3 +357,80 @@ def test_gpu_knobs_validated_and_cpu_defaults_kept():
         SimCfg(graph_steps=5)
     with pytest.raises(ValueError, match="gpu_iterations"):
         SimCfg(gpu_iterations=0)
+
+
+# ----------------------------------------------------------------------------------------------
+# start-collision check: Warp kernels (ifg_warp.kernels.sim.start_pen_*) vs the float64 NumPy loop
+# ----------------------------------------------------------------------------------------------
+
+PEN_ATOL = 1e-5  # [m] float32 kernels vs the float64 NumPy reference
+
+
+def _start_scene(pieces, gs, wrist_pos=None, wrist_rot=None):
+    """Build the packed CPU scene as ``evaluate`` does; return (model, layout, body_q at placement)."""
+    import newton
+
+    from ifg_warp.sim_scene import HandObjectTemplate
+
+    t = HandObjectTemplate(pieces, SimCfg(), list(gs.joint_names))
+    wp_ = gs.wrist_pos if wrist_pos is None else wrist_pos
+    wr = gs.wrist_rot if wrist_rot is None else wrist_rot
+    pre = gs.pregrasp_q if len(wp_) == len(gs) else np.repeat(gs.pregrasp_q[:1], len(wp_), 0)
+    model, layout = t.build(wp_, wr, pre, separate_worlds=False, device="cpu")
+    s = model.state()
+    newton.eval_fk(model, model.joint_q, model.joint_qd, s)
+    return model, layout, s.body_q.numpy().copy()
+
+
+def _pen_both(model, layout, body_q, pieces, **kw):
+    from ifg_warp.sim_scene import hull_planes, start_penetration
+
+    planes = hull_planes(pieces)
+    args = (body_q, model.shape_body.numpy(), model.shape_transform.numpy(), model.shape_scale.numpy(), layout,
+            pieces, planes)
+    ref = start_penetration(*args, **kw)
+    auto = start_penetration(*args, device="cpu", **kw)  # CPU device: NumPy unless asked
+    warp_ = start_penetration(*args, device="cpu", use_warp=True, **kw)
+    np.testing.assert_array_equal(auto, ref)
+    return ref, warp_
+
+
+def test_start_penetration_warp_matches_numpy_known_cases(cases):
+    box, gs, res = cases
+    pieces = object_pieces(box, scale=gs.object_scale)
+    model, layout, body_q = _start_scene(pieces, gs)
+    ref, got = _pen_both(model, layout, body_q, pieces)
+    assert ref.shape == got.shape == (4,)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=PEN_ATOL)
+    np.testing.assert_allclose(ref, res.start_penetration, rtol=0, atol=1e-12)  # what evaluate reported
+    assert got[3] == pytest.approx(OVERLAP, abs=1e-4) and np.all(got[:3] == 0.0)
+    # a subset of copies, in any order
+    ref_s, got_s = _pen_both(model, layout, body_q, pieces, copies=[3, 0])
+    np.testing.assert_allclose(got_s, ref_s, rtol=0, atol=PEN_ATOL)
+    np.testing.assert_allclose(got_s, got[[3, 0]], rtol=0, atol=1e-7)
+    assert _pen_both(model, layout, body_q, pieces, copies=[])[1].shape == (0,)
+
+
+def test_start_penetration_warp_matches_numpy_concave_random_poses():
+    """A U-shaped object of three convex pieces, hands at random poses around it, objects moved/turned."""
+    _, cage = box_cage_grasp()
+    T = trimesh.transformations.translation_matrix
+    pieces = [trimesh.creation.box(extents=e, transform=T(c))
+              for e, c in (((0.1, 0.02, 0.02), (0, 0, 0)), ((0.02, 0.02, 0.08), (-0.04, 0, 0.05)),
+                           ((0.02, 0.02, 0.08), (0.04, 0, 0.05)))]
+    rng = np.random.default_rng(7)
+    n = 16
+    wrist_pos = cage.wrist_pos[0] + rng.uniform(-0.07, 0.07, (n, 3))
+    wrist_rot = Rotation.random(n, random_state=11).as_matrix()
+    model, layout, body_q = _start_scene(pieces, cage, wrist_pos, wrist_rot)
+    # move and turn each copy's object a little about its frame (the hand stays): exercises the object pose
+    ob = layout.object_body
+    q = Rotation.from_rotvec(rng.normal(scale=0.3, size=(n, 3))).as_quat()  # x, y, z, w
+    body_q[ob, :3] += rng.uniform(-0.02, 0.02, (n, 3))
+    body_q[ob, 3:] = q
+    ref, got = _pen_both(model, layout, body_q, pieces)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=PEN_ATOL)
+    assert (ref > 1e-3).sum() >= 3 and (ref == 0.0).sum() >= 2, ref  # some overlap, some do not
+    sel = [9, 1, 14, 4]
+    ref_s, got_s = _pen_both(model, layout, body_q, pieces, copies=sel, grid=3)
+    np.testing.assert_allclose(got_s, ref_s, rtol=0, atol=PEN_ATOL)
