@@ -340,7 +340,7 @@ class _Batch:
         import newton
         import warp as wp
 
-        self.cfg, self.task = cfg, task
+        self.cfg = cfg
         self.use_cpu = use_cpu
         self.model, self.layout = template.build(wrist_pos, wrist_rot, pre_q, separate_worlds=not use_cpu,
                                                  device=device)
@@ -357,34 +357,20 @@ class _Batch:
             use_mujoco_contacts=True, nconmax=None if use_cpu else cfg.nconmax, njmax=None if use_cpu else cfg.njmax)
         if not use_cpu and not cfg.gpu_iteration_warnings:
             _quiet_iteration_warnings(self.solver)
-        self.s0, self.s1, self.ctl = m.state(), m.state(), m.control()
-        newton.eval_fk(m, m.joint_q, m.joint_qd, self.s0)
-        self.sched = sc = schedule(task, cfg)
+        self.ctl = m.control()
         n = L.n
         self.pre, self.grasp, self.squeeze = pre_q, grasp_q, squeeze_q
         self.R = np.asarray(wrist_rot)
         dev = m.device
         # constant parts of the targets: initial coords, wrist D6 offsets 0 (angles stay 0), velocities 0
-        tgt_q = m.joint_q.numpy().astype(np.float32).copy()
-        tgt_q[L.wrist_coords.reshape(-1)] = 0.0
-        self.ctl.joint_target_q.assign(tgt_q)
-        self.ctl.joint_target_qd.assign(np.zeros(m.joint_dof_count, np.float32))
+        self._tgt_q0 = m.joint_q.numpy().astype(np.float32).copy()
+        self._tgt_q0[L.wrist_coords.reshape(-1)] = 0.0
         # wrist dofs == wrist coords (D6: one coord per dof); finger dof index == coord index - copy shift
         self.wrist_dofs = (np.arange(n)[:, None] * L.dofs_per_copy + (L.wrist_coords[0] - 0)[None]).reshape(-1)
         body_mass = m.body_mass.numpy()
         obj_com = m.body_com.numpy()[L.object_body]
         self.com = obj_com.astype(np.float64)
-        for s in (self.s0, self.s1):
-            if s.body_f is not None:
-                s.body_f.zero_()
-        self.body_q0 = self.s0.body_q.numpy().copy()
         i32 = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.int32), dtype=wp.int32, device=dev)  # noqa: E731
-        f64 = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.float64), dtype=wp.float64, device=dev)  # noqa: E731
-        # schedule (uploaded once)
-        self.d_s_close, self.d_s_squeeze = f64(sc["s_close"]), f64(sc["s_squeeze"])
-        self.d_disp = wp.array(np.asarray(sc["disp"], np.float64), dtype=wp.vec3d, device=dev)
-        self.d_vel = wp.array(np.asarray(sc["vel"], np.float64), dtype=wp.vec3d, device=dev)
-        self.d_gravity = i32(np.asarray(sc["gravity"], bool))
         # per-trial drive data
         pre64 = np.asarray(pre_q, np.float64)
         self.d_pre = wp.array(pre64, dtype=wp.float64, device=dev)
@@ -400,6 +386,37 @@ class _Batch:
         self.d_palm_body = i32(L.palm_body)
         self.d_weight = wp.array((body_mass[L.object_body] * 9.81).astype(np.float32), dtype=wp.float32, device=dev)
         self.d_com = wp.array(self.com, dtype=wp.vec3d, device=dev)
+        self.set_task(task, first=True)
+
+    def set_task(self, task: str, first: bool = False):
+        """Prepare the batch for ``task``: fresh states at the start pose, MuJoCo's solver buffers cleared
+        (``SolverMuJoCo.reset``: warm-start, applied forces), schedule uploaded, tracking zeroed. The model and
+        solver are built once per batch and reused for every task (the build costs 3-5 s at 4k worlds)."""
+        import newton
+        import warp as wp
+
+        m, L, cfg = self.model, self.layout, self.cfg
+        dev = m.device
+        n = L.n
+        self.task = task
+        self.s0, self.s1 = m.state(), m.state()
+        newton.eval_fk(m, m.joint_q, m.joint_qd, self.s0)
+        if not first:
+            self.solver.reset(self.s0)
+            newton.eval_fk(m, m.joint_q, m.joint_qd, self.s0)
+        for s in (self.s0, self.s1):
+            if s.body_f is not None:
+                s.body_f.zero_()
+        self.ctl.joint_target_q.assign(self._tgt_q0)
+        self.ctl.joint_target_qd.assign(np.zeros(m.joint_dof_count, np.float32))
+        self.body_q0 = self.s0.body_q.numpy().copy()
+        self.sched = sc = schedule(task, cfg)
+        f64 = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.float64), dtype=wp.float64, device=dev)  # noqa: E731
+        # schedule (uploaded once per task)
+        self.d_s_close, self.d_s_squeeze = f64(sc["s_close"]), f64(sc["s_squeeze"])
+        self.d_disp = wp.array(np.asarray(sc["disp"], np.float64), dtype=wp.vec3d, device=dev)
+        self.d_vel = wp.array(np.asarray(sc["vel"], np.float64), dtype=wp.vec3d, device=dev)
+        self.d_gravity = wp.array(np.asarray(sc["gravity"], bool).astype(np.int32), dtype=wp.int32, device=dev)
         # step counter and tracking state
         self.d_step = wp.zeros(1, dtype=wp.int32, device=dev)
         self.d_p_ref = wp.zeros(n, dtype=wp.vec3d, device=dev)
@@ -413,6 +430,7 @@ class _Batch:
         self.graph_error = None
         self.capture_s = 0.0
         self.step_s = 0.0
+
 
     # -- one simulation step, no host data: targets(k) -> solver -> track(k) -> k += 1 ----------------------
     def _step(self):
@@ -618,12 +636,17 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     batch_steps = 0  # sum over batches of steps (one step advances every trial of a batch)
     graph_used, graph_errors, solver_iters = [], [], None
     pen_done = np.zeros(B, bool)
-    for ti, task in enumerate(tasks):
-        for s in range(0, len(bb), batch):
-            b_idx, k_idx = bb[s:s + batch], kk[s:s + batch]
+    # one model + solver per batch of trials, reused for every task (SolverMuJoCo.reset between tasks)
+    for s in range(0, len(bb), batch):
+        b_idx, k_idx = bb[s:s + batch], kk[s:s + batch]
+        run = None
+        for ti, task in enumerate(tasks):
             ts = time.perf_counter()
-            run = _Batch(template, grasps.wrist_pos[b_idx], grasps.wrist_rot[b_idx], grasps.pregrasp_q[b_idx],
-                         gq[b_idx, k_idx], sq[b_idx, k_idx], task, cfg, dev, use_cpu)
+            if run is None:
+                run = _Batch(template, grasps.wrist_pos[b_idx], grasps.wrist_rot[b_idx], grasps.pregrasp_q[b_idx],
+                             gq[b_idx, k_idx], sq[b_idx, k_idx], task, cfg, dev, use_cpu)
+            else:
+                run.set_task(task)
             t_batch_build += time.perf_counter() - ts
             tp = time.perf_counter()
             # start collision (pregrasp placement is the same for all trials of a grasp): first copy per grasp

@@ -434,3 +434,21 @@ def test_start_penetration_warp_matches_numpy_concave_random_poses():
     sel = [9, 1, 14, 4]
     ref_s, got_s = _pen_both(model, layout, body_q, pieces, copies=sel, grid=3)
     np.testing.assert_allclose(got_s, ref_s, rtol=0, atol=PEN_ATOL)
+
+
+@pytest.mark.parametrize("backend", ["mujoco_c", "mujoco_warp"])
+def test_tasks_share_one_model_and_match_separate_runs(cases, backend):
+    """evaluate builds one model + solver per batch and resets it between tasks (SolverMuJoCo.reset): each
+    task's outcome equals that of an evaluation of that task alone (fresh model), on both backends."""
+    box, gs, _ = cases
+    cfg = SimCfg(backend=backend, lift_height=0.05, lift_time=0.2, hold_time=0.1, shake_cycles=1,
+                 shake_axes=((1.0, 0.0, 0.0),))
+    sub = gs.subset([0, 1])
+    both = evaluate(sub, box, tasks=("lift", "pick_shake"), perturbations=0, cfg=cfg)
+    for ti, task in enumerate(("lift", "pick_shake")):
+        alone = evaluate(sub, box, tasks=(task,), perturbations=0, cfg=cfg)
+        np.testing.assert_array_equal(both.reason[:, ti], alone.reason[:, 0])
+        np.testing.assert_allclose(both.pos_change[:, ti], alone.pos_change[:, 0], atol=1e-9)
+        np.testing.assert_allclose(both.rot_change[:, ti], alone.rot_change[:, 0], atol=1e-6)
+        np.testing.assert_allclose(both.palm_rise[:, ti], alone.palm_rise[:, 0], atol=1e-9)
+    assert both.reason[:, :, 0].tolist() == [["success", "success"], ["dropped", "dropped"]]
