@@ -87,6 +87,12 @@ class OptimizeCfg:
             body under its handle, and a simulator then starts in collision).
         squeeze: squeeze = grasp closed by this angle [rad] (the fingers press when driven there).
         energy: EnergyCfg; init: InitCfg; validity: ValidityCfg.
+        refine_iters: extra Adam steps after the optimisation with dense penetration samples (0 = off). 20 steps
+            (CPU, B=64, 300 + 20) cut the dense-check median penetration mug 2.4 -> 1.7, pan 1.9 -> 1.0, hammer
+            0.9 -> 0.5 mm, for +10-45 % time; the valid share moved mug 19 -> 12 %, pan 67 -> 70 %, hammer
+            78 -> 73 % (E_fc rises a little). Use it when the simulator must not start in collision.
+        refine_lr_scale: step-size factor of the refinement; refine_hand_spacing [m] / refine_object_samples:
+            its sample density (drawn with another seed than the final check's samples).
         progress: show a progress bar.
         cuda_graph: on CUDA devices, capture ``resample_every`` steps as a CUDA graph and replay it.
     """
@@ -110,6 +116,10 @@ class OptimizeCfg:
     energy: EnergyCfg = field(default_factory=EnergyCfg)
     init: InitCfg = field(default_factory=InitCfg)
     validity: ValidityCfg = field(default_factory=ValidityCfg)
+    refine_iters: int = 0
+    refine_lr_scale: float = 0.3
+    refine_hand_spacing: float = 0.005
+    refine_object_samples: int = 8192
     progress: bool = False
     cuda_graph: bool = True
 
@@ -120,6 +130,10 @@ class OptimizeCfg:
             raise ValueError(f"OptimizeCfg.n_iters must be >= 0, got {self.n_iters}")
         if self.resample_every < 1:
             raise ValueError("OptimizeCfg.resample_every must be >= 1")
+        if int(self.refine_iters) < 0 or not (self.refine_lr_scale > 0 and self.refine_hand_spacing > 0
+                                                and int(self.refine_object_samples) >= 1):
+            raise ValueError("OptimizeCfg.refine_iters must be >= 0, refine_lr_scale and refine_hand_spacing > 0, "
+                             "refine_object_samples >= 1")
         if not (self.validity.check_hand_spacing > 0 and int(self.validity.check_object_samples) >= 1):
             raise ValueError("ValidityCfg.check_hand_spacing must be > 0 and check_object_samples >= 1")
         self.energy.validate()
@@ -453,6 +467,28 @@ def _dense_penetration(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspO
     return Ev.max_penetration(), Ev
 
 
+def _refine_dense(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspOptimizer, device, seed: int) -> None:
+    """``cfg.refine_iters`` extra Adam steps from every grasp's best state with dense penetration samples
+    (``refine_hand_spacing``, ``refine_object_samples`` area-uniform, drawn with another seed than the final
+    check's), contacts fixed, step sizes scaled by ``refine_lr_scale``; the refined best states replace
+    ``opt.best_x`` / ``opt.best_idx``."""
+    import dataclasses
+
+    ecfg = dataclasses.replace(cfg.energy, hand_sample_spacing=cfg.refine_hand_spacing,
+                               n_object_samples=cfg.refine_object_samples, object_sample_method="uniform",
+                               region_sample_fraction=0.0)
+    Er = GraspEnergy(hand, objs, grasp_obj, ecfg, region_faces=rfs, device=device, seed=seed + 11)
+    f = float(cfg.refine_lr_scale)
+    rcfg = dataclasses.replace(cfg, n_iters=cfg.refine_iters, resample_every=cfg.refine_iters + 1, refine_iters=0,
+                               lr_pos=cfg.lr_pos * f, lr_rot=cfg.lr_rot * f, lr_joint=cfg.lr_joint * f, progress=False)
+    ro = GraspOptimizer(Er, rcfg, seed=seed)
+    xb = opt.best_x.numpy()
+    ro.set_state(xb[:, :3], rot6d_to_matrix(xb[:, 3:9].astype(np.float64)), xb[:, 9:], opt.best_idx.numpy())
+    ro.run(cfg.refine_iters)
+    wp.copy(opt.best_x, ro.best_x)
+    wp.copy(opt.best_idx, ro.best_idx)
+
+
 def _pregrasp_openings(hand, E_dense: GraspEnergy, opt: GraspOptimizer, q: np.ndarray, idx, cfg: OptimizeCfg) -> np.ndarray:
     """(B,) opening angle per grasp: the largest of (1, 2/3, 1/3) x ``cfg.pregrasp_open`` whose opened hand
     passes the dense penetration check (``validity.max_penetration``), else 0 (pregrasp = grasp)."""
@@ -529,6 +565,8 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
     opt.set_state(wpos, R, q, idx)
     t1 = time.perf_counter()
     history = opt.run(cfg.n_iters, progress=cfg.progress)
+    if cfg.refine_iters > 0:
+        _refine_dense(h, objs, grasp_obj, rfs, cfg, opt, dev, seed)
     wp.synchronize_device(dev)
     t2 = time.perf_counter()
     # final evaluation at the best state of every grasp

@@ -231,3 +231,16 @@ def test_region_weighted_object_samples(objects):
     assert on[:100].all()  # the region half
     base = ObjectSet._samples(obj, None, n, 0.5, seed=0)
     assert np.isin(obj.sdf(base).face, rf).mean() < on.mean()
+
+
+def test_dense_refinement_reduces_penetration(objects):
+    """OptimizeCfg.refine_iters: extra steps with dense penetration samples lower the (independently sampled)
+    final penetration check; off by default; bad settings are refused."""
+    obj = objects["hammer"]
+    rf = np.where(obj.face_mask("handle"))[0]
+    base = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60), seed=2)
+    ref = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=15), seed=2)
+    assert np.all(np.isfinite(ref.energy))
+    assert ref.max_penetration.mean() < base.max_penetration.mean()
+    with pytest.raises(ValueError, match="refine"):
+        optimize(obj, rf, n_grasps=2, cfg=OptimizeCfg(n_iters=2, refine_iters=-1))
