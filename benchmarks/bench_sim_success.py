@@ -27,6 +27,7 @@ def main(argv=None):
     ap.add_argument("--iters", type=int, default=300)
     ap.add_argument("--perturbations", type=int, default=0)
     ap.add_argument("--objects", nargs="+", default=list(PARTS))
+    ap.add_argument("--workers", type=int, default=1, help="CPU worker processes (SimCfg.cpu_workers)")
     ap.add_argument("--out", default="outputs/bench_sim_success.json")
     args = ap.parse_args(argv)
 
@@ -34,7 +35,7 @@ def main(argv=None):
     from ifg_warp.builtin_objects import builtin_object
     from ifg_warp.objects import load_object
     from ifg_warp.optimize import OptimizeCfg, optimize
-    from ifg_warp.sim import evaluate
+    from ifg_warp.sim import SimCfg, evaluate
 
     dev = _wp.device(args.device)
     rows = []
@@ -46,7 +47,8 @@ def main(argv=None):
             res = optimize(obj, region, n_grasps=args.grasps, cfg=OptimizeCfg(n_iters=args.iters), device=dev, seed=0)
             t_opt = time.perf_counter() - t
             t = time.perf_counter()
-            ev = evaluate(res.grasps, obj, tasks=("lift", "pick_shake"), perturbations=args.perturbations, device=dev)
+            ev = evaluate(res.grasps, obj, tasks=("lift", "pick_shake"), perturbations=args.perturbations, device=dev,
+                          cfg=SimCfg(cpu_workers=args.workers))
             t_sim = time.perf_counter() - t
             row = {"object": name, "part": PARTS[name], "region": tag, "grasps": args.grasps,
                    "lift": float(np.mean(ev.labels("lift"))), "pick_shake": float(np.mean(ev.labels("pick_shake"))),
