@@ -14,7 +14,7 @@ for s in $S; do
     quality) timeout 200 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 1024 --iters 300 --whole --out $OUT/quality_h100.json 2>&1 | grep '^{' | cut -c1-420 ;;
     regions) timeout 90 python3 benchmarks/bench_regions.py --device cuda:0 --out $OUT/regions_h100.json 2>&1 | tail -6 ;;
     sim) timeout 220 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 1024 2048 --perturbations 1 --out $OUT/sim_h100.json 2>&1 | grep -v "^Module" | tail -8 | cut -c1-900 ;;
-    simsucc) (cd benchmarks && timeout 250 python3 bench_sim_success.py --device cuda:0 --grasps 256 --out $OUT/sim_success_h100.json 2>&1 | grep '^{' | cut -c1-300) ;;
+    simsucc) (cd benchmarks && timeout 420 python3 bench_sim_success.py --device cuda:0 --grasps 256 --out $OUT/sim_success_h100.json 2>&1 | grep '^{' | cut -c1-300) ;;
     aot) timeout 200 python3 -m pytest tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -8 ;;
   esac
 done
