@@ -74,7 +74,7 @@ def _sim_runs_table(d, title):
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in d["runs"]:
         sr = r.get("success_rate", {})
-        lines.append(f"| {r['grasps']} | {r['n_trials']} | {min(r.get('batch', 0), r['n_trials'] // 2)} | {r['trials_per_s']:.0f} | "
+        lines.append(f"| {r['grasps']} | {r['n_trials']} | {min(r.get('batch', 0), r['n_trials'] // max(len(r.get('success_rate', {})), 1))} | {r['trials_per_s']:.0f} | "
                      f"{r['trials_per_s_wall']:.0f} | {r.get('step_ms', float('nan')):.2f} | {r.get('build_s', float('nan')):.1f} | "
                      f"{r.get('start_check_s', float('nan')):.1f} | {r.get('graph_used')} | {sr.get('lift', float('nan')):.0%} | "
                      f"{sr.get('pick_shake', float('nan')):.0%} |")

@@ -453,16 +453,25 @@ class GraspOptimizer:
         return np.array(history)
 
 
-def _dense_penetration(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspOptimizer, device, seed: int) -> np.ndarray:
-    """(B,) deepest penetration [m] of the best states, with the dense samples of ``cfg.validity`` (hand-surface
-    grid of ``check_hand_spacing``, ``check_object_samples`` area-uniform object samples): the same kernels as
-    the optimiser's E_pen, another sample set."""
+def _dense_energy(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, spacing: float, n_samples: int, device, seed: int,
+                  **energy_overrides) -> GraspEnergy:
+    """The optimiser's energy with dense penetration samples: hand-surface grid of ``spacing`` [m] and
+    ``n_samples`` area-uniform object samples (no region bias), drawn with ``seed``."""
     import dataclasses
 
+    ecfg = dataclasses.replace(cfg.energy, hand_sample_spacing=spacing, n_object_samples=n_samples,
+                               object_sample_method="uniform", region_sample_fraction=0.0, **energy_overrides)
+    return GraspEnergy(hand, objs, grasp_obj, ecfg, region_faces=rfs, device=device, seed=seed)
+
+
+def _dense_penetration(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspOptimizer, device,
+                       seed: int) -> tuple[np.ndarray, GraspEnergy]:
+    """(B,) deepest penetration [m] of the best states, with the dense samples of ``cfg.validity`` (hand-surface
+    grid of ``check_hand_spacing``, ``check_object_samples`` area-uniform object samples): the same kernels as
+    the optimiser's E_pen, another sample set. Also returns that dense energy (reused for the pregrasp)."""
     vc = cfg.validity
-    ecfg = dataclasses.replace(cfg.energy, hand_sample_spacing=vc.check_hand_spacing, n_object_samples=vc.check_object_samples,
-                               object_sample_method="uniform", region_sample_fraction=0.0, table=None)
-    Ev = GraspEnergy(hand, objs, grasp_obj, ecfg, region_faces=rfs, device=device, seed=seed + 7)
+    Ev = _dense_energy(hand, objs, grasp_obj, rfs, cfg, vc.check_hand_spacing, vc.check_object_samples, device,
+                       seed + 7, table=None)
     Ev.forward(opt.pos, opt.rot6, opt.q, opt.best_idx)  # opt.pos/rot6/q hold the unpacked best state
     return Ev.max_penetration(), Ev
 
@@ -474,10 +483,8 @@ def _refine_dense(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspOptimi
     ``opt.best_x`` / ``opt.best_idx``."""
     import dataclasses
 
-    ecfg = dataclasses.replace(cfg.energy, hand_sample_spacing=cfg.refine_hand_spacing,
-                               n_object_samples=cfg.refine_object_samples, object_sample_method="uniform",
-                               region_sample_fraction=0.0)
-    Er = GraspEnergy(hand, objs, grasp_obj, ecfg, region_faces=rfs, device=device, seed=seed + 11)
+    Er = _dense_energy(hand, objs, grasp_obj, rfs, cfg, cfg.refine_hand_spacing, cfg.refine_object_samples, device,
+                       seed + 11)
     f = float(cfg.refine_lr_scale)
     rcfg = dataclasses.replace(cfg, n_iters=cfg.refine_iters, resample_every=cfg.refine_iters + 1, refine_iters=0,
                                lr_pos=cfg.lr_pos * f, lr_rot=cfg.lr_rot * f, lr_joint=cfg.lr_joint * f, progress=False)

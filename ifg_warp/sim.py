@@ -400,10 +400,9 @@ class _Batch:
         n = L.n
         self.task = task
         self.s0, self.s1 = m.state(), m.state()
-        newton.eval_fk(m, m.joint_q, m.joint_qd, self.s0)
-        if not first:
+        if not first:  # clear what the solver kept from the previous task (warm-start, applied forces)
             self.solver.reset(self.s0)
-            newton.eval_fk(m, m.joint_q, m.joint_qd, self.s0)
+        newton.eval_fk(m, m.joint_q, m.joint_qd, self.s0)
         for s in (self.s0, self.s1):
             if s.body_f is not None:
                 s.body_f.zero_()
@@ -645,21 +644,22 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
             if run is None:
                 run = _Batch(template, grasps.wrist_pos[b_idx], grasps.wrist_rot[b_idx], grasps.pregrasp_q[b_idx],
                              gq[b_idx, k_idx], sq[b_idx, k_idx], task, cfg, dev, use_cpu)
+                t_batch_build += time.perf_counter() - ts
+                tp = time.perf_counter()
+                # start collision (pregrasp placement is the same for all trials of a grasp): first copy per grasp
+                todo = [i for i, b in enumerate(b_idx) if not pen_done[b] and (i == 0 or b_idx[i - 1] != b)]
+                if todo:
+                    m = run.model
+                    pen = start_penetration(run.body_q0, m.shape_body.numpy(), m.shape_transform.numpy(),
+                                            m.shape_scale.numpy(), run.layout, pieces, planes, copies=todo,
+                                            device=m.device)  # CUDA: Warp kernels; CPU: NumPy loop
+                    for i, p in zip(todo, pen):
+                        start_pen[b_idx[i]] = p
+                        pen_done[b_idx[i]] = True
+                t_pen += time.perf_counter() - tp
             else:
                 run.set_task(task)
-            t_batch_build += time.perf_counter() - ts
-            tp = time.perf_counter()
-            # start collision (pregrasp placement is the same for all trials of a grasp): first copy per grasp
-            todo = [i for i, b in enumerate(b_idx) if not pen_done[b] and (i == 0 or b_idx[i - 1] != b)]
-            if todo:
-                m = run.model
-                pen = start_penetration(run.body_q0, m.shape_body.numpy(), m.shape_transform.numpy(),
-                                        m.shape_scale.numpy(), run.layout, pieces, planes, copies=todo,
-                                        device=m.device)  # CUDA: Warp kernels; CPU: NumPy loop
-                for i, p in zip(todo, pen):
-                    start_pen[b_idx[i]] = p
-                    pen_done[b_idx[i]] = True
-            t_pen += time.perf_counter() - tp
+                t_batch_build += time.perf_counter() - ts
             max_dp, max_dr, last_dp, nan = run.run()
             t_sim += time.perf_counter() - ts
             steps += run.sched["n_steps"]

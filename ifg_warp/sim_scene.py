@@ -378,28 +378,19 @@ def start_penetration(body_q: np.ndarray, shape_body: np.ndarray, shape_tf: np.n
     lat = _box_lattice(grid)  # (L, 3) in [-1, 1]^3
     verts = np.concatenate([np.asarray(p.vertices, np.float64) for p in pieces], 0)  # object frame
     out = np.zeros(len(copies))
-    for j, i in enumerate(copies):
-        shapes = layout.hand_box_shapes + i * layout.shapes_per_copy
-        bodies = shape_body[shapes]
-        bq = body_q[bodies]
-        Rb, pb = _quat_to_mat(bq[:, 3:]), bq[:, :3]
-        st = shape_tf[shapes]
-        Rs, ps = _quat_to_mat(st[:, 3:]), st[:, :3]
-        R = Rb @ Rs  # (S,3,3) box rotation in world
-        c = pb + np.einsum("sij,sj->si", Rb, ps)
-        h = shape_half[shapes]  # (S,3)
-        oq = body_q[layout.object_body[i]]
-        Ro, po = _quat_to_mat(oq[3:]), oq[:3]
-        # box lattice points -> object frame
-        pts_w = c[:, None, :] + np.einsum("sij,slj->sli", R, lat[None] * h[:, None, :])
-        pts_o = (pts_w.reshape(-1, 3) - po) @ Ro
+    if len(copies) == 0:
+        return out
+    R_all, c_all, h_all = _boxes_in_object_frames(body_q, shape_body, shape_tf, shape_half, layout, copies)
+    for j in range(len(copies)):
+        R, c, h = R_all[j], c_all[j], h_all[j]  # (S,3,3), (S,3), (S,3) in the copy's object frame
+        # box lattice points (object frame) against every convex piece
+        pts_o = (c[:, None, :] + np.einsum("sij,slj->sli", R, lat[None] * h[:, None, :])).reshape(-1, 3)
         depth = 0.0
         for pl in planes:
             d = -(pts_o @ pl[:, :3].T + pl[:, 3]).max(1)  # >0 inside the piece
             depth = max(depth, float(d.max(initial=0.0)))
         # object vertices -> each box frame
-        vw = verts @ Ro.T + po
-        loc = np.einsum("sji,svj->svi", R, vw[None] - c[:, None, :])  # (S, V, 3)
+        loc = np.einsum("sji,svj->svi", R, verts[None] - c[:, None, :])  # (S, V, 3)
         dbox = (h[:, None, :] - np.abs(loc)).min(-1)
         depth = max(depth, float(dbox.max(initial=0.0)))
         out[j] = depth
