@@ -210,13 +210,13 @@ def main() -> None:
         "batches": {},
     }
     print(f"object {args.object}: {res['object_faces']} faces; warp {wdev.name}; torch {res['torch_device']} {args.dtype}")
-    for B in args.batch:
+    for B in args.batch:  # rewritten after every batch: a time-boxed run keeps what it measured
         res["batches"][str(B)] = bench_batch(args, hand, obj, B, wdev, tdev, tdtype)
-    tmp = args.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(res, f, indent=2)
-    os.replace(tmp, args.out)
-    print(f"wrote {args.out}")
+        tmp = args.out + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(res, f, indent=2)
+        os.replace(tmp, args.out)
+        print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

@@ -25,7 +25,8 @@ import time
 
 import numpy as np
 
-SUMMARY_KEYS = ("grasps", "n_trials", "trials_per_s", "trials_per_s_wall", "step_ms", "graph_used",
+SUMMARY_KEYS = ("object", "grasps", "n_trials", "trials_per_s", "trials_per_s_wall", "step_ms", "graph_used", "batches",
+                "worlds_per_batch", "build_s", "protocol",
                 "solver_iterations", "solver_ls_iterations", "dt", "success_rate", "success_fraction")
 
 
@@ -54,11 +55,25 @@ def _one_run(a, n: int, dev) -> dict:
         else:
             cfg.ls_iterations = a.ls_iterations
     cfg.__post_init__()  # validate the edited fields
-    box, g = box_cage_grasp()
-    rng = np.random.default_rng(a.seed)
-    gs = GraspSet(g.hand, g.joint_names, g.wrist_pos + rng.uniform(-0.003, 0.003, (n, 3)),
-                  np.repeat(g.wrist_rot, n, 0), np.repeat(g.grasp_q, n, 0), np.repeat(g.pregrasp_q, n, 0),
-                  np.repeat(g.squeeze_q, n, 0))
+    if a.protocol is not None:
+        cfg.protocol = a.protocol
+    cfg.__post_init__()
+    if a.object:  # a built-in object (coacd pieces, more contacts) with raw optimiser grasps on its part
+        from bench_optimize import PARTS
+
+        from ifg_warp.builtin_objects import builtin_object
+        from ifg_warp.objects import load_object
+        from ifg_warp.optimize import optimize
+
+        box = load_object(builtin_object(a.object), name=a.object)
+        region = np.where(box.face_mask(PARTS[a.object]))[0] if a.object in PARTS else None
+        gs = optimize(box, region, n_grasps=n, device=dev, seed=a.seed).grasps
+    else:
+        box, g = box_cage_grasp()
+        rng = np.random.default_rng(a.seed)
+        gs = GraspSet(g.hand, g.joint_names, g.wrist_pos + rng.uniform(-0.003, 0.003, (n, 3)),
+                      np.repeat(g.wrist_rot, n, 0), np.repeat(g.grasp_q, n, 0), np.repeat(g.pregrasp_q, n, 0),
+                      np.repeat(g.squeeze_q, n, 0))
     tasks = tuple(t for t in a.tasks.split(",") if t)
     t0 = time.perf_counter()
     res = evaluate(gs, box, tasks=tasks, perturbations=a.perturbations, cfg=cfg, device=dev)
@@ -73,7 +88,11 @@ def _one_run(a, n: int, dev) -> dict:
         "trials_per_s": n_trials / st["sim_s"], "trials_per_s_wall": n_trials / wall,
         "wall_s": wall, "sim_s": st["sim_s"], "setup_s": st["setup_s"],
         "steps_per_trial": steps, "dt": cfg.dt,
-        "copy_steps_per_s": sum(steps[t] for t in tasks) * n_trials / len(tasks) / st["sim_s"],
+        "copy_steps_per_s": st["sim_world_steps"] / st["sim_s"],  # simulated trial-steps per second
+        "object": a.object or "box_cage", "object_pieces": st.get("object_pieces"), "protocol": cfg.protocol,
+        "runs_per_trial": st.get("protocol_runs"), "batches": st.get("batches"),
+        "worlds_per_batch": st.get("worlds_per_batch"), "padded_trials": st.get("padded_trials"),
+        "graph_captures": st.get("graph_captures"),
         "success_rate": {t: float(res.success[:, i].mean()) for i, t in enumerate(tasks)},
         # added fields (the ones above keep the format of earlier files)
         "success_fraction": float(res.success.mean()),
@@ -105,6 +124,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--dt", type=float, default=None, help="time step [s] (SimCfg.dt; default 0.002)")
     ap.add_argument("--no-graph", action="store_true", help="no CUDA graph: step eagerly (SimCfg.cuda_graph=False)")
     ap.add_argument("--graph-steps", type=int, default=None, help="steps per captured graph (SimCfg.graph_steps)")
+    ap.add_argument("--protocol", default=None, choices=["sequential", "separate"], help="SimCfg.protocol")
+    ap.add_argument("--object", default=None, help="a built-in object with optimiser grasps (default: the box cage)")
     ap.add_argument("--out", default="bench_sim.json")
     a = ap.parse_args(argv)
 
@@ -116,13 +137,13 @@ def main(argv=None) -> dict:
         r = _one_run(a, n, dev)
         runs.append(r)
         print(json.dumps({k: r[k] for k in SUMMARY_KEYS}), flush=True)
-    out = dict(runs[0])
-    out["runs"] = [{k: v for k, v in r.items() if k != "settings"} for r in runs]
-    out["argv"] = vars(a)
-    tmp = a.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(out, f, indent=2, default=str)
-    os.replace(tmp, a.out)
+        out = dict(runs[0])  # rewritten after every run: a time-boxed sweep keeps what it measured
+        out["runs"] = [{k: v for k, v in r.items() if k != "settings"} for r in runs]
+        out["argv"] = vars(a)
+        tmp = a.out + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(out, f, indent=2, default=str)
+        os.replace(tmp, a.out)
     print(json.dumps({k: out[k] for k in ("device", "backend", "n_trials", "trials_per_s", "trials_per_s_wall",
                                           "steps_per_trial", "success_rate")}, indent=1))
     return out

@@ -13,8 +13,12 @@ Protocol (per trial; times and sizes in :class:`SimCfg`):
 3. Gravity on, ``settle_time``; the object pose in the palm frame at the start of this phase is the reference.
 4. Task motion of the wrist (world frame):
    * ``lift``: raise ``lift_height`` in ``lift_time`` (smooth-step), hold ``hold_time``;
-   * ``pick_shake``: raise ``shake_lift_height`` in ``shake_lift_time``, then ``shake_cycles`` sine cycles of
-     amplitude ``shake_amplitude`` at ``shake_frequency`` along each of ``shake_axes`` in turn, hold ``hold_time``.
+   * ``pick_shake``: ``shake_cycles`` sine cycles of amplitude ``shake_amplitude`` at ``shake_frequency`` along
+     each of ``shake_axes`` in turn, then hold ``hold_time``, after a lift. With ``protocol="sequential"`` (the
+     default, Get a Grip's order: lift, then the optional shake) that lift is the Lift task itself: one run per
+     trial gives both verdicts, Lift at the end of its hold (the same steps as a Lift-only run, so the same
+     outcome) and Pick & Shake at the end. ``protocol="separate"`` runs Pick & Shake on its own, raising only
+     ``shake_lift_height`` in ``shake_lift_time`` before the shakes.
 5. Success: from the reference on, the object's centre-of-mass position in the palm frame never moves more
    than ``max_pos_change`` and its orientation relative to the palm never turns more than ``max_rot_change``,
    no NaN, and no start collision. Failure reasons (:class:`Failure`): ``start_collision``, ``nan``,
@@ -99,14 +103,19 @@ class SimCfg:
     wrist_armature: float = 0.01  #: wrist D6 armature [kg or kg*m^2]
     hand_gravcomp: bool = True  #: MuJoCo gravity compensation on the hand links (the arm carries the hand)
     # --- schedule [s] ---
+    #: "sequential" (Get a Grip's order): one run per trial; Lift is judged at the end of its hold, Pick & Shake
+    #: continues from there with the shakes (lifted ``lift_height``). "separate": one run per task, Pick & Shake
+    #: lifting only ``shake_lift_height`` before shaking. Sequential simulates the shared close/squeeze/lift
+    #: once: the Lift outcomes are identical to separate runs (tested), P&S is judged over lift + shake.
+    protocol: str = "sequential"
     close_time: float = 0.25  #: pregrasp -> grasp (Get a Grip: 15 steps at 60 Hz)
     squeeze_time: float = 0.15  #: grasp -> squeeze
     settle_time: float = 0.15  #: gravity on, wrist still
     lift_height: float = 0.20  #: [m] (Get a Grip, DexGraspNet 2.0: 0.2 m)
     lift_time: float = 0.5
     hold_time: float = 0.3
-    shake_lift_height: float = 0.05  #: [m] "lift a little" before shaking
-    shake_lift_time: float = 0.25
+    shake_lift_height: float = 0.05  #: [m] "lift a little" before shaking (``protocol="separate"`` only)
+    shake_lift_time: float = 0.25  #: (``protocol="separate"`` only)
     shake_amplitude: float = 0.03  #: [m] (Get a Grip: +-3 cm)
     shake_frequency: float = 2.5  #: [Hz] (peak acceleration 7.4 m/s^2 at 3 cm)
     shake_cycles: int = 1  #: cycles per axis
@@ -147,6 +156,8 @@ class SimCfg:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"SimCfg.{name} must be >= 0, got {v}")
+        if self.protocol not in ("sequential", "separate"):
+            raise ValueError(f"SimCfg.protocol must be 'sequential' or 'separate', got {self.protocol!r}")
         if self.cone not in ("elliptic", "pyramidal"):
             raise ValueError(f"SimCfg.cone must be 'elliptic' or 'pyramidal', got {self.cone!r}")
         if self.backend not in ("auto", "mujoco_c", "mujoco_warp"):
@@ -175,7 +186,8 @@ class EvalResult:
         rot_change: (B, T, 1+d) max rotation relative to the palm after the reference [deg].
         start_penetration: (B,) deepest hand-object overlap at placement [m].
         palm_rise: (B, T, 1+d) world-z rise of the palm from placement to the end of the trial [m]
-            (checks that the wrist really moved: ~``lift_height`` for lift, ~``shake_lift_height`` for shake).
+            (checks that the wrist really moved: ~``lift_height``; ~``shake_lift_height`` for Pick & Shake with
+            ``protocol="separate"``). For a sequential run's Lift verdict: the rise at the end of the lift hold.
         trial_grasp_q / trial_squeeze_q: (B, 1+d, J) joint targets used per trial [rad].
         joint_names: order of the J joints.
         settings: SimCfg as a dict plus backend/device/timing info.
@@ -231,51 +243,71 @@ def _smoothstep_d(x):
 
 
 def schedule(task: str, cfg: SimCfg) -> dict:
-    """Per-step schedule of one task: finger blend, wrist displacement (world) and velocity, flags.
+    """Per-step schedule of one simulated run: finger blend, wrist displacement (world) and velocity, flags.
+
+    ``task="lift"``: close, squeeze, settle, lift, hold. ``task="pick_shake"``: the same up to the lift
+    (``protocol="sequential"``: the full lift and its hold; ``"separate"``: ``shake_lift_height`` in
+    ``shake_lift_time``), then one shake per axis and a hold.
 
     Returns dict with ``n_steps``, ``s_close`` (T,) in [0,1] pregrasp->grasp, ``s_squeeze`` (T,) grasp->squeeze,
-    ``disp`` (T,3) [m], ``vel`` (T,3) [m/s], ``gravity`` (T,) bool (object weight acts), ``ref_step``.
+    ``disp`` (T,3) [m], ``vel`` (T,3) [m/s], ``gravity`` (T,) bool (object weight acts), ``ref_step`` (the
+    reference pose is taken after it), ``lift_end_step`` (last step of the lift + hold phase: the Lift verdict
+    of a sequential run; -1 when the run has no full lift) and ``t`` (T,) [s].
     """
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; choose from {TASKS}")
     dt = cfg.dt
     t_close = cfg.close_time + cfg.squeeze_time
     t_ref = t_close  # the reference pose is taken when gravity switches on (end of closing)
-    if task == "lift":
-        t_motion = cfg.lift_time + cfg.hold_time
+    full_lift = task == "lift" or cfg.protocol == "sequential"
+    if full_lift:
+        lift_h, lift_T, t_lifted = cfg.lift_height, cfg.lift_time, cfg.lift_time + cfg.hold_time
     else:
-        per_axis = cfg.shake_cycles / cfg.shake_frequency
-        t_motion = cfg.shake_lift_time + per_axis * len(cfg.shake_axes) + cfg.hold_time
-    total = t_close + cfg.settle_time + t_motion
-    n = int(np.ceil(total / dt))
+        lift_h, lift_T = cfg.shake_lift_height, max(cfg.shake_lift_time, 1e-9)
+        t_lifted = cfg.shake_lift_time
+    per_axis = cfg.shake_cycles / cfg.shake_frequency
+    t_move0 = t_close + cfg.settle_time
+    n_lift = int(np.ceil((t_move0 + t_lifted) / dt))  # the steps of a Lift-only run
+    if full_lift:  # the shakes start after the Lift run's last step, so that its steps are replayed exactly
+        t_lifted = n_lift * dt - t_move0
+    t_motion = t_lifted if task == "lift" else t_lifted + per_axis * len(cfg.shake_axes) + cfg.hold_time
+    n = n_lift if task == "lift" else int(np.ceil((t_move0 + t_motion) / dt - 1e-9))
     t = (np.arange(n) + 1) * dt  # time at the end of each step
     s_close = np.clip(t / cfg.close_time, 0, 1)
     s_squeeze = np.clip((t - cfg.close_time) / cfg.squeeze_time, 0, 1) if cfg.squeeze_time > 0 else (t >= cfg.close_time).astype(float)
-    tm = t - (t_close + cfg.settle_time)  # motion time
+    tm = t - t_move0  # motion time
     disp = np.zeros((n, 3))
     vel = np.zeros((n, 3))
-    if task == "lift":
-        x = tm / cfg.lift_time
-        disp[:, 2] = cfg.lift_height * _smoothstep(x)
-        vel[:, 2] = cfg.lift_height * _smoothstep_d(x) / cfg.lift_time
-    else:
-        T = max(cfg.shake_lift_time, 1e-9)
-        x = tm / T
-        disp[:, 2] = cfg.shake_lift_height * _smoothstep(x)
-        vel[:, 2] = cfg.shake_lift_height * _smoothstep_d(x) / T
-        per_axis = cfg.shake_cycles / cfg.shake_frequency
+    x = tm / lift_T
+    disp[:, 2] = lift_h * _smoothstep(x)
+    vel[:, 2] = lift_h * _smoothstep_d(x) / lift_T
+    if task == "pick_shake":
         w = 2 * np.pi * cfg.shake_frequency
         for k, ax in enumerate(cfg.shake_axes):
             ax = np.asarray(ax, float)
             ax = ax / max(np.linalg.norm(ax), 1e-12)
-            ts = tm - cfg.shake_lift_time - k * per_axis
+            ts = tm - t_lifted - k * per_axis
             on = (ts > 0) & (ts < per_axis)
             disp += (on * cfg.shake_amplitude * np.sin(w * np.where(on, ts, 0)))[:, None] * ax
             vel += (on * cfg.shake_amplitude * w * np.cos(w * np.where(on, ts, 0)))[:, None] * ax
     gravity = np.ones(n, bool) if cfg.gravity_during_close else (t > t_close)
     ref_step = int(np.searchsorted(t, t_ref - 1e-12))
+    # the last step of a Lift-only run: a sequential run's Lift verdict is taken there
+    lift_end_step = n_lift - 1 if full_lift else -1
     return dict(n_steps=n, s_close=s_close, s_squeeze=s_squeeze, disp=disp, vel=vel, gravity=gravity,
-                ref_step=ref_step, t=t)
+                ref_step=ref_step, lift_end_step=lift_end_step, t=t)
+
+
+def task_runs(tasks, cfg: SimCfg) -> list:
+    """The simulated runs per trial for ``tasks``: [(schedule task, [(task index, verdict)])], verdict
+    ``"final"`` (end of the run) or ``"lift_end"`` (the Lift verdict inside a sequential Pick & Shake run)."""
+    tasks = tuple(tasks)
+    if cfg.protocol == "sequential" and "pick_shake" in tasks:
+        verdicts = [(tasks.index("pick_shake"), "final")]
+        if "lift" in tasks:
+            verdicts.insert(0, (tasks.index("lift"), "lift_end"))
+        return [("pick_shake", verdicts)]
+    return [(t, [(i, "final")]) for i, t in enumerate(tasks)]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -327,21 +359,25 @@ _CPU_GRAPH_CAPTURE = False
 
 
 class _Batch:
-    """One batch of trials of one task: model, solver, per-step control, pose tracking.
+    """One batch of trials: model, solver, per-step control, pose tracking; reusable for further tasks and,
+    with :meth:`load`, for further batches of trials of the same size (MuJoCo Warp).
 
     Everything per step runs on the model's device (``ifg_warp.kernels.sim``): the schedule is uploaded once,
     a 1-element step counter selects the step, ``sim_targets`` writes the PD targets and the weight
-    compensation, ``sim_track`` updates per-trial pose-change maxima, ``sim_advance`` increments the counter.
-    With MuJoCo Warp on CUDA (``SimCfg.cuda_graph``), ``graph_steps`` such steps are captured once into a CUDA
-    graph and replayed; the step results come back to the host once, at the end of :meth:`run`.
+    compensation, ``sim_track`` updates per-trial pose-change maxima (and the sequential Lift snapshot),
+    ``sim_advance`` increments the counter. With MuJoCo Warp on CUDA (``SimCfg.cuda_graph``), ``graph_steps``
+    such steps are captured into a CUDA graph and replayed; the graphs are kept (every buffer they touch is
+    reused in place), so later tasks and batches replay them without a new capture. The step results come
+    back to the host once, at the end of :meth:`run`.
     """
 
-    def __init__(self, template, wrist_pos, wrist_rot, pre_q, grasp_q, squeeze_q, task, cfg, device, use_cpu):
+    def __init__(self, template, wrist_pos, wrist_rot, pre_q, grasp_q, squeeze_q, cfg, device, use_cpu):
         import newton
         import warp as wp
 
         self.cfg = cfg
         self.use_cpu = use_cpu
+        self.template = template
         self.model, self.layout = template.build(wrist_pos, wrist_rot, pre_q, separate_worlds=not use_cpu,
                                                  device=device)
         m, L = self.model, self.layout
@@ -358,78 +394,94 @@ class _Batch:
         if not use_cpu and not cfg.gpu_iteration_warnings:
             _quiet_iteration_warnings(self.solver)
         self.ctl = m.control()
+        self.s0, self.s1 = m.state(), m.state()
         n = L.n
-        self.pre, self.grasp, self.squeeze = pre_q, grasp_q, squeeze_q
-        self.R = np.asarray(wrist_rot)
         dev = m.device
-        # constant parts of the targets: initial coords, wrist D6 offsets 0 (angles stay 0), velocities 0
-        self._tgt_q0 = m.joint_q.numpy().astype(np.float32).copy()
-        self._tgt_q0[L.wrist_coords.reshape(-1)] = 0.0
         # wrist dofs == wrist coords (D6: one coord per dof); finger dof index == coord index - copy shift
         self.wrist_dofs = (np.arange(n)[:, None] * L.dofs_per_copy + (L.wrist_coords[0] - 0)[None]).reshape(-1)
         body_mass = m.body_mass.numpy()
-        obj_com = m.body_com.numpy()[L.object_body]
-        self.com = obj_com.astype(np.float64)
+        self.com = m.body_com.numpy()[L.object_body].astype(np.float64)
         i32 = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.int32), dtype=wp.int32, device=dev)  # noqa: E731
-        # per-trial drive data
-        pre64 = np.asarray(pre_q, np.float64)
-        self.d_pre = wp.array(pre64, dtype=wp.float64, device=dev)
-        self.d_dpg = wp.array(np.asarray(grasp_q, np.float64) - pre64, dtype=wp.float64, device=dev)
-        self.d_dgs = wp.array(np.asarray(squeeze_q, np.float64) - np.asarray(grasp_q, np.float64), dtype=wp.float64,
-                              device=dev)
-        self.d_finger_coords = wp.array(L.finger_coords.astype(np.int32), dtype=wp.int32, device=dev)
-        self.d_rot_t = wp.array(np.ascontiguousarray(self.R.transpose(0, 2, 1), np.float64), dtype=wp.mat33d, device=dev)
-        self.d_wrist_coords = wp.array(np.ascontiguousarray(L.wrist_coords[:, :3], np.int32), dtype=wp.int32, device=dev)
-        self.d_wrist_dofs = wp.array(np.ascontiguousarray(self.wrist_dofs.reshape(n, 6)[:, :3], np.int32),
-                                     dtype=wp.int32, device=dev)
+        self.d_finger_coords = i32(L.finger_coords)
+        self.d_wrist_coords = i32(L.wrist_coords[:, :3])
+        self.d_wrist_dofs = i32(self.wrist_dofs.reshape(n, 6)[:, :3])
         self.d_object_body = i32(L.object_body)
         self.d_palm_body = i32(L.palm_body)
         self.d_weight = wp.array((body_mass[L.object_body] * 9.81).astype(np.float32), dtype=wp.float32, device=dev)
         self.d_com = wp.array(self.com, dtype=wp.vec3d, device=dev)
-        self.set_task(task, first=True)
+        # per-trial drive data (assigned in place by later loads)
+        J = L.finger_coords.shape[1]
+        self.d_pre, self.d_dpg, self.d_dgs = (wp.zeros((n, J), dtype=wp.float64, device=dev) for _ in range(3))
+        self.d_rot_t = wp.zeros(n, dtype=wp.mat33d, device=dev)
+        # tracking state (zeroed per run)
+        self.d_step = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.d_p_ref = wp.zeros(n, dtype=wp.vec3d, device=dev)
+        self.d_R_ref = wp.zeros(n, dtype=wp.mat33d, device=dev)
+        self.d_max_dp, self.d_max_dr, self.d_last_dp = (wp.zeros(n, dtype=wp.float64, device=dev) for _ in range(3))
+        self.d_nan = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.d_snap = wp.zeros((n, 5), dtype=wp.float64, device=dev)
+        self._scheds = {}  # task -> (schedule dict, device arrays)
+        self._graphs = {}  # (task, id(s0)) -> captured graph
+        self.stepped = False
+        self.capture_s = 0.0
+        self._set_trials(wrist_pos, wrist_rot, pre_q, grasp_q, squeeze_q)
 
-    def set_task(self, task: str, first: bool = False):
-        """Prepare the batch for ``task``: fresh states at the start pose, MuJoCo's solver buffers cleared
-        (``SolverMuJoCo.reset``: warm-start, applied forces), schedule uploaded, tracking zeroed. The model and
-        solver are built once per batch and reused for every task (the build costs 3-5 s at 4k worlds)."""
+    def _set_trials(self, wrist_pos, wrist_rot, pre_q, grasp_q, squeeze_q):
+        m, L = self.model, self.layout
+        self.R = np.asarray(wrist_rot)
+        # constant parts of the targets: initial coords, wrist D6 offsets 0 (angles stay 0), velocities 0
+        self._tgt_q0 = m.joint_q.numpy().astype(np.float32).copy()
+        self._tgt_q0[L.wrist_coords.reshape(-1)] = 0.0
+        pre64 = np.asarray(pre_q, np.float64)
+        self.d_pre.assign(pre64)
+        self.d_dpg.assign(np.asarray(grasp_q, np.float64) - pre64)
+        self.d_dgs.assign(np.asarray(squeeze_q, np.float64) - np.asarray(grasp_q, np.float64))
+        self.d_rot_t.assign(np.ascontiguousarray(self.R.transpose(0, 2, 1), np.float64))
+
+    def load(self, wrist_pos, wrist_rot, pre_q, grasp_q, squeeze_q):
+        """Replace the batch's trials (same count) without rebuilding the model or the solver: new wrist
+        frames and start coordinates in the model, the solver notified; the next :meth:`set_task` resets."""
+        import newton
+
+        self.template.place(self.model, self.layout, wrist_pos, wrist_rot, pre_q)
+        self.solver.notify_model_changed(newton.ModelFlags.JOINT_PROPERTIES)
+        self._set_trials(wrist_pos, wrist_rot, pre_q, grasp_q, squeeze_q)
+
+    def set_task(self, task: str):
+        """Prepare a run of ``task``'s schedule: states at the start pose, MuJoCo's solver buffers cleared
+        (``SolverMuJoCo.reset``: warm-start, applied forces), schedule on the device, tracking zeroed."""
         import newton
         import warp as wp
 
-        m, L, cfg = self.model, self.layout, self.cfg
+        m, cfg = self.model, self.cfg
         dev = m.device
-        n = L.n
         self.task = task
-        self.s0, self.s1 = m.state(), m.state()
-        if not first:  # clear what the solver kept from the previous task (warm-start, applied forces)
+        if self.stepped:  # clear what the solver kept from the previous run (warm-start, applied forces)
             self.solver.reset(self.s0)
         newton.eval_fk(m, m.joint_q, m.joint_qd, self.s0)
         for s in (self.s0, self.s1):
             if s.body_f is not None:
                 s.body_f.zero_()
         self.ctl.joint_target_q.assign(self._tgt_q0)
-        self.ctl.joint_target_qd.assign(np.zeros(m.joint_dof_count, np.float32))
+        self.ctl.joint_target_qd.zero_()
         self.body_q0 = self.s0.body_q.numpy().copy()
-        self.sched = sc = schedule(task, cfg)
-        f64 = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.float64), dtype=wp.float64, device=dev)  # noqa: E731
-        # schedule (uploaded once per task)
-        self.d_s_close, self.d_s_squeeze = f64(sc["s_close"]), f64(sc["s_squeeze"])
-        self.d_disp = wp.array(np.asarray(sc["disp"], np.float64), dtype=wp.vec3d, device=dev)
-        self.d_vel = wp.array(np.asarray(sc["vel"], np.float64), dtype=wp.vec3d, device=dev)
-        self.d_gravity = wp.array(np.asarray(sc["gravity"], bool).astype(np.int32), dtype=wp.int32, device=dev)
-        # step counter and tracking state
-        self.d_step = wp.zeros(1, dtype=wp.int32, device=dev)
-        self.d_p_ref = wp.zeros(n, dtype=wp.vec3d, device=dev)
-        self.d_R_ref = wp.zeros(n, dtype=wp.mat33d, device=dev)
-        self.d_max_dp = wp.zeros(n, dtype=wp.float64, device=dev)
-        self.d_max_dr = wp.zeros(n, dtype=wp.float64, device=dev)
-        self.d_last_dp = wp.zeros(n, dtype=wp.float64, device=dev)
-        self.d_nan = wp.zeros(n, dtype=wp.int32, device=dev)
-        self.steps_done = 0
+        if task not in self._scheds:  # uploaded once per task and kept: captured graphs read these buffers
+            sc = schedule(task, cfg)
+            f64 = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.float64), dtype=wp.float64, device=dev)  # noqa: E731
+            arrays = dict(
+                s_close=f64(sc["s_close"]), s_squeeze=f64(sc["s_squeeze"]),
+                disp=wp.array(np.asarray(sc["disp"], np.float64), dtype=wp.vec3d, device=dev),
+                vel=wp.array(np.asarray(sc["vel"], np.float64), dtype=wp.vec3d, device=dev),
+                gravity=wp.array(np.asarray(sc["gravity"], bool).astype(np.int32), dtype=wp.int32, device=dev))
+            self._scheds[task] = (sc, arrays)
+        self.sched, self.d_sched = self._scheds[task]
+        for a in (self.d_step, self.d_p_ref, self.d_R_ref, self.d_max_dp, self.d_max_dr, self.d_last_dp, self.d_nan,
+                  self.d_snap):
+            a.zero_()
         self.graph_used = False
         self.graph_error = None
         self.capture_s = 0.0
         self.step_s = 0.0
-
 
     # -- one simulation step, no host data: targets(k) -> solver -> track(k) -> k += 1 ----------------------
     def _step(self):
@@ -437,23 +489,25 @@ class _Batch:
 
         from .kernels import sim as K
 
-        cfg, sc, L, dev = self.cfg, self.sched, self.layout, self.model.device
+        cfg, sc, L, dev, a = self.cfg, self.sched, self.layout, self.model.device, self.d_sched
         n = L.n
         nst = int(sc["n_steps"])
         fa = self.s0.body_f if self.s0.body_f is not None else self.s1.body_f
         fb = self.s1.body_f if self.s1.body_f is not None else fa
         wp.launch(K.sim_targets, dim=n, device=dev,
-                  inputs=[self.d_step, nst, self.d_s_close, self.d_s_squeeze, self.d_disp, self.d_vel, self.d_gravity,
+                  inputs=[self.d_step, nst, a["s_close"], a["s_squeeze"], a["disp"], a["vel"], a["gravity"],
                           self.d_pre, self.d_dpg, self.d_dgs, self.d_finger_coords, self.d_rot_t, self.d_wrist_coords,
                           self.d_wrist_dofs, self.d_object_body, self.d_weight],
                   outputs=[self.ctl.joint_target_q, self.ctl.joint_target_qd, fa, fb])
         self.solver.step(self.s0, self.s1, self.ctl, None, cfg.dt)
         self.s0, self.s1 = self.s1, self.s0
         wp.launch(K.sim_track, dim=n, device=dev,
-                  inputs=[self.d_step, nst, int(sc["ref_step"]), int(cfg.record_every), self.s0.body_q,
-                          int(L.bodies_per_copy), self.d_palm_body, self.d_object_body, self.d_com],
-                  outputs=[self.d_p_ref, self.d_R_ref, self.d_max_dp, self.d_max_dr, self.d_last_dp, self.d_nan])
+                  inputs=[self.d_step, nst, int(sc["ref_step"]), int(sc["lift_end_step"]), int(cfg.record_every),
+                          self.s0.body_q, int(L.bodies_per_copy), self.d_palm_body, self.d_object_body, self.d_com],
+                  outputs=[self.d_p_ref, self.d_R_ref, self.d_max_dp, self.d_max_dr, self.d_last_dp, self.d_nan,
+                           self.d_snap])
         wp.launch(K.sim_advance, dim=1, device=dev, inputs=[self.d_step])
+        self.stepped = True
 
     def _capture(self, n_steps: int):
         """Record ``n_steps`` (even: the s0/s1 swap returns to the same buffers) steps into a Warp graph.
@@ -485,7 +539,10 @@ class _Batch:
             return False
         return bool(dev.is_cuda or _CPU_GRAPH_CAPTURE)
 
-    def run(self):
+    def run(self) -> dict:
+        """Run the schedule prepared by :meth:`set_task`; per-trial results as numpy arrays: ``final``
+        (max_dp, max_dr, last_dp, nan, palm_rise at the end) and ``lift_end`` (the same at the schedule's
+        ``lift_end_step``, when it has one)."""
         import warp as wp
 
         sc, L = self.sched, self.layout
@@ -494,11 +551,17 @@ class _Batch:
         t0 = time.perf_counter()
         k = 0
         if self._use_graph() and nst > chunk:
-            # the first step runs eagerly (kernel loading, solver lazy set-up), then whole captured chunks
+            # the first step runs eagerly (kernel loading, solver lazy set-up, state sync after a reset), then
+            # whole captured chunks; the graph of (task, current state buffer) is captured once and replayed
             self._step()
             k = 1
             n_chunks = (nst - k) // chunk
-            graph = self._capture(chunk) if n_chunks > 0 else None
+            key = (self.task, id(self.s0))
+            graph = self._graphs.get(key)
+            if graph is None and n_chunks > 0:
+                graph = self._capture(chunk)
+                if graph is not None:
+                    self._graphs[key] = graph
             if graph is not None:
                 self.graph_used = True
                 for _ in range(n_chunks):
@@ -508,14 +571,16 @@ class _Batch:
             self._step()
         wp.synchronize_device(self.model.device)
         self.step_s = time.perf_counter() - t0 - self.capture_s
-        self.steps_done = nst
         bq = self.s0.body_q.numpy()
-        self.palm_rise = np.nan_to_num(bq[L.palm_body, 2] - self.body_q0[L.palm_body, 2])
-        max_dp = self.d_max_dp.numpy().copy()
-        max_dr = self.d_max_dr.numpy().copy()
-        last_dp = self.d_last_dp.numpy().copy()
-        nan = self.d_nan.numpy() != 0
-        return max_dp, max_dr, last_dp, nan
+        z0 = self.body_q0[L.palm_body, 2]
+        out = {"final": dict(max_dp=self.d_max_dp.numpy().copy(), max_dr=self.d_max_dr.numpy().copy(),
+                             last_dp=self.d_last_dp.numpy().copy(), nan=self.d_nan.numpy() != 0,
+                             palm_rise=np.nan_to_num(bq[L.palm_body, 2] - z0))}
+        if sc["lift_end_step"] >= 0:
+            sn = self.d_snap.numpy()
+            out["lift_end"] = dict(max_dp=sn[:, 0].copy(), max_dr=sn[:, 1].copy(), last_dp=sn[:, 2].copy(),
+                                   nan=sn[:, 3] != 0, palm_rise=np.nan_to_num(sn[:, 4] - z0))
+        return out
 
 
 def _perturbed_targets(grasps: GraspSet, d: int, std: float, lower, upper, seed: int):
@@ -626,77 +691,104 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     palm_rise = np.zeros((B, T, D))
     t_build = time.perf_counter() - t0
     batch = cfg.cpu_batch_size if use_cpu else cfg.gpu_batch_size
-    # flat trial list per task: (grasp b, trial k)
+    # flat trial list: (grasp b, trial k); every trial runs the schedules of ``runs`` (one per trial when
+    # sequential), each giving the verdicts of one or two tasks
     bb, kk = np.meshgrid(np.arange(B), np.arange(D), indexing="ij")
     bb, kk = bb.reshape(-1), kk.reshape(-1)
-    steps = 0
-    t_sim = 0.0
+    runs = task_runs(tasks, cfg)
+    N = len(bb)
+    # MuJoCo Warp: one model + solver (and its captured graphs) for all batches, so the batches have one size:
+    # ceil(N / batch) equal batches, the last padded with copies of its last trial (results discarded).
+    # MuJoCo C: a fresh packed world per batch (cheap next to its stepping; its model cannot be re-posed).
+    reuse = not use_cpu
+    n_batches = int(np.ceil(N / batch))
+    size = int(np.ceil(N / n_batches)) if reuse else batch
+    steps_world = 0  # simulated world-steps (trials x steps, padding included)
     t_step = t_capture = t_batch_build = t_pen = 0.0
     batch_steps = 0  # sum over batches of steps (one step advances every trial of a batch)
+    padded = 0
+    n_captures = 0
     graph_used, graph_errors, solver_iters = [], [], None
     pen_done = np.zeros(B, bool)
-    # one model + solver per batch of trials, reused for every task (SolverMuJoCo.reset between tasks)
-    for s in range(0, len(bb), batch):
-        b_idx, k_idx = bb[s:s + batch], kk[s:s + batch]
-        run = None
-        for ti, task in enumerate(tasks):
+    run = None
+    t_loop = time.perf_counter()  # sim_s: builds, start checks, steps and result copies of every batch
+    for s in range(0, N, size):
+        idx = np.arange(s, min(s + size, N))
+        n_real = len(idx)
+        if reuse and n_real < size:
+            idx = np.concatenate([idx, np.full(size - n_real, idx[-1])])
+            padded += size - n_real
+        b_idx, k_idx = bb[idx], kk[idx]
+        trials = (grasps.wrist_pos[b_idx], grasps.wrist_rot[b_idx], grasps.pregrasp_q[b_idx], gq[b_idx, k_idx],
+                  sq[b_idx, k_idx])
+        ts = time.perf_counter()
+        if run is None or not reuse:
+            run = _Batch(template, *trials, cfg, dev, use_cpu)
+        else:
+            run.load(*trials)
+        run.set_task(runs[0][0])
+        t_batch_build += time.perf_counter() - ts
+        tp = time.perf_counter()
+        # start collision (pregrasp placement is the same for all trials of a grasp): first copy per grasp
+        todo = [i for i in range(n_real) if not pen_done[b_idx[i]] and (i == 0 or b_idx[i - 1] != b_idx[i])]
+        if todo:
+            m = run.model
+            pen = start_penetration(run.body_q0, m.shape_body.numpy(), m.shape_transform.numpy(),
+                                    m.shape_scale.numpy(), run.layout, pieces, planes, copies=todo,
+                                    device=m.device)  # CUDA: Warp kernels; CPU: NumPy loop
+            for i, p in zip(todo, pen):
+                start_pen[b_idx[i]] = p
+                pen_done[b_idx[i]] = True
+        t_pen += time.perf_counter() - tp
+        for ri, (rtask, verdicts) in enumerate(runs):
             ts = time.perf_counter()
-            if run is None:
-                run = _Batch(template, grasps.wrist_pos[b_idx], grasps.wrist_rot[b_idx], grasps.pregrasp_q[b_idx],
-                             gq[b_idx, k_idx], sq[b_idx, k_idx], task, cfg, dev, use_cpu)
+            if ri > 0:
+                run.set_task(rtask)
                 t_batch_build += time.perf_counter() - ts
-                tp = time.perf_counter()
-                # start collision (pregrasp placement is the same for all trials of a grasp): first copy per grasp
-                todo = [i for i, b in enumerate(b_idx) if not pen_done[b] and (i == 0 or b_idx[i - 1] != b)]
-                if todo:
-                    m = run.model
-                    pen = start_penetration(run.body_q0, m.shape_body.numpy(), m.shape_transform.numpy(),
-                                            m.shape_scale.numpy(), run.layout, pieces, planes, copies=todo,
-                                            device=m.device)  # CUDA: Warp kernels; CPU: NumPy loop
-                    for i, p in zip(todo, pen):
-                        start_pen[b_idx[i]] = p
-                        pen_done[b_idx[i]] = True
-                t_pen += time.perf_counter() - tp
-            else:
-                run.set_task(task)
-                t_batch_build += time.perf_counter() - ts
-            max_dp, max_dr, last_dp, nan = run.run()
-            t_sim += time.perf_counter() - ts
-            steps += run.sched["n_steps"]
+            out = run.run()
+            steps_world += run.sched["n_steps"] * run.layout.n
             batch_steps += run.sched["n_steps"]
             t_step += run.step_s
             t_capture += run.capture_s
+            n_captures += int(run.capture_s > 0)
             graph_used.append(run.graph_used)
             if run.graph_error:
                 graph_errors.append(run.graph_error)
             solver_iters = (run.iterations, run.ls_iterations)
-            for i, (b, k) in enumerate(zip(b_idx, k_idx)):
-                pos_change[b, ti, k], rot_change[b, ti, k] = max_dp[i], max_dr[i]
-                palm_rise[b, ti, k] = run.palm_rise[i]
-                if start_pen[b] > cfg.start_penetration_tol:
-                    r = Failure.START_COLLISION
-                elif nan[i]:
-                    r = Failure.NAN
-                elif last_dp[i] > cfg.drop_distance:
-                    r = Failure.DROPPED
-                elif max_dp[i] > cfg.max_pos_change:
-                    r = Failure.SLIPPED_POS
-                elif max_dr[i] > cfg.max_rot_change:
-                    r = Failure.SLIPPED_ROT
-                else:
-                    r = Failure.SUCCESS
-                reason[b, ti, k] = r.value
-                success[b, ti, k] = r is Failure.SUCCESS
+            for ti, which in verdicts:
+                r_ = out[which]
+                for i in range(n_real):
+                    b, k = b_idx[i], k_idx[i]
+                    pos_change[b, ti, k], rot_change[b, ti, k] = r_["max_dp"][i], r_["max_dr"][i]
+                    palm_rise[b, ti, k] = r_["palm_rise"][i]
+                    if start_pen[b] > cfg.start_penetration_tol:
+                        r = Failure.START_COLLISION
+                    elif r_["nan"][i]:
+                        r = Failure.NAN
+                    elif r_["last_dp"][i] > cfg.drop_distance:
+                        r = Failure.DROPPED
+                    elif r_["max_dp"][i] > cfg.max_pos_change:
+                        r = Failure.SLIPPED_POS
+                    elif r_["max_dr"][i] > cfg.max_rot_change:
+                        r = Failure.SLIPPED_ROT
+                    else:
+                        r = Failure.SUCCESS
+                    reason[b, ti, k] = r.value
+                    success[b, ti, k] = r is Failure.SUCCESS
             if progress:
-                print(f"[evaluate] {task}: {min(s + batch, len(bb))}/{len(bb)} trials")
+                print(f"[evaluate] {rtask}: {s + n_real}/{N} trials")
+    t_sim = time.perf_counter() - t_loop
     label = success.mean(-1)
     n_trials = B * T * D
     settings = dict(asdict(cfg), backend="mujoco_c" if use_cpu else "mujoco_warp", device=str(dev),
                     n_trials=n_trials, object_pieces=len(pieces), object_mass=float(template.object_mass),
                     setup_s=t_build, sim_s=t_sim, trials_per_s=n_trials / max(t_sim, 1e-9),
                     build_s=t_batch_build, start_check_s=t_pen, step_s=t_step, capture_s=t_capture,
-                    batch_steps=batch_steps,
+                    batch_steps=batch_steps, protocol_runs=[r for r, _ in runs], batches=n_batches,
+                    worlds_per_batch=int(size if reuse else min(batch, N)), padded_trials=padded,
+                    sim_world_steps=int(steps_world),
                     step_ms=1e3 * t_step / max(batch_steps, 1), graph_used=bool(graph_used) and all(graph_used),
+                    graph_captures=n_captures,
                     graph_errors=graph_errors, solver_iterations=solver_iters[0] if solver_iters else None,
                     solver_ls_iterations=solver_iters[1] if solver_iters else None)
     return EvalResult(tasks, success, reason.astype(str), label, pos_change, rot_change, start_pen, palm_rise, gq, sq,

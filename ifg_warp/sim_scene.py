@@ -18,9 +18,7 @@ offsets **in the palm frame** (the evaluator rotates world-frame wrist motions i
 
 from __future__ import annotations
 
-import hashlib
 import importlib.resources
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,40 +55,13 @@ def is_convex_enough(tm: trimesh.Trimesh, tol: float = 0.02) -> bool:
     return hv > 0 and v > 0 and (hv - v) <= tol * hv
 
 
-def _coacd_cached(tm: trimesh.Trimesh, threshold: float, max_convex_hull: int, cache_dir: str | None):
-    """Fallback decomposition (used until ``ifg_warp.decompose`` exists): coacd, cached by mesh hash."""
-    key = hashlib.sha256()
-    key.update(np.ascontiguousarray(tm.vertices, dtype=np.float64).tobytes())
-    key.update(np.ascontiguousarray(tm.faces, dtype=np.int64).tobytes())
-    key.update(f"{threshold}:{max_convex_hull}".encode())
-    cache_dir = cache_dir or os.path.join(os.path.expanduser("~"), ".cache", "ifg_warp", "coacd")
-    path = os.path.join(cache_dir, key.hexdigest()[:32] + ".npz")
-    if os.path.exists(path):
-        with np.load(path, allow_pickle=False) as z:
-            n = int(z["n"])
-            return [trimesh.Trimesh(z[f"v{i}"], z[f"f{i}"], process=False) for i in range(n)]
-    import coacd
-
-    coacd.set_log_level("error")
-    parts = coacd.run_coacd(coacd.Mesh(tm.vertices, tm.faces), threshold=threshold, max_convex_hull=max_convex_hull)
-    pieces = [trimesh.Trimesh(np.asarray(v), np.asarray(f), process=False) for v, f in parts]
-    os.makedirs(cache_dir, exist_ok=True)
-    tmp = path + ".tmp.npz"
-    arrs = {"n": np.array(len(pieces))}
-    for i, p in enumerate(pieces):
-        arrs[f"v{i}"], arrs[f"f{i}"] = p.vertices, p.faces
-    np.savez(tmp, **arrs)
-    os.replace(tmp, path)
-    return pieces
-
-
 def object_pieces(mesh, *, scale: float = 1.0, decompose: str = "auto", threshold: float = 0.05,
                   max_convex_hull: int = 16, cache_dir: str | None = None) -> list[trimesh.Trimesh]:
     """Convex collision pieces of the object (MuJoCo collides meshes as their convex hulls).
 
     ``decompose``: "auto" (convex decomposition when the mesh is not convex), "always", "never" (one hull).
-    Decomposition uses ``ifg_warp.decompose.convex_decomposition`` when present, else coacd directly;
-    both cache by mesh hash. Returned pieces are convex hulls, in the object frame, scaled by ``scale``.
+    Decomposition: ``ifg_warp.decompose.convex_decomposition`` (coacd, cached by mesh hash).
+    Returned pieces are convex hulls, in the object frame, scaled by ``scale``.
     """
     if decompose not in ("auto", "always", "never"):
         raise ValueError(f"decompose must be 'auto', 'always' or 'never', got {decompose!r}")
@@ -102,12 +73,9 @@ def object_pieces(mesh, *, scale: float = 1.0, decompose: str = "auto", threshol
     if decompose == "never" or (decompose == "auto" and is_convex_enough(tm)):
         raw = [tm]
     else:
-        try:
-            from .decompose import convex_decomposition
-        except ImportError:
-            raw = _coacd_cached(tm, threshold, max_convex_hull, cache_dir)
-        else:
-            raw = convex_decomposition(tm, threshold=threshold, max_convex_hull=max_convex_hull, cache_dir=cache_dir)
+        from .decompose import convex_decomposition
+
+        raw = convex_decomposition(tm, threshold=threshold, max_convex_hull=max_convex_hull, cache_dir=cache_dir)
     pieces = []
     for p in raw:
         h = p.convex_hull
@@ -137,6 +105,7 @@ class SceneLayout:
     hand_box_shapes: np.ndarray  # (S,) collision box shape indices of copy 0 (add k*shapes_per_copy)
     shapes_per_copy: int
     offsets: np.ndarray  # (n, 3) world position of each copy's object frame
+    wrist_joint: np.ndarray | None = None  # (n,) joint index of each copy's D6 wrist
 
 
 class HandObjectTemplate:
@@ -234,6 +203,7 @@ class HandObjectTemplate:
         from scipy.spatial.transform import Rotation
 
         n = len(wrist_pos)
+        self._check_trials(wrist_pos, wrist_rot, pregrasp_q)
         t = self.builder
         if separate_worlds:
             offsets = np.zeros((n, 3))
@@ -259,8 +229,34 @@ class HandObjectTemplate:
             palm_body=np.arange(n) * nb + self.palm_body, object_body=np.arange(n) * nb + self.object_body,
             wrist_coords=np.arange(n)[:, None] * nc + self.wrist_coords[None],
             finger_coords=np.arange(n)[:, None] * nc + self.finger_coords[None],
-            hand_box_shapes=self.hand_box_shapes, shapes_per_copy=ns, offsets=offsets)
+            hand_box_shapes=self.hand_box_shapes, shapes_per_copy=ns, offsets=offsets, wrist_joint=np.arange(n) * nj)
         return model, layout
+
+    @staticmethod
+    def _check_trials(wrist_pos, wrist_rot, pregrasp_q):
+        n = len(wrist_pos)
+        if np.shape(wrist_pos) != (n, 3) or np.shape(wrist_rot) != (n, 3, 3) or len(pregrasp_q) != n:
+            raise ValueError(f"wrist_pos (n,3), wrist_rot (n,3,3), pregrasp_q (n,J) expected, got "
+                             f"{np.shape(wrist_pos)}, {np.shape(wrist_rot)}, {np.shape(pregrasp_q)}")
+
+    def place(self, model, layout: SceneLayout, wrist_pos: np.ndarray, wrist_rot: np.ndarray,
+              pregrasp_q: np.ndarray) -> None:
+        """Put new trials into a model from :meth:`build` (same n): the wrist frames (``joint_X_p`` of the
+        D6 joints) and the finger start coordinates (``joint_q``). The caller tells the solver
+        (``notify_model_changed(ModelFlags.JOINT_PROPERTIES)``) and resets its states. Saves the build
+        (3-5 s at 4k worlds) for every batch after the first."""
+        from scipy.spatial.transform import Rotation
+
+        self._check_trials(wrist_pos, wrist_rot, pregrasp_q)
+        if len(wrist_pos) != layout.n:
+            raise ValueError(f"place: {len(wrist_pos)} trials for a model of {layout.n}")
+        X = model.joint_X_p.numpy()
+        X[layout.wrist_joint, :3] = np.asarray(wrist_pos, np.float64) + layout.offsets
+        X[layout.wrist_joint, 3:] = Rotation.from_matrix(np.asarray(wrist_rot, np.float64)).as_quat()
+        model.joint_X_p.assign(X)
+        q = model.joint_q.numpy()
+        q[layout.finger_coords.reshape(-1)] = np.asarray(pregrasp_q, np.float64).reshape(-1)
+        model.joint_q.assign(q)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -130,6 +130,7 @@ def sim_track(
     step_in: wp.array(dtype=wp.int32),
     n_steps: int,
     ref_step: int,
+    snap_step: int,
     record_every: int,
     body_q_in: wp.array(dtype=wp.transform),
     bodies_per_copy: int,
@@ -142,15 +143,18 @@ def sim_track(
     max_dr_io: wp.array(dtype=wp.float64),
     last_dp_io: wp.array(dtype=wp.float64),
     nan_io: wp.array(dtype=wp.int32),
+    snap_out: wp.array2d(dtype=wp.float64),
 ):
     """After step k (the counter, not yet advanced): on record steps (k >= ref_step and (k - ref_step) %
-    record_every == 0, or the last step) update max / last COM displacement and max rotation vs the pose at
-    ``ref_step`` (stored then), and flag non-finite poses of any body of the trial's copy."""
+    record_every == 0, the last step, or ``snap_step``) update max / last COM displacement and max rotation
+    vs the pose at ``ref_step`` (stored then), and flag non-finite poses of any body of the trial's copy.
+    At ``snap_step`` (-1: none) the running values are also copied to ``snap_out[i]`` = (max_dp, max_dr,
+    last_dp, nan, palm z): the verdict of an earlier task inside the same run (sequential Lift)."""
     i = wp.tid()
     k = step_in[0]
     if k < ref_step or k >= n_steps:
         return
-    if (k - ref_step) % record_every != 0 and k != n_steps - 1:
+    if (k - ref_step) % record_every != 0 and k != n_steps - 1 and k != snap_step:
         return
     finite = int(1)
     for j in range(bodies_per_copy):
@@ -175,6 +179,12 @@ def sim_track(
     last_dp_io[i] = dp
     max_dp_io[i] = wp.max(max_dp_io[i], dp)
     max_dr_io[i] = wp.max(max_dr_io[i], rot_angle_deg_d(R_ref_io[i], R))
+    if k == snap_step:
+        snap_out[i, 0] = max_dp_io[i]
+        snap_out[i, 1] = max_dr_io[i]
+        snap_out[i, 2] = dp
+        snap_out[i, 3] = wp.float64(nan_io[i])
+        snap_out[i, 4] = _nan_to_num_d(wp.float64(body_q_in[palm_body_in[i]][2]))
 
 
 # ----------------------------------------------------------------------------------------------

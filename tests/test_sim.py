@@ -44,7 +44,8 @@ def test_known_cases(cases):
     assert np.all(res.pos_change[0] < 0.03) and np.all(res.rot_change[0] < 25.0)
     cfg = SimCfg()
     np.testing.assert_allclose(res.palm_rise[:3, 0], cfg.lift_height, atol=0.01)  # the wrist really lifted
-    np.testing.assert_allclose(res.palm_rise[:3, 1], cfg.shake_lift_height, atol=0.01)
+    # sequential protocol: Pick & Shake shakes at the lifted height and ends there
+    np.testing.assert_allclose(res.palm_rise[:3, 1], cfg.lift_height, atol=0.01)
     # open hand and a hand far from the object: the box falls
     assert np.all(res.reason[1] == Failure.DROPPED.value), res.reason[1]
     assert np.all(res.reason[2] == Failure.DROPPED.value), res.reason[2]
@@ -133,10 +134,28 @@ def test_schedule_known_values():
     np.testing.assert_allclose(np.diff(s["disp"][:, 2]) / cfg.dt, s["vel"][1:, 2], atol=0.02)  # vel = d disp/dt
     assert not s["gravity"][0] and s["gravity"][-1]
     assert s["s_close"][-1] == 1.0 and s["s_squeeze"][-1] == 1.0
-    sh = schedule("pick_shake", cfg)
+    # separate protocol: Pick & Shake lifts a little, then shakes
+    sep = SimCfg(protocol="separate")
+    sh = schedule("pick_shake", sep)
     assert np.abs(sh["disp"][:, 0]).max() == pytest.approx(cfg.shake_amplitude, rel=1e-3)
     assert sh["disp"][:, 2].max() == pytest.approx(cfg.shake_lift_height + cfg.shake_amplitude, rel=1e-3)
     assert sh["disp"][-1, 2] == pytest.approx(cfg.shake_lift_height, abs=1e-9)
+    assert sh["lift_end_step"] == -1 and schedule("lift", sep)["lift_end_step"] == s["n_steps"] - 1
+    per_axis = cfg.shake_cycles / cfg.shake_frequency
+    # sequential (default): the Lift run's steps exactly, then the shakes at the lifted height and a hold
+    for dt in (0.002, 0.004, 0.003):
+        c = SimCfg(dt=dt)
+        lift, seq = schedule("lift", c), schedule("pick_shake", c)
+        n = lift["n_steps"]
+        assert seq["lift_end_step"] == n - 1
+        for k in ("s_close", "s_squeeze", "disp", "vel", "gravity"):
+            np.testing.assert_array_equal(seq[k][:n], lift[k], err_msg=k)
+        assert seq["n_steps"] == pytest.approx(n + (per_axis * len(c.shake_axes) + c.hold_time) / dt, abs=1)
+        assert np.abs(seq["disp"][n:, 0]).max() == pytest.approx(c.shake_amplitude, rel=1e-2)
+        assert seq["disp"][:, 2].max() == pytest.approx(c.lift_height + c.shake_amplitude, rel=1e-2)
+        assert seq["disp"][-1, 2] == pytest.approx(c.lift_height, abs=1e-9)
+    with pytest.raises(ValueError, match="protocol"):
+        SimCfg(protocol="together")
 
 
 def test_object_pieces_convex_and_concave(tmp_path):
@@ -226,6 +245,7 @@ def test_device_tracking_matches_numpy_reference():
     dev = _wp.device("cpu")
     rng = np.random.default_rng(3)
     n, nb, T, ref_step, every = 4, 3, 23, 4, 5  # last step 22 is off the record grid: recorded as the last
+    snap = 17  # off the grid too: recorded, and the running values are copied out (a sequential Lift verdict)
     palm, obj = np.arange(n) * nb, np.arange(n) * nb + 2
     com = rng.normal(scale=0.02, size=(n, 3))
     base = np.concatenate([rng.normal(scale=0.3, size=(n * nb, 3)), _unit_quats(rng, n * nb)], 1)
@@ -243,7 +263,7 @@ def test_device_tracking_matches_numpy_reference():
     max_dp, max_dr, last_dp, nan = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, bool)
     p_ref = R_ref = None
     for k in range(T):
-        if k >= ref_step and ((k - ref_step) % every == 0 or k == T - 1):
+        if k >= ref_step and ((k - ref_step) % every == 0 or k == T - 1 or k == snap):
             bq = traj[k].astype(np.float64)
             p, R = _rel_pose(bq, palm, obj, com)
             nan |= ~np.isfinite(bq.reshape(n, -1)).all(1) | ~np.isfinite(p).all(1)
@@ -253,19 +273,23 @@ def test_device_tracking_matches_numpy_reference():
             last_dp = np.linalg.norm(p - p_ref, axis=1)
             max_dp = np.maximum(max_dp, last_dp)
             max_dr = np.maximum(max_dr, _rot_angle_deg(R_ref, R))
+            if k == snap:
+                snap_ref = np.stack([max_dp, max_dr, last_dp, nan, bq[palm, 2]], 1)
     # device
     step = wp.zeros(1, dtype=wp.int32, device=dev)
     i32 = lambda a: wp.array(np.asarray(a, np.int32), dtype=wp.int32, device=dev)  # noqa: E731
     out = dict(p_ref=wp.zeros(n, dtype=wp.vec3d, device=dev), R_ref=wp.zeros(n, dtype=wp.mat33d, device=dev),
                max_dp=wp.zeros(n, dtype=wp.float64, device=dev), max_dr=wp.zeros(n, dtype=wp.float64, device=dev),
-               last_dp=wp.zeros(n, dtype=wp.float64, device=dev), nan=wp.zeros(n, dtype=wp.int32, device=dev))
+               last_dp=wp.zeros(n, dtype=wp.float64, device=dev), nan=wp.zeros(n, dtype=wp.int32, device=dev),
+               snap=wp.zeros((n, 5), dtype=wp.float64, device=dev))
     body_q = wp.zeros(n * nb, dtype=wp.transform, device=dev)
     com_d = wp.array(com, dtype=wp.vec3d, device=dev)
     for k in range(T):
         body_q.assign(traj[k])
         wp.launch(K.sim_track, dim=n, device=dev,
-                  inputs=[step, T, ref_step, every, body_q, nb, i32(palm), i32(obj), com_d],
-                  outputs=[out["p_ref"], out["R_ref"], out["max_dp"], out["max_dr"], out["last_dp"], out["nan"]])
+                  inputs=[step, T, ref_step, snap, every, body_q, nb, i32(palm), i32(obj), com_d],
+                  outputs=[out["p_ref"], out["R_ref"], out["max_dp"], out["max_dr"], out["last_dp"], out["nan"],
+                           out["snap"]])
         wp.launch(K.sim_advance, dim=1, device=dev, inputs=[step])
     assert int(step.numpy()[0]) == T
     np.testing.assert_array_equal(out["nan"].numpy() != 0, nan)
@@ -275,6 +299,11 @@ def test_device_tracking_matches_numpy_reference():
     np.testing.assert_allclose(out["last_dp"].numpy()[ok], last_dp[ok], rtol=0, atol=1e-12)
     np.testing.assert_allclose(out["max_dr"].numpy()[ok], max_dr[ok], rtol=0, atol=1e-6)  # [deg] (acos near 1)
     assert max_dr[ok].min() > 1.0 and max_dp[ok].min() > 0.01  # the test moved things
+    sn = out["snap"].numpy()
+    np.testing.assert_allclose(sn[ok][:, [0, 2, 4]], snap_ref[ok][:, [0, 2, 4]], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sn[ok][:, 1], snap_ref[ok][:, 1], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(sn[:, 3] != 0, snap_ref[:, 3] != 0)  # trial 3's NaN came at step 14 < snap
+    assert (sn[ok][:, 0] < out["max_dp"].numpy()[ok]).any()  # the snapshot is not just the final value
     np.testing.assert_allclose(out["p_ref"].numpy()[ok], _rel_pose(traj[ref_step].astype(np.float64), palm, obj,
                                                                    com)[0][ok], rtol=0, atol=1e-12)
 
@@ -436,13 +465,15 @@ def test_start_penetration_warp_matches_numpy_concave_random_poses():
     np.testing.assert_allclose(got_s, ref_s, rtol=0, atol=PEN_ATOL)
 
 
-@pytest.mark.parametrize("backend", ["mujoco_c", "mujoco_warp"])
-def test_tasks_share_one_model_and_match_separate_runs(cases, backend):
-    """evaluate builds one model + solver per batch and resets it between tasks (SolverMuJoCo.reset): each
-    task's outcome equals that of an evaluation of that task alone (fresh model), on both backends."""
+@pytest.mark.parametrize("backend,protocol", [("mujoco_c", "sequential"), ("mujoco_c", "separate"),
+                                              ("mujoco_warp", "separate")])
+def test_tasks_share_one_model_and_match_separate_runs(cases, backend, protocol):
+    """Each task's outcome equals that of an evaluation of that task alone (fresh model). "separate": one
+    model + solver per batch, reset between the tasks (SolverMuJoCo.reset). "sequential": one run per trial
+    whose Lift verdict (a snapshot at the end of the lift hold) is that of a Lift-only run, step for step."""
     box, gs, _ = cases
     cfg = SimCfg(backend=backend, lift_height=0.05, lift_time=0.2, hold_time=0.1, shake_cycles=1,
-                 shake_axes=((1.0, 0.0, 0.0),))
+                 shake_axes=((1.0, 0.0, 0.0),), protocol=protocol)
     sub = gs.subset([0, 1])
     both = evaluate(sub, box, tasks=("lift", "pick_shake"), perturbations=0, cfg=cfg)
     for ti, task in enumerate(("lift", "pick_shake")):
@@ -452,3 +483,26 @@ def test_tasks_share_one_model_and_match_separate_runs(cases, backend):
         np.testing.assert_allclose(both.rot_change[:, ti], alone.rot_change[:, 0], atol=1e-6)
         np.testing.assert_allclose(both.palm_rise[:, ti], alone.palm_rise[:, 0], atol=1e-9)
     assert both.reason[:, :, 0].tolist() == [["success", "success"], ["dropped", "dropped"]]
+
+
+def test_batches_reuse_one_mujoco_warp_model_and_graph(cases, monkeypatch):
+    """MuJoCo Warp: every batch after the first re-poses the same model (``HandObjectTemplate.place`` +
+    ``notify_model_changed``) and replays the graphs captured for the first; a padded last batch. Same
+    verdicts and numbers as one batch holding every trial."""
+    import ifg_warp.sim as S
+
+    box, gs, _ = cases
+    monkeypatch.setattr(S, "_CPU_GRAPH_CAPTURE", True)
+    cfg = dict(backend="mujoco_warp", lift_height=0.05, lift_time=0.2, hold_time=0.1, graph_steps=6)
+    sub = gs.subset([1, 0, 2])  # open hand first: the second batch re-poses a model that ran another grasp
+    one = evaluate(sub, box, tasks=("lift",), perturbations=0, cfg=SimCfg(**cfg, gpu_batch_size=3))
+    two = evaluate(sub, box, tasks=("lift",), perturbations=0, cfg=SimCfg(**cfg, gpu_batch_size=2))
+    assert one.settings["batches"] == 1 and two.settings["batches"] == 2
+    assert two.settings["worlds_per_batch"] == 2 and two.settings["padded_trials"] == 1
+    assert two.settings["graph_used"] and two.settings["graph_captures"] == 1  # captured once, replayed after
+    assert one.reason[:, 0, 0].tolist() == ["dropped", "success", "dropped"]
+    np.testing.assert_array_equal(two.reason, one.reason)
+    np.testing.assert_allclose(two.pos_change, one.pos_change, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(two.rot_change, one.rot_change, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(two.palm_rise, one.palm_rise, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(two.start_penetration, one.start_penetration)

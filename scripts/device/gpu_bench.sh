@@ -2,19 +2,24 @@
 # call 2 on the device: everything that needs the GPU, each step time-boxed, logs under $OUT
 bash scripts/device/gpu_run.sh || exit 3
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/warpcache IFG_WARP_NO_AOT=1 IFG_WARP_DEVICE=cuda:0  # the GPU-only Warp bundle has no CPU compiler
+export IFG_WARP_CACHE=$PWD/.whl/cache  # coacd pieces of the built-in objects, carried from here when present
+C=$(nvidia-smi --query-gpu=name --format=csv,noheader | grep -q H200 && echo h200 || echo h100)  # file suffix
 S=${STAGES:-"tests energy opt quality regions sim"}
 for s in $S; do
   echo "=== $s $(date +%T)"
   case $s in
-    tests) timeout 200 python3 -m pytest tests/test_hand.py tests/test_objects.py tests/test_render.py tests/test_optimize.py tests/test_regions.py tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -25 ;;
-    energy) timeout 120 python3 benchmarks/bench_energy.py --device cuda --batch 1024 4096 --repeats 5 --out $OUT/energy_h100.json 2>&1 | grep -E "^B=|object" ;;
-    opt) timeout 150 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 8192 --iters 200 --objects hammer screwdriver --out $OUT/opt4096_h100.json 2>&1 | grep '^{' | cut -c1-400 ;;
-    prof) (cd benchmarks && timeout 120 python3 profile_optimize.py --device cuda:0 --batch 4096 --iters 50 --out $OUT/profile_optimize_h100.json 2>&1 | grep '^{' | cut -c1-3500) ;;
-    simprof) (cd benchmarks && timeout 240 python3 profile_sim_step.py --device cuda:0 --out $OUT/profile_sim_h100.json 2>&1 | tail -30 | cut -c1-600) ;;
-    quality) timeout 200 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 1024 --iters 300 --whole --out $OUT/quality_h100.json 2>&1 | grep '^{' | cut -c1-420 ;;
-    regions) timeout 90 python3 benchmarks/bench_regions.py --device cuda:0 --out $OUT/regions_h100.json 2>&1 | tail -6 ;;
-    sim) timeout 220 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 1024 2048 --perturbations 1 --out $OUT/sim_h100.json 2>&1 | grep -v "^Module" | tail -8 | cut -c1-900 ;;
-    simsucc) (cd benchmarks && timeout 420 python3 bench_sim_success.py --device cuda:0 --grasps 256 --out $OUT/sim_success_h100.json 2>&1 | grep '^{' | cut -c1-300) ;;
+    tests) timeout 150 python3 -m pytest tests/test_hand.py tests/test_objects.py tests/test_render.py tests/test_optimize.py tests/test_regions.py tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -25 ;;
+    energy) timeout 240 python3 benchmarks/bench_energy.py --device cuda --batch 4096 --repeats 3 --out $OUT/energy_$C.json 2>&1 | grep -E "^B=|object" ;;
+    opt) timeout 150 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 8192 --iters 200 --objects hammer screwdriver --out $OUT/opt4096_$C.json 2>&1 | grep '^{' | cut -c1-400 ;;
+    prof) (cd benchmarks && timeout 120 python3 profile_optimize.py --device cuda:0 --batch 4096 --iters 50 --out $OUT/profile_optimize_$C.json 2>&1 | grep '^{' | cut -c1-3500) ;;
+    simprof) (cd benchmarks && timeout 240 python3 profile_sim_step.py --device cuda:0 --out $OUT/profile_sim_$C.json 2>&1 | tail -30 | cut -c1-600) ;;
+    quality) timeout 200 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 1024 --iters 300 --whole --out $OUT/quality_$C.json 2>&1 | grep '^{' | cut -c1-420 ;;
+    regions) timeout 90 python3 benchmarks/bench_regions.py --device cuda:0 --out $OUT/regions_$C.json 2>&1 | tail -6 ;;
+    sim) timeout 220 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 1024 2048 --perturbations 1 --out $OUT/sim_$C.json 2>&1 | grep -v "^Module" | tail -8 | cut -c1-900 ;;
+    simseq) timeout 200 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 1024 4096 --perturbations 5 --batch 8192 --dt 0.004 --out $OUT/sim_seq4ms_$C.json 2>&1 | grep '^{' | cut -c1-700 ;;
+    simseq2) timeout 150 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 4096 --perturbations 5 --batch 8192 --out $OUT/sim_seq2ms_$C.json 2>&1 | grep '^{' | cut -c1-700 ;;
+    simobj) (cd benchmarks && timeout 150 python3 bench_sim.py --device cuda:0 --object mug --grasps 2048 --perturbations 5 --batch 8192 --out $OUT/sim_mug2ms_$C.json 2>&1 | grep '^{' | cut -c1-700) ;;
+    simsucc) (cd benchmarks && timeout 420 python3 bench_sim_success.py --device cuda:0 --grasps 256 --out $OUT/sim_success_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
     aot) timeout 200 python3 -m pytest tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -8 ;;
   esac
 done

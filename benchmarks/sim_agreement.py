@@ -1,0 +1,91 @@
+"""Agreement of simulation settings on the same raw optimiser grasps (calibration evidence for SimCfg defaults).
+
+For each object: ``optimize`` on the true part, then ``evaluate`` the grasps under every named setting
+(``--settings``: JSON dicts of SimCfg overrides, the first is the reference) and report per task the success
+rate of each setting and the fraction of trials whose verdict equals the reference's. Writes JSON atomically
+after every object.
+
+    python benchmarks/sim_agreement.py --objects mug hammer knife --grasps 32 --workers 2 --out agreement_cpu.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import time
+
+import numpy as np
+
+from bench_optimize import PARTS
+
+DEFAULT_SETTINGS = {
+    "separate_dt2ms": {"protocol": "separate", "dt": 0.002},
+    "sequential_dt2ms": {"protocol": "sequential", "dt": 0.002},
+    "sequential_dt4ms": {"protocol": "sequential", "dt": 0.004},
+}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--grasps", type=int, default=32)
+    ap.add_argument("--iters", type=int, default=300)
+    ap.add_argument("--objects", nargs="+", default=["mug", "hammer", "knife", "pan"])
+    ap.add_argument("--settings", default=json.dumps(DEFAULT_SETTINGS),
+                    help="JSON {name: {SimCfg field: value}}; the first entry is the reference")
+    ap.add_argument("--workers", type=int, default=1, help="CPU worker processes (SimCfg.cpu_workers)")
+    ap.add_argument("--out", default="outputs/sim_agreement.json")
+    args = ap.parse_args(argv)
+    settings = json.loads(args.settings)
+    if not settings:
+        raise ValueError("--settings must name at least one setting")
+
+    from ifg_warp import _wp
+    from ifg_warp.builtin_objects import builtin_object
+    from ifg_warp.objects import load_object
+    from ifg_warp.optimize import OptimizeCfg, optimize
+    from ifg_warp.sim import SimCfg, evaluate
+
+    dev = _wp.device(args.device)
+    names = list(settings)
+    rows = []
+    for obj_name in args.objects:
+        obj = load_object(builtin_object(obj_name), name=obj_name)
+        rf = np.where(obj.face_mask(PARTS[obj_name]))[0]
+        res = optimize(obj, rf, n_grasps=args.grasps, cfg=OptimizeCfg(n_iters=args.iters), device=dev, seed=0)
+        evs = {}
+        for name in names:
+            t = time.perf_counter()
+            evs[name] = evaluate(res.grasps, obj, tasks=("lift", "pick_shake"), perturbations=0, device=dev,
+                                 cfg=SimCfg(**settings[name], cpu_workers=args.workers))
+            evs[name].settings["wall"] = time.perf_counter() - t
+        ref = evs[names[0]]
+        row = {"object": obj_name, "grasps": args.grasps}
+        for name in names:
+            ev = evs[name]
+            row[name] = {
+                "lift": float(ev.success[:, 0].mean()), "pick_shake": float(ev.success[:, 1].mean()),
+                "agree_lift": float((ev.success[:, 0] == ref.success[:, 0]).mean()),
+                "agree_pick_shake": float((ev.success[:, 1] == ref.success[:, 1]).mean()),
+                "seconds": float(ev.settings["wall"]), "sim_world_steps": int(ev.settings["sim_world_steps"])}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+        _write(args, dev, settings, rows)
+
+
+def _write(args, dev, settings, rows):
+    mean = {name: {k: float(np.mean([r[name][k] for r in rows]))
+                   for k in ("lift", "pick_shake", "agree_lift", "agree_pick_shake", "seconds")} for name in settings}
+    out = {"device": str(dev), "device_name": getattr(dev, "name", str(dev)), "date": datetime.date.today().isoformat(),
+           "iters": args.iters, "settings": settings, "rows": rows, "mean": mean}
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    tmp = f"{args.out}.tmp"
+    with open(tmp, "w") as f:
+        json.dump(out, f, indent=1)
+    os.replace(tmp, args.out)
+
+
+if __name__ == "__main__":
+    main()
