@@ -68,13 +68,16 @@ def _sim_success_table(d, title):
 def _sim_runs_table(d, title):
     if d is None or not d.get("runs"):
         return ""
-    lines = [f"### {title}: sweep", "", f"Device: **{d.get('device_name')}**; scene: the box cage grasp (one convex piece), "
-             f"dt {d.get('dt')} s, steps per trial {d.get('steps_per_trial')}.", "",
-             "| grasps | trials | worlds per batch | trials/s (sim) | trials/s (wall) | ms per step | build s | start check s | CUDA graph | Lift | P&S |",
+    obj = d.get("object", "box_cage")
+    scene = "the box cage grasp (one convex piece)" if obj == "box_cage" else f"{obj} ({d.get('object_pieces')} convex pieces), raw optimiser grasps"
+    lines = [f"### {title}: sweep", "", f"Device: **{d.get('device_name')}**; scene: {scene}, protocol {d.get('protocol', 'separate')}, "
+             f"dt {d.get('dt')} s, steps per run {d.get('steps_per_trial')} (runs per trial: {d.get('runs_per_trial', 'one per task')}).", "",
+             "| grasps | trials | batches x worlds | trials/s (sim) | trials/s (wall) | ms per step | build s | start check s | CUDA graph | Lift | P&S |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in d["runs"]:
         sr = r.get("success_rate", {})
-        lines.append(f"| {r['grasps']} | {r['n_trials']} | {min(r.get('batch', 0), r['n_trials'] // max(len(r.get('success_rate', {})), 1))} | {r['trials_per_s']:.0f} | "
+        wpb = r.get("worlds_per_batch") or min(r.get("batch", 0), r["n_trials"] // max(len(sr), 1))
+        lines.append(f"| {r['grasps']} | {r['n_trials']} | {r.get('batches', 1)} x {wpb} | {r['trials_per_s']:.0f} | "
                      f"{r['trials_per_s_wall']:.0f} | {r.get('step_ms', float('nan')):.2f} | {r.get('build_s', float('nan')):.1f} | "
                      f"{r.get('start_check_s', float('nan')):.1f} | {r.get('graph_used')} | {sr.get('lift', float('nan')):.0%} | "
                      f"{sr.get('pick_shake', float('nan')):.0%} |")
@@ -99,14 +102,16 @@ def _kv_table(d, title, keys):
 def main():
     parts = [(ROOT / "docs" / "benchmarks_intro.md").read_text()]
     parts.append("## Energy kernels vs the torch reference (issue #3)\n")
-    parts.append(_energy_table(_load("energy_h100.json"), "GPU"))
+    parts.append(_energy_table(_load("energy_h200.json"), "GPU (H200), batch 4096, current version"))
+    parts.append(_energy_table(_load("energy_h100.json"), "GPU (H100), earlier session"))
     parts.append(_energy_table(_load("energy_cpu.json"), "CPU"))
     parts.append(_energy_table(_load("energy_h100_tape_adjoints.json"),
                                "GPU, earlier version with Warp-generated (wp.Tape) adjoints, for comparison"))
     parts.append("## Whole optimisation: quality and throughput (issue #3)\n")
     parts.append(_quality_table(_load("opt4096_h100.json"), "H100, large batch (throughput)"))
     parts.append(_quality_table(_load("opt4096_h100_before.json"), "H100, large batch, previous version (same card kind, earlier session)"))
-    parts.append(_quality_table(_load("opt4096_h200.json"), "H200, large batch (throughput)"))
+    parts.append(_quality_table(_load("opt4096_h200.json"), "H200, large batch (throughput), current defaults (hand grid 1 cm, 2,048 object samples, dense final check)"))
+    parts.append(_quality_table(_load("opt4096_h200_olddefaults.json"), "H200, large batch, session 2 with the sparser sampling defaults (1.5 cm, 1,024)"))
     parts.append(_quality_table(_load("opt4096_h200_before.json"), "H200, large batch, previous version (same machine, same call)"))
     parts.append(_quality_table(_load("quality_h200.json"), "GPU (H200), all built-in objects"))
     parts.append(_quality_table(_load("quality_h100_before.json"),
@@ -122,8 +127,17 @@ def main():
     parts.append("## Simulation (issue #5)\n")
     simkeys = ["device", "device_name", "backend", "n_trials", "trials_per_s", "trials_per_s_wall", "copy_steps_per_s", "setup_s",
                "sim_s", "step_ms", "dt", "success_rate"]
-    for f, t in (("sim_h100.json", "H100 throughput"), ("sim_h100_before.json", "H100 throughput, previous version (host-driven steps)"),
+    for f, t in (("sim_seq2ms_h100.json", "H100, sequential protocol, dt 2 ms (default)"),
+                 ("sim_seq2ms_h200.json", "H200, sequential protocol, dt 2 ms (default)"),
+                 ("sim_seq4ms_h100.json", "H100, sequential protocol, dt 4 ms"),
+                 ("sim_seq4ms_h200.json", "H200, sequential protocol, dt 4 ms"),
+                 ("sim_mug2ms_h100.json", "H100, mug with optimiser grasps, dt 2 ms"),
+                 ("sim_mug2ms_h200.json", "H200, mug with optimiser grasps, dt 2 ms"),
+                 ("sim_h100.json", "H100 throughput, session 2 (separate runs per task)"),
+                 ("sim_h100_before.json", "H100 throughput, session 1 (host-driven steps)"),
                  ("sim_cpu.json", "CPU throughput")):
+        if _load(f) is None and "seq" in f or "mug" in f and _load(f) is None:
+            continue
         parts.append(_kv_table(_load(f), t, simkeys))
         parts.append(_sim_runs_table(_load(f), t))
     parts.append("Solver-step profile (H200, `benchmarks/profile_sim_step.py`, JSON lines in `docs/bench/profile_sim_h200.jsonl`): "

@@ -174,6 +174,8 @@ def main(argv=None) -> int:
     ap.add_argument("--njmax", type=int, default=None)
     ap.add_argument("--budget-s", type=float, default=220.0,
                     help="total time budget [s]: no new world count within 40 s of it, no new setting past it")
+    ap.add_argument("--kernels", type=int, default=0,
+                    help="also print the N most expensive kernels of a few eager steps (CUDA; first --iters setting)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="also append the JSON lines to this file")
     a = ap.parse_args(argv)
@@ -257,6 +259,24 @@ def main(argv=None) -> int:
                 except Exception as e:
                     _emit({**rec, "mode": "eager", "error": f"{type(e).__name__}: {e}",
                            "traceback": traceback.format_exc(limit=6)}, out)
+            if a.kernels > 0 and (it, ls) == iters[0]:
+                try:  # per-kernel GPU time of a few eager steps (Warp's CUDA event timing), top --kernels
+                    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+                    sim.eager(a.eager_steps)
+                    results = wp.timing_end()
+                    agg = {}
+                    for r in results:
+                        k = agg.setdefault(r.name, [0.0, 0])
+                        k[0] += r.elapsed
+                        k[1] += 1
+                    total = sum(v[0] for v in agg.values())
+                    top = sorted(agg.items(), key=lambda kv: -kv[1][0])[: a.kernels]
+                    _emit({**rec, "mode": "kernels", "steps": a.eager_steps,
+                           "kernel_ms_per_step": total / a.eager_steps,
+                           "top": [{"kernel": name, "ms_per_step": v[0] / a.eager_steps, "launches_per_step":
+                                    v[1] / a.eager_steps, "share": v[0] / max(total, 1e-12)} for name, v in top]}, out)
+                except Exception as e:
+                    _emit({**rec, "mode": "kernels", "error": f"{type(e).__name__}: {e}"}, out)
             if not a.no_graph:
                 try:
                     per = (ms_eager or 50.0) * 1e-3

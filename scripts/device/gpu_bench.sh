@@ -8,7 +8,7 @@ S=${STAGES:-"tests energy opt quality regions sim"}
 for s in $S; do
   echo "=== $s $(date +%T)"
   case $s in
-    tests) timeout 150 python3 -m pytest tests/test_hand.py tests/test_objects.py tests/test_render.py tests/test_optimize.py tests/test_regions.py tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -25 ;;
+    tests) timeout 200 python3 -m pytest tests/test_hand.py tests/test_objects.py tests/test_render.py tests/test_optimize.py tests/test_regions.py tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -25 ;;
     energy) timeout 240 python3 benchmarks/bench_energy.py --device cuda --batch 4096 --repeats 3 --out $OUT/energy_$C.json 2>&1 | grep -E "^B=|object" ;;
     opt) timeout 150 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 8192 --iters 200 --objects hammer screwdriver --out $OUT/opt4096_$C.json 2>&1 | grep '^{' | cut -c1-400 ;;
     prof) (cd benchmarks && timeout 120 python3 profile_optimize.py --device cuda:0 --batch 4096 --iters 50 --out $OUT/profile_optimize_$C.json 2>&1 | grep '^{' | cut -c1-3500) ;;
@@ -19,6 +19,7 @@ for s in $S; do
     simseq) timeout 200 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 1024 4096 --perturbations 5 --batch 8192 --dt 0.004 --out $OUT/sim_seq4ms_$C.json 2>&1 | grep '^{' | cut -c1-700 ;;
     simseq2) timeout 150 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 4096 --perturbations 5 --batch 8192 --out $OUT/sim_seq2ms_$C.json 2>&1 | grep '^{' | cut -c1-700 ;;
     simobj) (cd benchmarks && timeout 150 python3 bench_sim.py --device cuda:0 --object mug --grasps 2048 --perturbations 5 --batch 8192 --out $OUT/sim_mug2ms_$C.json 2>&1 | grep '^{' | cut -c1-700) ;;
+    simkern) (cd benchmarks && for o in box_cage mug; do timeout 150 python3 profile_sim_step.py --device cuda:0 --worlds 4096 --iters 50/20 --object $o --kernels 25 --budget-s 140 --out $OUT/profile_sim_kernels_$C.jsonl 2>&1 | grep '"kernels"\|setup\|graph' | cut -c1-3000; done) ;;
     simsucc) (cd benchmarks && timeout 420 python3 bench_sim_success.py --device cuda:0 --grasps 256 --out $OUT/sim_success_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
     aot) timeout 200 python3 -m pytest tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -8 ;;
   esac
