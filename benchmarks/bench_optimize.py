@@ -10,9 +10,7 @@ fraction, seconds and (valid) grasps per second. JSON to --out.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import os
 import time
 
 import numpy as np
@@ -79,14 +77,10 @@ def main(argv=None):
 
 
 def _write(args, dev, rows) -> None:
-    """Atomically (tmp + rename) write the JSON of the rows so far."""
-    out = {"device": str(dev), "device_name": getattr(dev, "name", str(dev)), "date": datetime.date.today().isoformat(),
-           "overrides": args.set, "rows": rows}
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    tmp = f"{args.out}.tmp"
-    with open(tmp, "w") as f:
-        json.dump(out, f, indent=1)
-    os.replace(tmp, args.out)
+    """Atomically write the JSON of the rows so far."""
+    from bench_util import run_header, write_json
+
+    write_json(args.out, {**run_header(dev), "overrides": args.set, "rows": rows})
 
 
 if __name__ == "__main__":

@@ -76,7 +76,9 @@ def _one_run(a, n: int, dev) -> dict:
                       np.repeat(g.squeeze_q, n, 0))
     tasks = tuple(t for t in a.tasks.split(",") if t)
     t0 = time.perf_counter()
-    res = evaluate(gs, box, tasks=tasks, perturbations=a.perturbations, cfg=cfg, device=dev)
+    print(f"[bench_sim] {a.object or 'box_cage'}: {n} grasps x {a.perturbations + 1} trials, protocol {cfg.protocol}, "
+          f"dt {cfg.dt}, batch {cfg.gpu_batch_size if dev.is_cuda else cfg.cpu_batch_size}", flush=True)
+    res = evaluate(gs, box, tasks=tasks, perturbations=a.perturbations, cfg=cfg, device=dev, progress=True)
     wall = time.perf_counter() - t0
     n_trials = int(res.success.size)
     steps = {t: schedule(t, cfg)["n_steps"] for t in tasks}

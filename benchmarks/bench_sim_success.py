@@ -10,14 +10,13 @@ both tasks. Writes JSON (per object and overall success rates, device, settings)
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import os
 import time
 
 import numpy as np
 
 from bench_optimize import PARTS
+from bench_util import run_header, write_json
 
 
 def main(argv=None):
@@ -68,13 +67,9 @@ def _write(args, dev, rows) -> dict:
         sel = [r for r in rows if r["region"] == tag]
         if sel:
             summary[tag] = {k: float(np.mean([r[k] for r in sel])) for k in ("lift", "pick_shake")}
-    out = {"device": str(dev), "device_name": getattr(dev, "name", str(dev)), "date": datetime.date.today().isoformat(),
-           "iters": args.iters, "perturbations": args.perturbations, "objects": args.objects, "rows": rows, "mean": summary}
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    tmp = f"{args.out}.tmp"
-    with open(tmp, "w") as f:
-        json.dump(out, f, indent=1)
-    os.replace(tmp, args.out)
+    out = {**run_header(dev), "iters": args.iters, "perturbations": args.perturbations, "objects": args.objects,
+           "rows": rows, "mean": summary}
+    write_json(args.out, out)
     return out
 
 

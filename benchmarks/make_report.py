@@ -84,6 +84,21 @@ def _sim_runs_table(d, title):
     return "\n".join(lines) + "\n"
 
 
+def _agreement_table(d, title, note=""):
+    if d is None:
+        return ""
+    names = list(d["settings"])
+    lines = [f"### {title}", "", f"Device: **{d.get('device_name', d.get('device'))}**; date {d.get('date')}; raw optimiser grasps "
+             f"({d['iters']} steps) on the true part, one trial each; reference setting: `{names[0]}`. {note}", "",
+             "| object | setting | SimCfg overrides | Lift | P&S | same Lift verdict | same P&S verdict | seconds |", "|---|---|---|---|---|---|---|---|"]
+    for r in d["rows"] + [dict({"object": "**mean**"}, **d["mean"])]:
+        for name in names:
+            v = r[name]
+            lines.append(f"| {r['object']} | {name} | `{json.dumps(d['settings'][name])}` | {v['lift']:.0%} | {v['pick_shake']:.0%} | "
+                         f"{v['agree_lift']:.0%} | {v['agree_pick_shake']:.0%} | {v['seconds']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
 def _kv_table(d, title, keys):
     if d is None:
         return f"### {title}\n\n_not measured yet_\n"
@@ -113,7 +128,7 @@ def main():
     parts.append(_quality_table(_load("opt4096_h200.json"), "H200, large batch (throughput), current defaults (hand grid 1 cm, 2,048 object samples, dense final check)"))
     parts.append(_quality_table(_load("opt4096_h200_olddefaults.json"), "H200, large batch, session 2 with the sparser sampling defaults (1.5 cm, 1,024)"))
     parts.append(_quality_table(_load("opt4096_h200_before.json"), "H200, large batch, previous version (same machine, same call)"))
-    parts.append(_quality_table(_load("quality_h200.json"), "GPU (H200), all built-in objects"))
+    parts.append(_quality_table(_load("quality_h200.json"), "GPU (H200), all built-in objects, session 2 (sparser sampling defaults: 1.5 cm hand grid, 1,024 object samples)"))
     parts.append(_quality_table(_load("quality_h100_before.json"),
                                 "GPU (H100), all built-in objects, previous version (penetration measured with the optimiser's sparse samples)"))
     parts.append(_quality_table(_load("quality_cpu.json"), "CPU, all built-in objects"))
@@ -135,11 +150,19 @@ def main():
                  ("sim_mug2ms_h200.json", "H200, mug with optimiser grasps, dt 2 ms"),
                  ("sim_h100.json", "H100 throughput, session 2 (separate runs per task)"),
                  ("sim_h100_before.json", "H100 throughput, session 1 (host-driven steps)"),
-                 ("sim_cpu.json", "CPU throughput")):
+                 ("sim_cpu.json", "CPU throughput (sequential protocol)"),
+                 ("sim_cpu_separate.json", "CPU throughput, separate runs per task (same machine, same session)")):
         if _load(f) is None and "seq" in f or "mug" in f and _load(f) is None:
             continue
         parts.append(_kv_table(_load(f), t, simkeys))
         parts.append(_sim_runs_table(_load(f), t))
+    parts.append(_agreement_table(_load("sim_agreement_protocol_cpu.json"), "Protocol and time step: same grasps, other settings (CPU)",
+                                  "Sequential Lift verdicts equal the separate runs' exactly (same steps); sequential P&S also counts the slip "
+                                  "of the 20 cm lift."))
+    parts.append(_agreement_table(_load("sim_agreement_dt_cpu.json"), "Time-step sensitivity (CPU, 48 grasps per object)",
+                                  "A 5 % change of dt (1.9 ms) already flips 8-15 % of single-trial verdicts (borderline grasps: the "
+                                  "smooth label over 1 + d perturbations averages this); dt 4 ms is biased pessimistic (-8 points Lift), "
+                                  "dt 1 ms optimistic (+4): dt 2 ms stays the default."))
     parts.append("Solver-step profile (H200, `benchmarks/profile_sim_step.py`, JSON lines in `docs/bench/profile_sim_h200.jsonl`): "
                  "1,024 worlds 23 ms eager vs 2.0 ms captured per step (50/20 iterations), 4,096 worlds 22.6 vs 5.3 ms; "
                  "10/5 iterations 5.2 ms and 4/2 iterations 4.5 ms captured at 4,096 worlds (the solver converges in ~4 iterations "

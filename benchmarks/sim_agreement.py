@@ -11,14 +11,13 @@ after every object.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import os
 import time
 
 import numpy as np
 
 from bench_optimize import PARTS
+from bench_util import run_header, write_json
 
 DEFAULT_SETTINGS = {
     "separate_dt2ms": {"protocol": "separate", "dt": 0.002},
@@ -78,13 +77,7 @@ def main(argv=None):
 def _write(args, dev, settings, rows):
     mean = {name: {k: float(np.mean([r[name][k] for r in rows]))
                    for k in ("lift", "pick_shake", "agree_lift", "agree_pick_shake", "seconds")} for name in settings}
-    out = {"device": str(dev), "device_name": getattr(dev, "name", str(dev)), "date": datetime.date.today().isoformat(),
-           "iters": args.iters, "settings": settings, "rows": rows, "mean": mean}
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    tmp = f"{args.out}.tmp"
-    with open(tmp, "w") as f:
-        json.dump(out, f, indent=1)
-    os.replace(tmp, args.out)
+    write_json(args.out, {**run_header(dev), "iters": args.iters, "settings": settings, "rows": rows, "mean": mean})
 
 
 if __name__ == "__main__":

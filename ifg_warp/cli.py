@@ -1,7 +1,8 @@
 """Command line: ``ifg-warp demo`` (the main job on a built-in object) and ``ifg-warp bench``.
 
-The demo runs every pipeline stage that exists on a built-in object (CPU by default) and writes
-``grasps.npz`` (GraspSet, no pickle), ``grasps.png`` (a picture), ``summary.json`` and prints the summary.
+The demo runs every pipeline stage on a built-in object (CPU by default) and writes ``grasps.npz``
+(GraspSet, no pickle), ``grasps.png`` (a picture), ``evaluation.npz`` (the simulation's EvalResult of the
+best grasps) and ``summary.json``, and prints the summary.
 """
 
 from __future__ import annotations
@@ -35,9 +36,9 @@ class Demo:
     """output folder"""
     seed: int = 0
     sim: bool = True
-    """evaluate the grasps in Newton (Lift) when the simulator stage is installed"""
+    """evaluate the grasps in Newton (Lift, then Pick & Shake in the same run)"""
     sim_trials: int = 8
-    """grasps evaluated in simulation (the best by energy)"""
+    """grasps evaluated in simulation (the best: valid first, then by energy)"""
 
 
 @dataclass
@@ -94,19 +95,22 @@ def run_demo(cfg: Demo) -> dict:
 
         order = np.lexsort((res.energy, ~res.valid))
         k = min(cfg.sim_trials, len(res.grasps))
-        print(f"[3/3] Newton simulation check (Lift) of the best {k} grasps ...", flush=True)
-        ev = evaluate(res.grasps.subset(order[:k]), obj, tasks=("lift",), perturbations=0, device=dev)
-        lab = np.asarray(ev.labels("lift"))
-        reasons = {}
-        for r in np.asarray(ev.reason).reshape(-1):
-            reasons[str(getattr(r, "value", r))] = reasons.get(str(getattr(r, "value", r)), 0) + 1
-        stages["simulate"] = {"task": "lift", "n_evaluated": int(k), "success_rate": float(lab.mean()),
-                              "outcomes": reasons}
+        print(f"[3/3] Newton simulation check (Lift, Pick & Shake) of the best {k} grasps ...", flush=True)
+        ev = evaluate(res.grasps.subset(order[:k]), obj, tasks=("lift", "pick_shake"), perturbations=0, device=dev)
+        ev.to_npz(out / "evaluation.npz")
+        stages["simulate"] = {"n_evaluated": int(k), "grasp_indices": order[:k].tolist(),
+                              "protocol": ev.settings.get("protocol"), "backend": ev.settings.get("backend"),
+                              "trials_per_s": float(ev.settings.get("trials_per_s", 0.0))}
+        for ti, task in enumerate(ev.tasks):
+            r, c = np.unique(np.asarray(ev.reason[:, ti]).astype(str), return_counts=True)
+            stages["simulate"][task] = {"success_rate": float(np.mean(ev.labels(task))),
+                                        "outcomes": dict(zip(r.tolist(), map(int, c)))}
     else:
         stages["simulate"] = {"status": "skipped (--no-sim)"}
     summary = {"object": cfg.object, "prompt": cfg.prompt, "device": str(dev), "stages": stages,
                "outputs": {"grasps": str(out / "grasps.npz"), "picture": str(out / "grasps.png"),
-                           "summary": str(out / "summary.json")},
+                           "summary": str(out / "summary.json"),
+                           **({"evaluation": str(out / "evaluation.npz")} if cfg.sim else {})},
                "seconds_total": time.perf_counter() - t0}
     _atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
     print(json.dumps(summary, indent=2, default=float))

@@ -776,7 +776,8 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                     reason[b, ti, k] = r.value
                     success[b, ti, k] = r is Failure.SUCCESS
             if progress:
-                print(f"[evaluate] {rtask}: {s + n_real}/{N} trials")
+                print(f"[evaluate] {rtask}: {s + n_real}/{N} trials ({time.perf_counter() - t_loop:.1f} s; build "
+                      f"{t_batch_build:.1f} s, steps {t_step:.1f} s)", flush=True)
     t_sim = time.perf_counter() - t_loop
     label = success.mean(-1)
     n_trials = B * T * D
