@@ -168,7 +168,8 @@ def main():
                  "10/5 iterations 5.2 ms and 4/2 iterations 4.5 ms captured at 4,096 worlds (the solver converges in ~4 iterations "
                  "here, so the iteration cap matters little once the step is graph-captured).\n")
     parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU"))
-    parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU (MuJoCo C; 48 grasps per object: about +-7 % per row)"))
+    parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU, sequential protocol (default since session 3; MuJoCo C; 48 grasps per object: about +-7 % per row)"))
+    parts.append(_sim_success_table(_load("sim_success_cpu_separate.json"), "Success of raw optimiser grasps, CPU, separate runs per task (session 2)"))
     (ROOT / "docs" / "benchmarks.md").write_text("\n".join(parts))
     print("wrote docs/benchmarks.md")
 

@@ -644,6 +644,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
         perturbations: d >= 0 noisy trials per grasp and task (smooth label = mean over 1 + d trials).
         cfg: :class:`SimCfg`.
         device: Warp device; CPU runs MuJoCo C (copies packed into one world), CUDA runs MuJoCo Warp.
+        progress: show a progress bar (tqdm) over the simulated trials, with build / step seconds.
     Returns:
         :class:`EvalResult`.
     """
@@ -711,6 +712,12 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     graph_used, graph_errors, solver_iters = [], [], None
     pen_done = np.zeros(B, bool)
     run = None
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=N * len(runs), desc=f"simulating {N} trials ({'+'.join(r for r, _ in runs)}, {cfg.protocol})",
+                   unit="trial")
     t_loop = time.perf_counter()  # sim_s: builds, start checks, steps and result copies of every batch
     for s in range(0, N, size):
         idx = np.arange(s, min(s + size, N))
@@ -775,10 +782,12 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                         r = Failure.SUCCESS
                     reason[b, ti, k] = r.value
                     success[b, ti, k] = r is Failure.SUCCESS
-            if progress:
-                print(f"[evaluate] {rtask}: {s + n_real}/{N} trials ({time.perf_counter() - t_loop:.1f} s; build "
-                      f"{t_batch_build:.1f} s, steps {t_step:.1f} s)", flush=True)
+            if bar is not None:
+                bar.update(n_real)
+                bar.set_postfix(run=rtask, build_s=f"{t_batch_build:.1f}", steps_s=f"{t_step:.1f}")
     t_sim = time.perf_counter() - t_loop
+    if bar is not None:
+        bar.close()
     label = success.mean(-1)
     n_trials = B * T * D
     settings = dict(asdict(cfg), backend="mujoco_c" if use_cpu else "mujoco_warp", device=str(dev),

@@ -506,3 +506,26 @@ def test_batches_reuse_one_mujoco_warp_model_and_graph(cases, monkeypatch):
     np.testing.assert_allclose(two.rot_change, one.rot_change, rtol=0, atol=1e-4)
     np.testing.assert_allclose(two.palm_rise, one.palm_rise, rtol=0, atol=1e-6)
     np.testing.assert_array_equal(two.start_penetration, one.start_penetration)
+
+
+def test_place_rejects_wrong_shapes_and_counts():
+    """``HandObjectTemplate.place`` (re-posing a built model for the next batch) refuses another trial count or
+    malformed arrays with a clear error instead of writing past the model's joints."""
+    from ifg_warp.sim_scene import HandObjectTemplate
+
+    box, g = box_cage_grasp()
+    t = HandObjectTemplate(object_pieces(box), SimCfg(), g.joint_names)
+    model, layout = t.build(np.repeat(g.wrist_pos, 2, 0), np.repeat(g.wrist_rot, 2, 0), np.repeat(g.pregrasp_q, 2, 0),
+                            separate_worlds=True, device="cpu")
+    with pytest.raises(ValueError, match="3 trials for a model of 2"):
+        t.place(model, layout, np.repeat(g.wrist_pos, 3, 0), np.repeat(g.wrist_rot, 3, 0), np.repeat(g.pregrasp_q, 3, 0))
+    with pytest.raises(ValueError, match="wrist_rot"):
+        t.place(model, layout, np.repeat(g.wrist_pos, 2, 0), np.repeat(g.wrist_rot, 2, 0)[:, :2], np.repeat(g.pregrasp_q, 2, 0))
+    # a valid re-pose moves the wrist frames and the finger start coordinates
+    R2 = Rotation.from_euler("z", 30, degrees=True).as_matrix() @ g.wrist_rot[0]
+    t.place(model, layout, np.stack([g.wrist_pos[0], g.wrist_pos[0] + 0.01]), np.stack([g.wrist_rot[0], R2]),
+            np.stack([g.pregrasp_q[0], g.grasp_q[0]]))
+    X = model.joint_X_p.numpy()[layout.wrist_joint]
+    np.testing.assert_allclose(X[1, :3] - X[0, :3], 0.01, atol=1e-6)
+    np.testing.assert_allclose(Rotation.from_quat(X[1, 3:]).as_matrix(), R2, atol=1e-6)
+    np.testing.assert_allclose(model.joint_q.numpy()[layout.finger_coords[1]], g.grasp_q[0], atol=1e-6)
