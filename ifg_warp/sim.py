@@ -360,7 +360,7 @@ _CPU_GRAPH_CAPTURE = False
 
 class _Batch:
     """One batch of trials: model, solver, per-step control, pose tracking; reusable for further tasks and,
-    with :meth:`load`, for further batches of trials of the same size (MuJoCo Warp).
+    with :meth:`load`, for further batches of trials of the same size (MuJoCo Warp and MuJoCo C).
 
     Everything per step runs on the model's device (``ifg_warp.kernels.sim``): the schedule is uploaded once,
     a 1-element step counter selects the step, ``sim_targets`` writes the PD targets and the weight
@@ -445,6 +445,12 @@ class _Batch:
 
         self.template.place(self.model, self.layout, wrist_pos, wrist_rot, pre_q)
         self.solver.notify_model_changed(newton.ModelFlags.JOINT_PROPERTIES)
+        if self.use_cpu:
+            # MuJoCo C: Newton 1.8 writes the new joint frames into its MuJoCo Warp mirror only; the native model
+            # (one world of packed copies) takes them from there (the body and joint frames, nothing else moves)
+            mj, mjw = self.solver.mj_model, self.solver.mjw_model
+            for name in ("body_pos", "body_quat", "jnt_pos", "jnt_axis"):
+                getattr(mj, name)[:] = getattr(mjw, name).numpy()[0]
         self._set_trials(wrist_pos, wrist_rot, pre_q, grasp_q, squeeze_q)
 
     def set_task(self, task: str):
@@ -698,12 +704,11 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     bb, kk = bb.reshape(-1), kk.reshape(-1)
     runs = task_runs(tasks, cfg)
     N = len(bb)
-    # MuJoCo Warp: one model + solver (and its captured graphs) for all batches, so the batches have one size:
-    # ceil(N / batch) equal batches, the last padded with copies of its last trial (results discarded).
-    # MuJoCo C: a fresh packed world per batch (cheap next to its stepping; its model cannot be re-posed).
-    reuse = not use_cpu
+    # One model + solver (and its captured graphs) for all batches, so the batches have one size: ceil(N / batch)
+    # equal batches, the last padded with copies of its last trial (results discarded). A build costs 3-5 s at
+    # 4k MuJoCo Warp worlds and ~5 s per 32 packed MuJoCo C copies of a 32-piece mug.
     n_batches = int(np.ceil(N / batch))
-    size = int(np.ceil(N / n_batches)) if reuse else batch
+    size = int(np.ceil(N / n_batches))
     steps_world = 0  # simulated world-steps (trials x steps, padding included)
     t_step = t_capture = t_batch_build = t_pen = 0.0
     batch_steps = 0  # sum over batches of steps (one step advances every trial of a batch)
@@ -722,14 +727,14 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     for s in range(0, N, size):
         idx = np.arange(s, min(s + size, N))
         n_real = len(idx)
-        if reuse and n_real < size:
+        if n_real < size:
             idx = np.concatenate([idx, np.full(size - n_real, idx[-1])])
             padded += size - n_real
         b_idx, k_idx = bb[idx], kk[idx]
         trials = (grasps.wrist_pos[b_idx], grasps.wrist_rot[b_idx], grasps.pregrasp_q[b_idx], gq[b_idx, k_idx],
                   sq[b_idx, k_idx])
         ts = time.perf_counter()
-        if run is None or not reuse:
+        if run is None:
             run = _Batch(template, *trials, cfg, dev, use_cpu)
         else:
             run.load(*trials)
@@ -742,7 +747,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
             m = run.model
             pen = start_penetration(run.body_q0, m.shape_body.numpy(), m.shape_transform.numpy(),
                                     m.shape_scale.numpy(), run.layout, pieces, planes, copies=todo,
-                                    device=m.device)  # CUDA: Warp kernels; CPU: NumPy loop
+                                    device=m.device)  # Warp kernels on the model's device
             for i, p in zip(todo, pen):
                 start_pen[b_idx[i]] = p
                 pen_done[b_idx[i]] = True
@@ -795,7 +800,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                     setup_s=t_build, sim_s=t_sim, trials_per_s=n_trials / max(t_sim, 1e-9),
                     build_s=t_batch_build, start_check_s=t_pen, step_s=t_step, capture_s=t_capture,
                     batch_steps=batch_steps, protocol_runs=[r for r, _ in runs], batches=n_batches,
-                    worlds_per_batch=int(size if reuse else min(batch, N)), padded_trials=padded,
+                    worlds_per_batch=int(size), padded_trials=padded,
                     sim_world_steps=int(steps_world),
                     step_ms=1e3 * t_step / max(batch_steps, 1), graph_used=bool(graph_used) and all(graph_used),
                     graph_captures=n_captures,

@@ -345,12 +345,6 @@ def _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, pi
     return depth.numpy().astype(np.float64)
 
 
-def _device_is_cuda(device) -> bool:
-    from . import _wp
-
-    return bool(_wp.device(device).is_cuda)
-
-
 def start_penetration(body_q: np.ndarray, shape_body: np.ndarray, shape_tf: np.ndarray, shape_half: np.ndarray,
                       layout: SceneLayout, pieces: list[trimesh.Trimesh], planes: list[np.ndarray],
                       grid: int = 5, copies=None, *, device=None, use_warp: bool | None = None) -> np.ndarray:
@@ -362,12 +356,13 @@ def start_penetration(body_q: np.ndarray, shape_body: np.ndarray, shape_tf: np.n
     ``copies``: indices of the copies to check (default all); the result has one entry per checked copy.
 
     ``use_warp``: run the Warp kernels (``ifg_warp.kernels.sim.start_pen_*``, float32, one thread per
-    (copy, box, point)) on ``device`` instead of the float64 NumPy loop over copies. ``None`` (default):
-    Warp when ``device`` is a CUDA device, NumPy otherwise (the CPU evaluator keeps the float64 loop).
+    (copy, box, point)) on ``device`` (default: the CPU) instead of the float64 NumPy loop over copies, which
+    stays as the reference (tests: equal within 1e-5 m). ``None`` (default): Warp. On the CPU the kernels
+    take 0.15 s where the NumPy loop took 4.5 s (32 mug grasps, 32 convex pieces; largest difference 5e-9 m).
     """
     copies = np.arange(layout.n) if copies is None else np.asarray(copies, int).reshape(-1)
     if use_warp is None:
-        use_warp = device is not None and _device_is_cuda(device)
+        use_warp = True
     if use_warp:
         return _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, pieces, planes, grid,
                                        copies, device)

@@ -485,21 +485,24 @@ def test_tasks_share_one_model_and_match_separate_runs(cases, backend, protocol)
     assert both.reason[:, :, 0].tolist() == [["success", "success"], ["dropped", "dropped"]]
 
 
-def test_batches_reuse_one_mujoco_warp_model_and_graph(cases, monkeypatch):
-    """MuJoCo Warp: every batch after the first re-poses the same model (``HandObjectTemplate.place`` +
-    ``notify_model_changed``) and replays the graphs captured for the first; a padded last batch. Same
-    verdicts and numbers as one batch holding every trial."""
+@pytest.mark.parametrize("backend", ["mujoco_warp", "mujoco_c"])
+def test_batches_reuse_one_model_and_graph(cases, monkeypatch, backend):
+    """Every batch after the first re-poses the same model (``HandObjectTemplate.place`` +
+    ``notify_model_changed``; MuJoCo C: the native model's joint frames too) and, on MuJoCo Warp, replays the
+    graphs captured for the first; a padded last batch. Same verdicts and numbers as one batch holding every
+    trial."""
     import ifg_warp.sim as S
 
     box, gs, _ = cases
     monkeypatch.setattr(S, "_CPU_GRAPH_CAPTURE", True)
-    cfg = dict(backend="mujoco_warp", lift_height=0.05, lift_time=0.2, hold_time=0.1, graph_steps=6)
+    cfg = dict(backend=backend, lift_height=0.05, lift_time=0.2, hold_time=0.1, graph_steps=6)
     sub = gs.subset([1, 0, 2])  # open hand first: the second batch re-poses a model that ran another grasp
-    one = evaluate(sub, box, tasks=("lift",), perturbations=0, cfg=SimCfg(**cfg, gpu_batch_size=3))
-    two = evaluate(sub, box, tasks=("lift",), perturbations=0, cfg=SimCfg(**cfg, gpu_batch_size=2))
+    one = evaluate(sub, box, tasks=("lift",), perturbations=0, cfg=SimCfg(**cfg, gpu_batch_size=3, cpu_batch_size=3))
+    two = evaluate(sub, box, tasks=("lift",), perturbations=0, cfg=SimCfg(**cfg, gpu_batch_size=2, cpu_batch_size=2))
     assert one.settings["batches"] == 1 and two.settings["batches"] == 2
     assert two.settings["worlds_per_batch"] == 2 and two.settings["padded_trials"] == 1
-    assert two.settings["graph_used"] and two.settings["graph_captures"] == 1  # captured once, replayed after
+    if backend == "mujoco_warp":
+        assert two.settings["graph_used"] and two.settings["graph_captures"] == 1  # captured once, replayed after
     assert one.reason[:, 0, 0].tolist() == ["dropped", "success", "dropped"]
     np.testing.assert_array_equal(two.reason, one.reason)
     np.testing.assert_allclose(two.pos_change, one.pos_change, rtol=0, atol=1e-6)
