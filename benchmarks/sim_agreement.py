@@ -68,7 +68,10 @@ def main(argv=None):
                 "lift": float(ev.success[:, 0].mean()), "pick_shake": float(ev.success[:, 1].mean()),
                 "agree_lift": float((ev.success[:, 0] == ref.success[:, 0]).mean()),
                 "agree_pick_shake": float((ev.success[:, 1] == ref.success[:, 1]).mean()),
-                "seconds": float(ev.settings["wall"]), "sim_world_steps": int(ev.settings["sim_world_steps"])}
+                "seconds": float(ev.settings["wall"]), "sim_world_steps": int(ev.settings["sim_world_steps"]),
+                # step_s / build_s: the first worker's (run --workers 1 to compare step costs)
+                "sim_s": float(ev.settings["sim_s"]), "step_s": float(ev.settings["step_s"]),
+                "build_s": float(ev.settings["build_s"]), "object_pieces": int(ev.settings["object_pieces"])}
         rows.append(row)
         print(json.dumps(row), flush=True)
         _write(args, dev, settings, rows)
@@ -76,7 +79,7 @@ def main(argv=None):
 
 def _write(args, dev, settings, rows):
     mean = {name: {k: float(np.mean([r[name][k] for r in rows]))
-                   for k in ("lift", "pick_shake", "agree_lift", "agree_pick_shake", "seconds")} for name in settings}
+                   for k in ("lift", "pick_shake", "agree_lift", "agree_pick_shake", "seconds", "step_s")} for name in settings}
     write_json(args.out, {**run_header(dev), "iters": args.iters, "settings": settings, "rows": rows, "mean": mean})
 
 

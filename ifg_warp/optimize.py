@@ -36,18 +36,35 @@ class InitCfg:
         roll: "auto": for elongated regions (principal-axis ratio >= ``elongation``) the fingers are
             rolled to wrap around the region's long axis (power grasp of a handle) within
             +-``roll_noise_deg``, otherwise uniform; "uniform"; or a (min, max) range in radians.
+            ``elongation`` 1.2 (was 1.8) also wraps short parts (bottle neck 1.3, drill grip 1.75): CPU, B=32,
+            drill grip contacts on the grip 26 -> 37 %, bottle neck 29 -> 34 % and valid 72 -> 78 %; the other
+            built-in parts are above 1.8 and their whole hulls unchanged except the drill's.
         joint_noise: std of the joint noise as a fraction of each joint's range (truncated at 2 sigma).
         n_hull_samples: dense hull samples before farthest-point sampling.
+        approach_clearance: hull samples are kept only where the approach ray from the hull point outwards
+            (points every 2 mm, thin walls included, up to ``inflate + approach_clearance`` [m]) stays outside the object. The hull of a
+            part joined to a body (drill grip, bottle neck, mug handle) has faces *inside* the object where the
+            part meets the rest; palms seeded there start buried in the body (median init penetration 28 mm on
+            the drill grip). 0 = off; when fewer than ``n`` samples pass, the least-blocked ones fill up.
     """
 
     inflate: float = 0.01
     distance: tuple = (0.0, 0.02)
     tilt_deg: float = 20.0
     roll: object = "auto"
-    elongation: float = 1.8
+    elongation: float = 1.2
     roll_noise_deg: float = 25.0
     joint_noise: float = 0.08
     n_hull_samples: int = 4096
+    approach_clearance: float = 0.02
+
+
+def _approach_clearance(obj, p: np.ndarray, nrm: np.ndarray, length: float, step: float = 0.002) -> np.ndarray:
+    """Smallest signed object distance [m] along the rays ``p + t * nrm``, t in (0, length] every ``step``."""
+    t = np.arange(step, length + 1e-9, step)
+    pts = (p[:, None, :] + t[None, :, None] * nrm[:, None, :]).reshape(-1, 3)
+    d = obj.sdf(pts, max_dist=1.0).distance.reshape(len(p), len(t))
+    return d.min(axis=1)
 
 
 @dataclass
@@ -248,11 +265,20 @@ def initial_grasps(hand: HandModel, obj, region_faces, n: int, cfg: InitCfg, see
         jitter = (rng.normal(size=(64, 3)) * 0.003)[None]
         hull = trimesh.convex.convex_hull((pts[:, None, :] + jitter).reshape(-1, 3))
     dense, fid = trimesh.sample.sample_surface(hull, cfg.n_hull_samples, seed=rng)
-    sel = farthest_point_sampling(np.asarray(dense), n, start=int(rng.integers(len(dense))))
+    dense = np.asarray(dense)
+    dnrm = np.asarray(hull.face_normals)[fid]
+    if cfg.approach_clearance > 0:  # drop hull points whose approach is blocked by the object (see InitCfg)
+        clear = _approach_clearance(obj, dense, dnrm, cfg.inflate + cfg.approach_clearance)
+        keep = clear > 0.0
+        if keep.sum() < n:
+            keep = np.zeros(len(dense), bool)
+            keep[np.argsort(-clear)[: min(len(dense), max(n, 1))]] = True
+        dense, dnrm = dense[keep], dnrm[keep]
+    sel = farthest_point_sampling(dense, n, start=int(rng.integers(len(dense))))
     if len(sel) < n:  # more grasps than samples: reuse with replacement
         sel = np.concatenate([sel, rng.choice(sel, n - len(sel))])
-    p = np.asarray(dense)[sel]
-    nrm = np.asarray(hull.face_normals)[fid[sel]]
+    p = dense[sel]
+    nrm = dnrm[sel]
     # tilt the inward direction within a cone
     tilt = np.radians(cfg.tilt_deg) * np.sqrt(rng.uniform(size=n))
     perp = np.cross(nrm, rng.normal(size=(n, 3)))

@@ -166,6 +166,41 @@ def test_initialisation_faces_the_region(objects):
     assert np.ptp(palm[:, 0]) > 0.05
 
 
+def test_initialisation_skips_hull_faces_inside_the_object():
+    """The bottle neck's hull has caps inside the bottle (where the neck meets cap and shoulder): without the
+    approach-clearance filter about a quarter of the palms start inside the bottle, with it none does."""
+    obj = load_object(builtin_object("bottle"), name="bottle")
+    hand = load_hand("leap")
+    rf = np.where(obj.face_mask("neck"))[0]
+    inside = {}
+    for clearance in (0.0, 0.02):
+        cfg = OptimizeCfg().init
+        cfg.approach_clearance = clearance
+        p, R, _ = initial_grasps(hand, obj, rf, 64, cfg, seed=0)
+        palm = p + np.einsum("bij,j->bi", R, hand.palm_center)
+        inside[clearance] = float(np.mean(obj.sdf(palm).distance < 0))
+    assert inside[0.0] >= 0.1, inside
+    assert inside[0.02] == 0.0, inside
+
+
+def test_initialisation_wraps_short_parts():
+    """The drill grip (principal-axis ratio 1.75) gets the power-grasp roll: fingers across the grip's long
+    axis, not at uniformly random angles (what ``elongation=1.8`` gave)."""
+    obj = load_object(builtin_object("drill"), name="drill")
+    hand = load_hand("leap")
+    rf = np.where(obj.face_mask("grip"))[0]
+    pts = obj.trimesh.vertices[np.unique(obj.trimesh.faces[rf])]
+    u = np.linalg.eigh(np.cov((pts - pts.mean(0)).T))[1][:, -1]
+    across = {}
+    for elong in (1.8, OptimizeCfg().init.elongation):
+        cfg = OptimizeCfg().init
+        cfg.elongation = elong
+        _, R, _ = initial_grasps(hand, obj, rf, 64, cfg, seed=0)
+        finger = np.einsum("bij,j->bi", R, hand.finger_axis / np.linalg.norm(hand.finger_axis))
+        across[elong] = float(np.median(np.abs(finger @ u)))
+    assert across[OptimizeCfg().init.elongation] < 0.45 < across[1.8], across
+
+
 def test_degenerate_inputs_stay_finite(objects):
     """Far inits, coincident contacts and near-parallel 6-D rotations give finite energies and gradients."""
     import warp as wp
