@@ -90,12 +90,14 @@ def _agreement_table(d, title, note=""):
     names = list(d["settings"])
     lines = [f"### {title}", "", f"Device: **{d.get('device_name', d.get('device'))}**; date {d.get('date')}; raw optimiser grasps "
              f"({d['iters']} steps) on the true part, one trial each; reference setting: `{names[0]}`. {note}", "",
-             "| object | setting | SimCfg overrides | Lift | P&S | same Lift verdict | same P&S verdict | seconds |", "|---|---|---|---|---|---|---|---|"]
+             "| object | setting | SimCfg overrides | Lift | P&S | same Lift verdict | same P&S verdict | seconds | step seconds |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in d["rows"] + [dict({"object": "**mean**"}, **d["mean"])]:
         for name in names:
             v = r[name]
+            step = f"{v['step_s']:.1f}" if "step_s" in v else "-"
             lines.append(f"| {r['object']} | {name} | `{json.dumps(d['settings'][name])}` | {v['lift']:.0%} | {v['pick_shake']:.0%} | "
-                         f"{v['agree_lift']:.0%} | {v['agree_pick_shake']:.0%} | {v['seconds']:.1f} |")
+                         f"{v['agree_lift']:.0%} | {v['agree_pick_shake']:.0%} | {v['seconds']:.1f} | {step} |")
     return "\n".join(lines) + "\n"
 
 
@@ -163,12 +165,18 @@ def main():
                                   "A 5 % change of dt (1.9 ms) already flips 8-15 % of single-trial verdicts (borderline grasps: the "
                                   "smooth label over 1 + d perturbations averages this); dt 4 ms is biased pessimistic (-8 points Lift), "
                                   "dt 1 ms optimistic (+4): dt 2 ms stays the default."))
+    parts.append(_agreement_table(_load("sim_agreement_hulls_cpu.json"), "Fewer convex pieces (CPU, 32 grasps per object, 2 workers)",
+                                  "Step seconds = MuJoCo C stepping of the first worker: 12 pieces halve it (the narrowphase over the "
+                                  "pieces dominates a CPU step) but flip 20-30 % of the verdicts and lose Lift on the mug and pan (coarser "
+                                  "hulls bloat into the grasp): the default stays 32. Thinning each piece's vertices to its support points "
+                                  "(<= 0.7 mm lost) did not speed the step at all (the vertex count is not what a CPU step pays for) and blinds the start-collision "
+                                  "check's object-vertex test (mug Lift 41 -> 81 % from missed start collisions): not adopted."))
     parts.append("Solver-step profile (H200, `benchmarks/profile_sim_step.py`, JSON lines in `docs/bench/profile_sim_h200.jsonl`): "
                  "1,024 worlds 23 ms eager vs 2.0 ms captured per step (50/20 iterations), 4,096 worlds 22.6 vs 5.3 ms; "
                  "10/5 iterations 5.2 ms and 4/2 iterations 4.5 ms captured at 4,096 worlds (the solver converges in ~4 iterations "
                  "here, so the iteration cap matters little once the step is graph-captured).\n")
     parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU"))
-    parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU, sequential protocol (default since session 3; MuJoCo C; 48 grasps per object: about +-7 % per row)"))
+    parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU, sequential protocol (default since session 3; MuJoCo C; 48 grasps per object: about +-7 % per row; session 4: approach-filtered seeding, power-grasp roll for short parts, start check with 2 mm surface samples)"))
     parts.append(_sim_success_table(_load("sim_success_cpu_separate.json"), "Success of raw optimiser grasps, CPU, separate runs per task (session 2)"))
     (ROOT / "docs" / "benchmarks.md").write_text("\n".join(parts))
     print("wrote docs/benchmarks.md")

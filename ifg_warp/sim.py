@@ -125,6 +125,9 @@ class SimCfg:
     max_rot_change: float = 30.0  #: [deg] rotation relative to the palm (DexGraspBench 15; Get a Grip 45)
     drop_distance: float = 0.10  #: [m] final displacement classed as "dropped" (Get a Grip's 10 cm limit)
     start_penetration_tol: float = 0.003  #: [m] deeper hand-object overlap at placement = start_collision
+    #: [m] spacing of the object-surface samples of the start-collision check (besides the pieces' vertices;
+    #: ``sim_scene.piece_check_points``); None = vertices only (missed thin parts inside finger boxes)
+    start_check_spacing: float | None = 0.002
     # --- smooth label ---
     joint_noise_std: float = 0.05  #: [rad] noise on grasp and squeeze joint targets of perturbed trials
     seed: int = 0
@@ -156,6 +159,9 @@ class SimCfg:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"SimCfg.{name} must be >= 0, got {v}")
+        v = self.start_check_spacing
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise ValueError(f"SimCfg.start_check_spacing must be None or a positive spacing [m], got {v}")
         if self.protocol not in ("sequential", "separate"):
             raise ValueError(f"SimCfg.protocol must be 'sequential' or 'separate', got {self.protocol!r}")
         if self.cone not in ("elliptic", "pyramidal"):
@@ -654,7 +660,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     Returns:
         :class:`EvalResult`.
     """
-    from .sim_scene import HandObjectTemplate, hull_planes, object_pieces, start_penetration
+    from .sim_scene import HandObjectTemplate, hull_planes, object_pieces, piece_check_points, start_penetration
 
     cfg = cfg or SimCfg()
     if not isinstance(grasps, GraspSet):
@@ -683,6 +689,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     pieces = object_pieces(mesh, scale=grasps.object_scale, decompose=cfg.decompose,
                            threshold=cfg.decompose_threshold, max_convex_hull=cfg.decompose_max_hulls)
     planes = hull_planes(pieces)
+    check_points = piece_check_points(pieces, cfg.start_check_spacing)
     template = HandObjectTemplate(pieces, cfg, list(grasps.joint_names))
     if _targets is None:
         gq, sq = _perturbed_targets(grasps, perturbations, cfg.joint_noise_std, template.lower, template.upper, cfg.seed)
@@ -747,7 +754,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
             m = run.model
             pen = start_penetration(run.body_q0, m.shape_body.numpy(), m.shape_transform.numpy(),
                                     m.shape_scale.numpy(), run.layout, pieces, planes, copies=todo,
-                                    device=m.device)  # Warp kernels on the model's device
+                                    device=m.device, object_points=check_points)  # Warp kernels, model's device
             for i, p in zip(todo, pen):
                 start_pen[b_idx[i]] = p
                 pen_done[b_idx[i]] = True

@@ -310,7 +310,7 @@ def _boxes_in_object_frames(body_q, shape_body, shape_tf, shape_half, layout: Sc
 
 
 def _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, pieces, planes, grid, copies,
-                            device) -> np.ndarray:
+                            device, object_points=None) -> np.ndarray:
     """Warp path of :func:`start_penetration` (``ifg_warp.kernels.sim``): float32 on ``device``."""
     import warp as wp
 
@@ -328,7 +328,8 @@ def _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, pi
     counts = np.array([len(pl) for pl in planes], np.int32)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int32)
     flat = np.concatenate([np.zeros((0, 4))] + [np.asarray(pl, np.float64).reshape(-1, 4) for pl in planes], 0)
-    verts = np.concatenate([np.zeros((0, 3))] + [np.asarray(p.vertices, np.float64) for p in pieces], 0)
+    verts = (piece_check_points(pieces, None) if object_points is None
+             else np.asarray(object_points, np.float64).reshape(-1, 3))
     d_R = wp.array(f32(R), dtype=wp.mat33, device=dev)
     d_c = wp.array(f32(c), dtype=wp.vec3, device=dev)
     d_h = wp.array(f32(h), dtype=wp.vec3, device=dev)
@@ -345,14 +346,38 @@ def _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, pi
     return depth.numpy().astype(np.float64)
 
 
+def piece_check_points(pieces: list[trimesh.Trimesh], spacing: float | None) -> np.ndarray:
+    """Object-frame points of the start-collision check's object side: every piece's vertices plus, with
+    ``spacing`` [m], evenly spread samples of its surface (deterministic). Vertices alone miss a thin piece
+    (a mug handle's) passing through a finger box between its vertices: 32 mug-handle grasps were reported up to
+    7.9 mm too shallow (9 instead of 14 flagged); 2 mm samples leave <= 0.6 mm (CPU check 0.14 -> 0.27 s)."""
+    import logging
+
+    pts = [np.asarray(p.vertices, np.float64) for p in pieces]
+    if spacing is not None:
+        log = logging.getLogger("trimesh")
+        level = log.level
+        log.setLevel(logging.ERROR)  # sample_surface_even warns when rejection leaves fewer than asked: expected
+        try:
+            for k, p in enumerate(pieces):
+                n = int(np.ceil(p.area / spacing ** 2))
+                if n > 0:
+                    pts.append(np.asarray(trimesh.sample.sample_surface_even(p, n, seed=k)[0], np.float64))
+        finally:
+            log.setLevel(level)
+    return np.concatenate([np.zeros((0, 3))] + pts, 0)
+
+
 def start_penetration(body_q: np.ndarray, shape_body: np.ndarray, shape_tf: np.ndarray, shape_half: np.ndarray,
                       layout: SceneLayout, pieces: list[trimesh.Trimesh], planes: list[np.ndarray],
-                      grid: int = 5, copies=None, *, device=None, use_warp: bool | None = None) -> np.ndarray:
+                      grid: int = 5, copies=None, *, device=None, use_warp: bool | None = None,
+                      object_points: np.ndarray | None = None) -> np.ndarray:
     """Deepest interpenetration [m] between each copy's hand collision boxes and its object (0 = none).
 
     Two one-sided checks, both exact for the sampled points: points on a ``grid^3`` lattice of every hand
-    box tested against every convex piece (depth = distance to the nearest face plane), and the object
-    pieces' vertices tested against every box (depth = smallest distance to a box face).
+    box tested against every convex piece (depth = distance to the nearest face plane), and object points
+    tested against every box (depth = smallest distance to a box face): ``object_points`` (P, 3) in the object
+    frame (:func:`piece_check_points`; default the pieces' vertices).
     ``copies``: indices of the copies to check (default all); the result has one entry per checked copy.
 
     ``use_warp``: run the Warp kernels (``ifg_warp.kernels.sim.start_pen_*``, float32, one thread per
@@ -365,9 +390,10 @@ def start_penetration(body_q: np.ndarray, shape_body: np.ndarray, shape_tf: np.n
         use_warp = True
     if use_warp:
         return _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, pieces, planes, grid,
-                                       copies, device)
+                                       copies, device, object_points)
     lat = _box_lattice(grid)  # (L, 3) in [-1, 1]^3
-    verts = np.concatenate([np.asarray(p.vertices, np.float64) for p in pieces], 0)  # object frame
+    verts = (piece_check_points(pieces, None) if object_points is None
+             else np.asarray(object_points, np.float64).reshape(-1, 3))  # object frame
     out = np.zeros(len(copies))
     if len(copies) == 0:
         return out

@@ -417,10 +417,10 @@ def _pen_both(model, layout, body_q, pieces, **kw):
     planes = hull_planes(pieces)
     args = (body_q, model.shape_body.numpy(), model.shape_transform.numpy(), model.shape_scale.numpy(), layout,
             pieces, planes)
-    ref = start_penetration(*args, **kw)
-    auto = start_penetration(*args, device="cpu", **kw)  # CPU device: NumPy unless asked
+    ref = start_penetration(*args, use_warp=False, **kw)  # the float64 NumPy reference
+    auto = start_penetration(*args, device="cpu", **kw)  # default: the Warp kernels
     warp_ = start_penetration(*args, device="cpu", use_warp=True, **kw)
-    np.testing.assert_array_equal(auto, ref)
+    np.testing.assert_array_equal(auto, warp_)
     return ref, warp_
 
 
@@ -428,10 +428,13 @@ def test_start_penetration_warp_matches_numpy_known_cases(cases):
     box, gs, res = cases
     pieces = object_pieces(box, scale=gs.object_scale)
     model, layout, body_q = _start_scene(pieces, gs)
-    ref, got = _pen_both(model, layout, body_q, pieces)
+    from ifg_warp.sim_scene import piece_check_points
+
+    pts = piece_check_points(pieces, SimCfg().start_check_spacing)  # what evaluate checks
+    ref, got = _pen_both(model, layout, body_q, pieces, object_points=pts)
     assert ref.shape == got.shape == (4,)
     np.testing.assert_allclose(got, ref, rtol=0, atol=PEN_ATOL)
-    np.testing.assert_allclose(ref, res.start_penetration, rtol=0, atol=1e-12)  # what evaluate reported
+    np.testing.assert_allclose(got, res.start_penetration, rtol=0, atol=1e-9)  # what evaluate reported
     assert got[3] == pytest.approx(OVERLAP, abs=1e-4) and np.all(got[:3] == 0.0)
     # a subset of copies, in any order
     ref_s, got_s = _pen_both(model, layout, body_q, pieces, copies=[3, 0])
@@ -463,6 +466,38 @@ def test_start_penetration_warp_matches_numpy_concave_random_poses():
     sel = [9, 1, 14, 4]
     ref_s, got_s = _pen_both(model, layout, body_q, pieces, copies=sel, grid=3)
     np.testing.assert_allclose(got_s, ref_s, rtol=0, atol=PEN_ATOL)
+
+
+def test_start_check_finds_a_thin_piece_through_a_box(cases):
+    """A 6 mm bar through the middle of the palm box, its 8 vertices outside: the vertices alone (plus the box
+    lattice, which sees only the bar's 3 mm half-width) under-report it; the surface samples of
+    ``piece_check_points`` find the analytic depth (NumPy reference and Warp kernels agree)."""
+    from ifg_warp.sim_scene import _boxes_in_object_frames, piece_check_points
+
+    box, gs, _ = cases
+    pieces = object_pieces(box, scale=gs.object_scale)
+    model, layout, body_q = _start_scene(pieces, gs)
+    R, c, h = _boxes_in_object_frames(body_q, model.shape_body.numpy(), model.shape_transform.numpy(),
+                                      model.shape_scale.numpy(), layout, np.array([0]))
+    s = int(np.argmax(np.prod(h[0], axis=1)))  # the palm: the largest hand box
+    Rb, cb, hb = R[0, s], c[0, s], h[0, s]
+    a = int(np.argmin(hb))  # the bar runs along the box's thinnest axis, through its centre
+    w = 0.003
+    ext = np.full(3, 2 * w)
+    ext[a] = 6 * hb.max()
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = Rb, cb
+    bar = trimesh.creation.box(extents=ext, transform=T)
+    b_, c_ = [k for k in range(3) if k != a]
+    expected = min(hb[a], max(min(hb[b_] - w, hb[c_]), min(hb[b_], hb[c_] - w)))
+    assert expected > w + 0.003
+    sparse, sparse_w = _pen_both(model, layout, body_q, [bar], copies=[0])
+    dense, dense_w = _pen_both(model, layout, body_q, [bar], copies=[0],
+                               object_points=piece_check_points([bar], SimCfg().start_check_spacing))
+    np.testing.assert_allclose(sparse_w, sparse, rtol=0, atol=PEN_ATOL)
+    np.testing.assert_allclose(dense_w, dense, rtol=0, atol=PEN_ATOL)
+    assert sparse[0] <= w + 1e-6, sparse
+    assert expected - 0.0015 <= dense[0] <= expected + 1e-6, (dense, expected)
 
 
 @pytest.mark.parametrize("backend,protocol", [("mujoco_c", "sequential"), ("mujoco_c", "separate"),
