@@ -165,6 +165,19 @@ def main():
                                   "A 5 % change of dt (1.9 ms) already flips 8-15 % of single-trial verdicts (borderline grasps: the "
                                   "smooth label over 1 + d perturbations averages this); dt 4 ms is biased pessimistic (-8 points Lift), "
                                   "dt 1 ms optimistic (+4): dt 2 ms stays the default."))
+    parts.append(_agreement_table(_load("sim_agreement_gap_cpu.json"), "Contact detection distance (CPU, 32 grasps per object, 1 worker)",
+                                  "`SimCfg.contact_gap` (Newton's `rigid_gap`, default 0.1 m = the reference row): MuJoCo generates "
+                                  "contacts for shape pairs closer than this and keeps only the touching ones in the solver; at 0.1 m it "
+                                  "computes ~540 contacts per mug trial per step, 2-8 of them active. 5 mm cuts the step seconds 1.7-3.1x "
+                                  "and, over all 9 objects x 48 raw grasps, raised Lift / P&S from 69 / 59 % to 74 / 64 % (region) and "
+                                  "74 / 65 % to 77 / 70 % (whole hull). Not the default: the box-cage grasps with +-3 mm wrist noise (16 x 2 "
+                                  "trials) then hold Pick & Shake in 66-81 % of trials at 2-50 mm instead of 100 % at 0.1 m (Lift 100 % "
+                                  "everywhere); with MuJoCo's libccd instead of its native CCD the cage holds at 5 mm (100 %) and drops at "
+                                  "0.1 m (Lift 50 %), but mug-handle success collapses to 12-16 % at either gap."))
+    parts.append(_agreement_table(_load("sim_agreement_gap_cage_cpu.json"), "Contact detection distance on the box-cage known case (CPU, 32 grasps, +-3 mm wrist noise)",
+                                  "Why 0.1 m stays the default: the caged box holds Pick & Shake in every trial only at 0.1 m. The "
+                                  "solver's active contacts are penetrating ones (dist < 0) at every gap, so the large gap does not act at "
+                                  "a distance; the difference comes from the contacts MuJoCo's native CCD generates. Open question."))
     parts.append(_agreement_table(_load("sim_agreement_hulls_cpu.json"), "Fewer convex pieces (CPU, 32 grasps per object, 2 workers)",
                                   "Step seconds = MuJoCo C stepping of the first worker: 12 pieces halve it (the narrowphase over the "
                                   "pieces dominates a CPU step) but flip 20-30 % of the verdicts and lose Lift on the mug and pan (coarser "
@@ -178,6 +191,7 @@ def main():
     parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU"))
     parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU, sequential protocol (default since session 3; MuJoCo C; 48 grasps per object: about +-7 % per row; session 4: approach-filtered seeding, power-grasp roll for short parts, start check with 2 mm surface samples)"))
     parts.append(_sim_success_table(_load("sim_success_cpu_separate.json"), "Success of raw optimiser grasps, CPU, separate runs per task (session 2)"))
+    parts.append(_sim_success_table(_load("sim_success_cpu_gap5mm.json"), "Success of raw optimiser grasps, CPU, sequential, contact_gap 5 mm instead of 0.1 m (session 4; not the default, see the contact-distance table)"))
     (ROOT / "docs" / "benchmarks.md").write_text("\n".join(parts))
     print("wrote docs/benchmarks.md")
 

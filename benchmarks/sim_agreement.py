@@ -1,6 +1,7 @@
 """Agreement of simulation settings on the same raw optimiser grasps (calibration evidence for SimCfg defaults).
 
-For each object: ``optimize`` on the true part, then ``evaluate`` the grasps under every named setting
+For each object: ``optimize`` on the true part (``box_cage``: the box-cage known case with +-3 mm wrist noise),
+then ``evaluate`` the grasps under every named setting
 (``--settings``: JSON dicts of SimCfg overrides, the first is the reference) and report per task the success
 rate of each setting and the fraction of trials whose verdict equals the reference's. Writes JSON atomically
 after every object.
@@ -51,13 +52,23 @@ def main(argv=None):
     names = list(settings)
     rows = []
     for obj_name in args.objects:
-        obj = load_object(builtin_object(obj_name), name=obj_name)
-        rf = np.where(obj.face_mask(PARTS[obj_name]))[0]
-        res = optimize(obj, rf, n_grasps=args.grasps, cfg=OptimizeCfg(n_iters=args.iters), device=dev, seed=0)
+        if obj_name == "box_cage":  # the known case: a box caged by closed fingers, +-3 mm wrist noise
+            from ifg_warp.grasps import GraspSet
+            from ifg_warp.sim import box_cage_grasp
+
+            obj, g = box_cage_grasp()
+            n, rng = args.grasps, np.random.default_rng(0)
+            grasps = GraspSet(g.hand, g.joint_names, g.wrist_pos + rng.uniform(-0.003, 0.003, (n, 3)),
+                              np.repeat(g.wrist_rot, n, 0), np.repeat(g.grasp_q, n, 0), np.repeat(g.pregrasp_q, n, 0),
+                              np.repeat(g.squeeze_q, n, 0))
+        else:
+            obj = load_object(builtin_object(obj_name), name=obj_name)
+            rf = np.where(obj.face_mask(PARTS[obj_name]))[0]
+            grasps = optimize(obj, rf, n_grasps=args.grasps, cfg=OptimizeCfg(n_iters=args.iters), device=dev, seed=0).grasps
         evs = {}
         for name in names:
             t = time.perf_counter()
-            evs[name] = evaluate(res.grasps, obj, tasks=("lift", "pick_shake"), perturbations=0, device=dev,
+            evs[name] = evaluate(grasps, obj, tasks=("lift", "pick_shake"), perturbations=0, device=dev,
                                  cfg=SimCfg(**settings[name], cpu_workers=args.workers))
             evs[name].settings["wall"] = time.perf_counter() - t
         ref = evs[names[0]]

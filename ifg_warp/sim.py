@@ -77,6 +77,13 @@ class SimCfg:
     solver: str = "newton"  #: MuJoCo constraint solver
     integrator: str = "implicitfast"  #: implicit in the PD damping -> stable stiff servos
     condim: int | None = 4  #: MuJoCo contact dimensionality (3 = sliding, 4 = + torsional friction)
+    #: [m] contact detection distance of every shape (Newton's ``rigid_gap``, default 0.1 m). MuJoCo generates contacts
+    #: for pairs closer than this and keeps only the touching ones in the solver: at 0.1 m MuJoCo C computes ~540
+    #: contacts per mug trial per step, all but 2-8 excluded. 5 mm makes a CPU step 1.7-3.1x faster and raised the
+    #: raw-grasp success of the mesh objects, but the box-cage grasps (+-3 mm wrist noise) then held Pick & Shake in
+    #: 66-81 % of trials at 2-50 mm instead of 100 % at 0.1 m (Lift 100 % everywhere): kept at 0.1 m until that is
+    #: understood (docs/bench/sim_agreement_gap_cpu.json, sim_agreement_gap_cage_cpu.json; README, simulation).
+    contact_gap: float = 0.1
     hand_friction: float = 1.0  #: Coulomb mu of the hand boxes (MuJoCo takes the max of the pair)
     object_friction: float = 1.0  #: Coulomb mu of the object (DexGraspBench 0.6; Get a Grip 5 on LEAP)
     # --- object ---
@@ -150,7 +157,7 @@ class SimCfg:
 
     def __post_init__(self) -> None:
         for name in ("dt", "close_time", "lift_time", "shake_frequency", "max_pos_change", "max_rot_change",
-                     "drop_distance", "copy_spacing", "finger_effort"):
+                     "drop_distance", "copy_spacing", "finger_effort", "contact_gap"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"SimCfg.{name} must be positive, got {v}")

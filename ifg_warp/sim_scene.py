@@ -118,6 +118,9 @@ class HandObjectTemplate:
         self.cfg = cfg
         self.pieces = pieces
         b = newton.ModelBuilder()
+        # contact detection distance of every shape (MuJoCo generates contacts this far apart; only touching ones
+        # enter the solver): SimCfg.contact_gap
+        b.rigid_gap = float(cfg.contact_gap)
         newton.solvers.SolverMuJoCo.register_custom_attributes(b)
         J = newton.ModelBuilder.JointDofConfig
         lin = [J(axis=a, target_ke=cfg.wrist_ke_lin, target_kd=cfg.wrist_kd_lin, armature=cfg.wrist_armature)

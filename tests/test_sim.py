@@ -388,6 +388,34 @@ def test_gpu_knobs_validated_and_cpu_defaults_kept():
         SimCfg(gpu_iterations=0)
 
 
+def test_contact_gap_sets_the_detection_distance(cases):
+    """``SimCfg.contact_gap`` is every shape's detection distance: MuJoCo C generates the contacts of pairs closer
+    than it (the separated ones excluded from the solver), so a smaller gap gives fewer contacts, the same
+    active ones at the start pose."""
+    import newton
+
+    from ifg_warp.sim_scene import HandObjectTemplate
+
+    box, gs, _ = cases
+    pieces = object_pieces(box, scale=gs.object_scale)
+    sub = gs.subset([0])
+    ncon = {}
+    for gap in (0.1, 0.005):
+        cfg = SimCfg(contact_gap=gap)
+        model, _ = HandObjectTemplate(pieces, cfg, list(sub.joint_names)).build(
+            sub.wrist_pos, sub.wrist_rot, sub.grasp_q, separate_worlds=False, device="cpu")
+        assert np.allclose(model.shape_gap.numpy(), gap)
+        solver = newton.solvers.SolverMuJoCo(model, use_mujoco_cpu=True)
+        s0, s1 = model.state(), model.state()
+        solver.step(s0, s1, model.control(), None, cfg.dt)
+        d = solver.mj_data
+        excl = np.array([d.contact[i].exclude for i in range(d.ncon)])
+        ncon[gap] = (d.ncon, int((excl == 0).sum()))
+    assert ncon[0.005][0] < ncon[0.1][0] and ncon[0.005][1] == ncon[0.1][1] > 0, ncon
+    with pytest.raises(ValueError, match="contact_gap"):
+        SimCfg(contact_gap=0.0)
+
+
 # ----------------------------------------------------------------------------------------------
 # start-collision check: Warp kernels (ifg_warp.kernels.sim.start_pen_*) vs the float64 NumPy loop
 # ----------------------------------------------------------------------------------------------
