@@ -77,13 +77,16 @@ class SimCfg:
     solver: str = "newton"  #: MuJoCo constraint solver
     integrator: str = "implicitfast"  #: implicit in the PD damping -> stable stiff servos
     condim: int | None = 4  #: MuJoCo contact dimensionality (3 = sliding, 4 = + torsional friction)
-    #: [m] contact detection distance of every shape (Newton's ``rigid_gap``, default 0.1 m). MuJoCo generates contacts
-    #: for pairs closer than this and keeps only the touching ones in the solver: at 0.1 m MuJoCo C computes ~540
-    #: contacts per mug trial per step, all but 2-8 excluded. 5 mm makes a CPU step 1.7-3.1x faster and raised the
-    #: raw-grasp success of the mesh objects, but the box-cage grasps (+-3 mm wrist noise) then held Pick & Shake in
-    #: 66-81 % of trials at 2-50 mm instead of 100 % at 0.1 m (Lift 100 % everywhere): kept at 0.1 m until that is
-    #: understood (docs/bench/sim_agreement_gap_cpu.json, sim_agreement_gap_cage_cpu.json; README, simulation).
-    contact_gap: float = 0.1
+    #: [m] contact detection distance of every shape (Newton's ``rigid_gap``; Newton's default 0.1 m). MuJoCo generates
+    #: contacts for pairs closer than this and keeps only the touching ones in the solver: at 0.1 m MuJoCo C computed
+    #: ~540 contacts per mug trial per step, 2-8 of them active; 5 mm is 5x the motion of a step here and makes a CPU
+    #: step 1.5-3.4x faster. With MuJoCo's soft default contacts (0.02 s) the gap changed outcomes (box-cage P&S 100 %
+    #: at 0.1 m, 66-81 % at 2-50 mm); with ``contact_timeconst`` 0.01 s the cage holds at both and the mesh objects'
+    #: success is the same at 5 mm and 0.1 m (docs/bench/sim_agreement_solref*_cpu.json, sim_agreement_gap*_cpu.json).
+    contact_gap: float = 0.005
+    #: [s] MuJoCo contact time constant (every geom's solref, damping ratio 1); None = MuJoCo's 0.02 s (10 steps), under
+    #: which caged boxes sank 10-48 mm into the fingers during the shakes. 0.01 s = 5 steps (MuJoCo's floor is 2).
+    contact_timeconst: float | None = 0.01
     hand_friction: float = 1.0  #: Coulomb mu of the hand boxes (MuJoCo takes the max of the pair)
     object_friction: float = 1.0  #: Coulomb mu of the object (DexGraspBench 0.6; Get a Grip 5 on LEAP)
     # --- object ---
@@ -166,6 +169,9 @@ class SimCfg:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"SimCfg.{name} must be >= 0, got {v}")
+        v = self.contact_timeconst
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise ValueError(f"SimCfg.contact_timeconst must be None or a positive time [s], got {v}")
         v = self.start_check_spacing
         if v is not None and not (np.isfinite(v) and v > 0):
             raise ValueError(f"SimCfg.start_check_spacing must be None or a positive spacing [m], got {v}")

@@ -191,6 +191,11 @@ class HandObjectTemplate:
                                                    wp.quat_identity()),
                             hx=half[0], hy=half[1], hz=half[2],
                             cfg=newton.ModelBuilder.ShapeConfig(mu=cfg.object_friction))
+        if cfg.contact_timeconst is not None and "mujoco:solref" in b.custom_attributes:
+            sr, mode = b.custom_attributes["mujoco:solref"], b.custom_attributes["mujoco:solref_mode"]
+            for s_ in range(b.shape_count):
+                sr.values[s_] = wp.vec2(float(cfg.contact_timeconst), 1.0)  # (time constant, damping ratio)
+                mode.values[s_] = 1  # Newton's SOLREF_MODE_RAW: take solref as given
         if cfg.condim is not None and "mujoco:condim" in b.custom_attributes:
             ca = b.custom_attributes["mujoco:condim"]
             for s in range(b.shape_count):

@@ -416,6 +416,27 @@ def test_contact_gap_sets_the_detection_distance(cases):
         SimCfg(contact_gap=0.0)
 
 
+def test_contact_timeconst_reaches_both_mujoco_models(cases):
+    """``SimCfg.contact_timeconst`` becomes every geom's solref (time constant, damping ratio 1) in the MuJoCo C
+    model and its MuJoCo Warp mirror; None keeps MuJoCo's default 0.02 s."""
+    import newton
+
+    from ifg_warp.sim_scene import HandObjectTemplate
+
+    box, gs, _ = cases
+    pieces = object_pieces(box, scale=gs.object_scale)
+    sub = gs.subset([0])
+    for tc, want in ((0.008, 0.008), (None, 0.02)):
+        cfg = SimCfg(contact_timeconst=tc)
+        model, _ = HandObjectTemplate(pieces, cfg, list(sub.joint_names)).build(
+            sub.wrist_pos, sub.wrist_rot, sub.grasp_q, separate_worlds=False, device="cpu")
+        solver = newton.solvers.SolverMuJoCo(model, use_mujoco_cpu=True)
+        np.testing.assert_allclose(solver.mj_model.geom_solref, [[want, 1.0]] * solver.mj_model.ngeom, rtol=1e-6)
+        np.testing.assert_allclose(solver.mjw_model.geom_solref.numpy().reshape(-1, 2)[:, 0], want, rtol=1e-6)
+    with pytest.raises(ValueError, match="contact_timeconst"):
+        SimCfg(contact_timeconst=-0.01)
+
+
 # ----------------------------------------------------------------------------------------------
 # start-collision check: Warp kernels (ifg_warp.kernels.sim.start_pen_*) vs the float64 NumPy loop
 # ----------------------------------------------------------------------------------------------
