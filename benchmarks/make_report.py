@@ -197,7 +197,7 @@ def main():
     parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU"))
     parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU, sequential protocol (default since session 3; MuJoCo C; 48 grasps per object: about +-7 % per row; session 4: approach-filtered seeding, power-grasp roll for short parts, start check with 2 mm surface samples)"))
     parts.append(_sim_success_table(_load("sim_success_cpu_separate.json"), "Success of raw optimiser grasps, CPU, separate runs per task (session 2)"))
-    parts.append(_sim_success_table(_load("sim_success_cpu_gap5mm.json"), "Success of raw optimiser grasps, CPU, sequential, contact_gap 5 mm instead of 0.1 m (session 4; not the default, see the contact-distance table)"))
+    parts.append(_sim_success_table(_load("sim_success_cpu_gap5mm.json"), "Success of raw optimiser grasps, CPU, sequential, contact_gap 5 mm with MuJoCo's default contact time constant 0.02 s (session-4 intermediate step; superseded by the defaults above)"))
     (ROOT / "docs" / "benchmarks.md").write_text("\n".join(parts))
     print("wrote docs/benchmarks.md")
 
