@@ -27,6 +27,7 @@ def main(argv=None):
     ap.add_argument("--perturbations", type=int, default=0)
     ap.add_argument("--objects", nargs="+", default=list(PARTS))
     ap.add_argument("--workers", type=int, default=1, help="CPU worker processes (SimCfg.cpu_workers)")
+    ap.add_argument("--sim", default="{}", help='JSON SimCfg overrides, e.g. \'{"dt": 0.004}\' (recorded in the JSON)')
     ap.add_argument("--out", default="outputs/bench_sim_success.json")
     args = ap.parse_args(argv)
 
@@ -47,7 +48,7 @@ def main(argv=None):
             t_opt = time.perf_counter() - t
             t = time.perf_counter()
             ev = evaluate(res.grasps, obj, tasks=("lift", "pick_shake"), perturbations=args.perturbations, device=dev,
-                          cfg=SimCfg(cpu_workers=args.workers))
+                          cfg=SimCfg(cpu_workers=args.workers, **json.loads(args.sim)))
             t_sim = time.perf_counter() - t
             row = {"object": name, "part": PARTS[name], "region": tag, "grasps": args.grasps,
                    "lift": float(np.mean(ev.labels("lift"))), "pick_shake": float(np.mean(ev.labels("pick_shake"))),
@@ -67,7 +68,7 @@ def _write(args, dev, rows) -> dict:
         sel = [r for r in rows if r["region"] == tag]
         if sel:
             summary[tag] = {k: float(np.mean([r[k] for r in sel])) for k in ("lift", "pick_shake")}
-    out = {**run_header(dev), "iters": args.iters, "perturbations": args.perturbations, "objects": args.objects,
+    out = {**run_header(dev), "iters": args.iters, "sim_overrides": json.loads(args.sim), "perturbations": args.perturbations, "objects": args.objects,
            "rows": rows, "mean": summary}
     write_json(args.out, out)
     return out

@@ -184,6 +184,10 @@ def main():
                                   "Reference: MuJoCo's defaults (0.02 s, 0.1 m). With 10 ms, 5 mm and 0.1 m give the same success "
                                   "(mean Lift/P&S in the last row) and 5 mm steps 1.5-3.4x faster; stiffer contacts raise success on every "
                                   "object (less sinking into the fingers). Default since session 4: 10 ms, 5 mm."))
+    parts.append(_agreement_table(_load("sim_agreement_dt_tc10_cpu.json"), "Time step with the stiffer contacts (CPU, 32 grasps per object, 2 workers)",
+                                  "Session 4, contact time constant 10 ms and detection distance 5 mm: dt 4 ms now changes mean Lift by "
+                                  "-2 points (soft contacts: -8) and keeps every verdict on the box cage and the mug; the knife, chaotic "
+                                  "under every setting, moves most."))
     parts.append(_agreement_table(_load("sim_agreement_hulls_cpu.json"), "Fewer convex pieces (CPU, 32 grasps per object, 2 workers)",
                                   "Step seconds = MuJoCo C stepping of the first worker: 12 pieces halve it (the narrowphase over the "
                                   "pieces dominates a CPU step) but flip 20-30 % of the verdicts and lose Lift on the mug and pan (coarser "
@@ -198,6 +202,7 @@ def main():
     parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU, sequential protocol (default since session 3; MuJoCo C; 48 grasps per object: about +-7 % per row; session 4: approach-filtered seeding, power-grasp roll for short parts, start check with 2 mm surface samples)"))
     parts.append(_sim_success_table(_load("sim_success_cpu_separate.json"), "Success of raw optimiser grasps, CPU, separate runs per task (session 2)"))
     parts.append(_sim_success_table(_load("sim_success_cpu_gap5mm.json"), "Success of raw optimiser grasps, CPU, sequential, contact_gap 5 mm with MuJoCo's default contact time constant 0.02 s (session-4 intermediate step; superseded by the defaults above)"))
+    parts.append(_sim_success_table(_load("sim_success_cpu_dt4.json"), "Success of raw optimiser grasps, CPU, sequential, dt 4 ms with the session-4 contacts (not the default: Lift within 1 point of dt 2 ms, P&S 4 points lower; half the steps)"))
     (ROOT / "docs" / "benchmarks.md").write_text("\n".join(parts))
     print("wrote docs/benchmarks.md")
 
