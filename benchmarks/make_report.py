@@ -84,6 +84,46 @@ def _sim_runs_table(d, title):
     return "\n".join(lines) + "\n"
 
 
+AGREEMENT_TABLES = [  # (JSON in docs/bench, title, note) of benchmarks/sim_agreement.py runs, in report order
+    ("sim_agreement_protocol_cpu.json", "Protocol and time step: same grasps, other settings (CPU)",
+     "Sequential Lift verdicts equal the separate runs' exactly (same steps); sequential P&S also counts the slip "
+     "of the 20 cm lift."),
+    ("sim_agreement_dt_cpu.json", "Time-step sensitivity (CPU, 48 grasps per object)",
+     "A 5 % change of dt (1.9 ms) already flips 8-15 % of single-trial verdicts (borderline grasps: the "
+     "smooth label over 1 + d perturbations averages this); dt 4 ms is biased pessimistic (-8 points Lift), "
+     "dt 1 ms optimistic (+4): dt 2 ms stays the default."),
+    ("sim_agreement_gap_cpu.json", "Contact detection distance with MuJoCo's default contact stiffness (CPU, 32 grasps per object, 1 worker)",
+     "Measured before `contact_timeconst` (see the next tables). `SimCfg.contact_gap` (Newton's `rigid_gap`, 0.1 m = the reference row): MuJoCo generates "
+     "contacts for shape pairs closer than this and keeps only the touching ones in the solver; at 0.1 m it "
+     "computes ~540 contacts per mug trial per step, 2-8 of them active. 5 mm cuts the step seconds 1.7-3.1x "
+     "and, over all 9 objects x 48 raw grasps, raised Lift / P&S from 69 / 59 % to 74 / 64 % (region) and "
+     "74 / 65 % to 77 / 70 % (whole hull). Alone not adopted: the box-cage grasps with +-3 mm wrist noise (16 x 2 "
+     "trials) then hold Pick & Shake in 66-81 % of trials at 2-50 mm instead of 100 % at 0.1 m (Lift 100 % "
+     "everywhere); with MuJoCo's libccd instead of its native CCD the cage holds at 5 mm (100 %) and drops at "
+     "0.1 m (Lift 50 %), but mug-handle success collapses to 12-16 % at either gap."),
+    ("sim_agreement_gap_cage_cpu.json", "Contact detection distance on the box-cage known case (CPU, 32 grasps, +-3 mm wrist noise)",
+     "With MuJoCo's soft default contacts (0.02 s) the caged box holds Pick & Shake in every trial only at 0.1 m. "
+     "The solver's active contacts are penetrating ones (dist < 0) at every gap (no action at a distance): the "
+     "box sank 10-48 mm into the fingers, where the contacts of MuJoCo's native CCD depend on the gap."),
+    ("sim_agreement_solref_cage_cpu.json", "Contact time constant on the box-cage known case (CPU, 32 grasps)",
+     "`SimCfg.contact_timeconst` 10 ms (default since session 4) or 5 ms: the cage holds at 5 mm and at 0.1 m."),
+    ("sim_agreement_solref_cpu.json", "Contact time constant and detection distance on optimiser grasps (CPU, 32 per object, 2 workers)",
+     "Reference: MuJoCo's defaults (0.02 s, 0.1 m). With 10 ms, 5 mm and 0.1 m give the same success "
+     "(mean Lift/P&S in the last row) and 5 mm steps 1.5-3.4x faster; stiffer contacts raise success on every "
+     "object (less sinking into the fingers). Default since session 4: 10 ms, 5 mm."),
+    ("sim_agreement_dt_tc10_cpu.json", "Time step with the stiffer contacts (CPU, 32 grasps per object, 2 workers)",
+     "Session 4, contact time constant 10 ms and detection distance 5 mm: dt 4 ms now changes mean Lift by "
+     "-2 points (soft contacts: -8) and keeps every verdict on the box cage and the mug; the knife, chaotic "
+     "under every setting, moves most."),
+    ("sim_agreement_hulls_cpu.json", "Fewer convex pieces (CPU, 32 grasps per object, 2 workers)",
+     "Step seconds = MuJoCo C stepping of the first worker: 12 pieces halve it (the narrowphase over the "
+     "pieces dominates a CPU step) but flip 20-30 % of the verdicts and lose Lift on the mug and pan (coarser "
+     "hulls bloat into the grasp): the default stays 32. Thinning each piece's vertices to its support points "
+     "(<= 0.7 mm lost) did not speed the step at all (the vertex count is not what a CPU step pays for) and blinds the start-collision "
+     "check's object-vertex test (mug Lift 41 -> 81 % from missed start collisions): not adopted."),
+]
+
+
 def _agreement_table(d, title, note=""):
     if d is None:
         return ""
@@ -158,42 +198,8 @@ def main():
             continue
         parts.append(_kv_table(_load(f), t, simkeys))
         parts.append(_sim_runs_table(_load(f), t))
-    parts.append(_agreement_table(_load("sim_agreement_protocol_cpu.json"), "Protocol and time step: same grasps, other settings (CPU)",
-                                  "Sequential Lift verdicts equal the separate runs' exactly (same steps); sequential P&S also counts the slip "
-                                  "of the 20 cm lift."))
-    parts.append(_agreement_table(_load("sim_agreement_dt_cpu.json"), "Time-step sensitivity (CPU, 48 grasps per object)",
-                                  "A 5 % change of dt (1.9 ms) already flips 8-15 % of single-trial verdicts (borderline grasps: the "
-                                  "smooth label over 1 + d perturbations averages this); dt 4 ms is biased pessimistic (-8 points Lift), "
-                                  "dt 1 ms optimistic (+4): dt 2 ms stays the default."))
-    parts.append(_agreement_table(_load("sim_agreement_gap_cpu.json"), "Contact detection distance with MuJoCo's default contact stiffness (CPU, 32 grasps per object, 1 worker)",
-                                  "Measured before `contact_timeconst` (see the next tables). `SimCfg.contact_gap` (Newton's `rigid_gap`, 0.1 m = the reference row): MuJoCo generates "
-                                  "contacts for shape pairs closer than this and keeps only the touching ones in the solver; at 0.1 m it "
-                                  "computes ~540 contacts per mug trial per step, 2-8 of them active. 5 mm cuts the step seconds 1.7-3.1x "
-                                  "and, over all 9 objects x 48 raw grasps, raised Lift / P&S from 69 / 59 % to 74 / 64 % (region) and "
-                                  "74 / 65 % to 77 / 70 % (whole hull). Alone not adopted: the box-cage grasps with +-3 mm wrist noise (16 x 2 "
-                                  "trials) then hold Pick & Shake in 66-81 % of trials at 2-50 mm instead of 100 % at 0.1 m (Lift 100 % "
-                                  "everywhere); with MuJoCo's libccd instead of its native CCD the cage holds at 5 mm (100 %) and drops at "
-                                  "0.1 m (Lift 50 %), but mug-handle success collapses to 12-16 % at either gap."))
-    parts.append(_agreement_table(_load("sim_agreement_gap_cage_cpu.json"), "Contact detection distance on the box-cage known case (CPU, 32 grasps, +-3 mm wrist noise)",
-                                  "With MuJoCo's soft default contacts (0.02 s) the caged box holds Pick & Shake in every trial only at 0.1 m. "
-                                  "The solver's active contacts are penetrating ones (dist < 0) at every gap (no action at a distance): the "
-                                  "box sank 10-48 mm into the fingers, where the contacts of MuJoCo's native CCD depend on the gap."))
-    parts.append(_agreement_table(_load("sim_agreement_solref_cage_cpu.json"), "Contact time constant on the box-cage known case (CPU, 32 grasps)",
-                                  "`SimCfg.contact_timeconst` 10 ms (default since session 4) or 5 ms: the cage holds at 5 mm and at 0.1 m."))
-    parts.append(_agreement_table(_load("sim_agreement_solref_cpu.json"), "Contact time constant and detection distance on optimiser grasps (CPU, 32 per object, 2 workers)",
-                                  "Reference: MuJoCo's defaults (0.02 s, 0.1 m). With 10 ms, 5 mm and 0.1 m give the same success "
-                                  "(mean Lift/P&S in the last row) and 5 mm steps 1.5-3.4x faster; stiffer contacts raise success on every "
-                                  "object (less sinking into the fingers). Default since session 4: 10 ms, 5 mm."))
-    parts.append(_agreement_table(_load("sim_agreement_dt_tc10_cpu.json"), "Time step with the stiffer contacts (CPU, 32 grasps per object, 2 workers)",
-                                  "Session 4, contact time constant 10 ms and detection distance 5 mm: dt 4 ms now changes mean Lift by "
-                                  "-2 points (soft contacts: -8) and keeps every verdict on the box cage and the mug; the knife, chaotic "
-                                  "under every setting, moves most."))
-    parts.append(_agreement_table(_load("sim_agreement_hulls_cpu.json"), "Fewer convex pieces (CPU, 32 grasps per object, 2 workers)",
-                                  "Step seconds = MuJoCo C stepping of the first worker: 12 pieces halve it (the narrowphase over the "
-                                  "pieces dominates a CPU step) but flip 20-30 % of the verdicts and lose Lift on the mug and pan (coarser "
-                                  "hulls bloat into the grasp): the default stays 32. Thinning each piece's vertices to its support points "
-                                  "(<= 0.7 mm lost) did not speed the step at all (the vertex count is not what a CPU step pays for) and blinds the start-collision "
-                                  "check's object-vertex test (mug Lift 41 -> 81 % from missed start collisions): not adopted."))
+    for name, title, note in AGREEMENT_TABLES:
+        parts.append(_agreement_table(_load(name), title, note))
     parts.append("Solver-step profile (H200, `benchmarks/profile_sim_step.py`, JSON lines in `docs/bench/profile_sim_h200.jsonl`): "
                  "1,024 worlds 23 ms eager vs 2.0 ms captured per step (50/20 iterations), 4,096 worlds 22.6 vs 5.3 ms; "
                  "10/5 iterations 5.2 ms and 4/2 iterations 4.5 ms captured at 4,096 worlds (the solver converges in ~4 iterations "
