@@ -31,8 +31,7 @@ SUMMARY_KEYS = ("object", "grasps", "n_trials", "trials_per_s", "trials_per_s_wa
 
 
 def _one_run(a, n: int, dev) -> dict:
-    from ifg_warp.grasps import GraspSet
-    from ifg_warp.sim import SimCfg, box_cage_grasp, evaluate, schedule
+    from ifg_warp.sim import SimCfg, evaluate, schedule
 
     cfg = SimCfg()
     if a.batch:
@@ -69,11 +68,9 @@ def _one_run(a, n: int, dev) -> dict:
         region = np.where(box.face_mask(PARTS[a.object]))[0] if a.object in PARTS else None
         gs = optimize(box, region, n_grasps=n, device=dev, seed=a.seed).grasps
     else:
-        box, g = box_cage_grasp()
-        rng = np.random.default_rng(a.seed)
-        gs = GraspSet(g.hand, g.joint_names, g.wrist_pos + rng.uniform(-0.003, 0.003, (n, 3)),
-                      np.repeat(g.wrist_rot, n, 0), np.repeat(g.grasp_q, n, 0), np.repeat(g.pregrasp_q, n, 0),
-                      np.repeat(g.squeeze_q, n, 0))
+        from bench_util import box_cage_grasps
+
+        box, gs = box_cage_grasps(n, seed=a.seed)
     tasks = tuple(t for t in a.tasks.split(",") if t)
     t0 = time.perf_counter()
     print(f"[bench_sim] {a.object or 'box_cage'}: {n} grasps x {a.perturbations + 1} trials, protocol {cfg.protocol}, "

@@ -30,6 +30,7 @@ def main(argv=None):
     ap.add_argument("--sim", default="{}", help='JSON SimCfg overrides, e.g. \'{"dt": 0.004}\' (recorded in the JSON)')
     ap.add_argument("--out", default="outputs/bench_sim_success.json")
     args = ap.parse_args(argv)
+    args.sim = json.loads(args.sim)  # fail before any work on bad JSON
 
     from ifg_warp import _wp
     from ifg_warp.builtin_objects import builtin_object
@@ -48,7 +49,7 @@ def main(argv=None):
             t_opt = time.perf_counter() - t
             t = time.perf_counter()
             ev = evaluate(res.grasps, obj, tasks=("lift", "pick_shake"), perturbations=args.perturbations, device=dev,
-                          cfg=SimCfg(cpu_workers=args.workers, **json.loads(args.sim)))
+                          cfg=SimCfg(cpu_workers=args.workers, **args.sim))
             t_sim = time.perf_counter() - t
             row = {"object": name, "part": PARTS[name], "region": tag, "grasps": args.grasps,
                    "lift": float(np.mean(ev.labels("lift"))), "pick_shake": float(np.mean(ev.labels("pick_shake"))),
@@ -68,7 +69,7 @@ def _write(args, dev, rows) -> dict:
         sel = [r for r in rows if r["region"] == tag]
         if sel:
             summary[tag] = {k: float(np.mean([r[k] for r in sel])) for k in ("lift", "pick_shake")}
-    out = {**run_header(dev), "iters": args.iters, "sim_overrides": json.loads(args.sim), "perturbations": args.perturbations, "objects": args.objects,
+    out = {**run_header(dev), "iters": args.iters, "sim_overrides": args.sim, "perturbations": args.perturbations, "objects": args.objects,
            "rows": rows, "mean": summary}
     write_json(args.out, out)
     return out

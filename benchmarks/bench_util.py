@@ -1,4 +1,5 @@
-"""Shared helpers of the benchmark scripts: the JSON header of a run and the atomic JSON write."""
+"""Shared helpers of the benchmark scripts: the JSON header of a run, the atomic JSON write and the box-cage
+known case."""
 
 from __future__ import annotations
 
@@ -20,3 +21,18 @@ def write_json(path: str, obj, indent: int = 1) -> None:
     with open(tmp, "w") as f:
         json.dump(obj, f, indent=indent, default=str)
     os.replace(tmp, path)
+
+
+def box_cage_grasps(n: int, seed: int = 0, noise: float = 0.003):
+    """The box-cage known case (``ifg_warp.sim.box_cage_grasp``) as ``n`` grasps with +-``noise`` [m] uniform
+    wrist-position noise. Returns (box mesh, GraspSet)."""
+    import numpy as np
+
+    from ifg_warp.grasps import GraspSet
+    from ifg_warp.sim import box_cage_grasp
+
+    box, g = box_cage_grasp()
+    rng = np.random.default_rng(seed)
+    return box, GraspSet(g.hand, g.joint_names, g.wrist_pos + rng.uniform(-noise, noise, (n, 3)),
+                         np.repeat(g.wrist_rot, n, 0), np.repeat(g.grasp_q, n, 0), np.repeat(g.pregrasp_q, n, 0),
+                         np.repeat(g.squeeze_q, n, 0))

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from bench_optimize import PARTS
-from bench_util import run_header, write_json
+from bench_util import box_cage_grasps, run_header, write_json
 
 DEFAULT_SETTINGS = {
     "separate_dt2ms": {"protocol": "separate", "dt": 0.002},
@@ -53,14 +53,7 @@ def main(argv=None):
     rows = []
     for obj_name in args.objects:
         if obj_name == "box_cage":  # the known case: a box caged by closed fingers, +-3 mm wrist noise
-            from ifg_warp.grasps import GraspSet
-            from ifg_warp.sim import box_cage_grasp
-
-            obj, g = box_cage_grasp()
-            n, rng = args.grasps, np.random.default_rng(0)
-            grasps = GraspSet(g.hand, g.joint_names, g.wrist_pos + rng.uniform(-0.003, 0.003, (n, 3)),
-                              np.repeat(g.wrist_rot, n, 0), np.repeat(g.grasp_q, n, 0), np.repeat(g.pregrasp_q, n, 0),
-                              np.repeat(g.squeeze_q, n, 0))
+            obj, grasps = box_cage_grasps(args.grasps, seed=0)
         else:
             obj = load_object(builtin_object(obj_name), name=obj_name)
             rf = np.where(obj.face_mask(PARTS[obj_name]))[0]

@@ -317,8 +317,8 @@ def _boxes_in_object_frames(body_q, shape_body, shape_tf, shape_half, layout: Sc
     return R_o, c_o, h
 
 
-def _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, pieces, planes, grid, copies,
-                            device, object_points=None) -> np.ndarray:
+def _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, planes, grid, copies, device,
+                            verts) -> np.ndarray:
     """Warp path of :func:`start_penetration` (``ifg_warp.kernels.sim``): float32 on ``device``."""
     import warp as wp
 
@@ -336,8 +336,6 @@ def _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, pi
     counts = np.array([len(pl) for pl in planes], np.int32)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int32)
     flat = np.concatenate([np.zeros((0, 4))] + [np.asarray(pl, np.float64).reshape(-1, 4) for pl in planes], 0)
-    verts = (piece_check_points(pieces, None) if object_points is None
-             else np.asarray(object_points, np.float64).reshape(-1, 3))
     d_R = wp.array(f32(R), dtype=wp.mat33, device=dev)
     d_c = wp.array(f32(c), dtype=wp.vec3, device=dev)
     d_h = wp.array(f32(h), dtype=wp.vec3, device=dev)
@@ -396,12 +394,12 @@ def start_penetration(body_q: np.ndarray, shape_body: np.ndarray, shape_tf: np.n
     copies = np.arange(layout.n) if copies is None else np.asarray(copies, int).reshape(-1)
     if use_warp is None:
         use_warp = True
-    if use_warp:
-        return _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, pieces, planes, grid,
-                                       copies, device, object_points)
-    lat = _box_lattice(grid)  # (L, 3) in [-1, 1]^3
     verts = (piece_check_points(pieces, None) if object_points is None
              else np.asarray(object_points, np.float64).reshape(-1, 3))  # object frame
+    if use_warp:
+        return _start_penetration_warp(body_q, shape_body, shape_tf, shape_half, layout, planes, grid, copies,
+                                       device, verts)
+    lat = _box_lattice(grid)  # (L, 3) in [-1, 1]^3
     out = np.zeros(len(copies))
     if len(copies) == 0:
         return out
