@@ -27,7 +27,8 @@ import numpy as np
 
 SUMMARY_KEYS = ("object", "grasps", "n_trials", "trials_per_s", "trials_per_s_wall", "step_ms", "graph_used", "batches",
                 "worlds_per_batch", "build_s", "protocol",
-                "solver_iterations", "solver_ls_iterations", "dt", "success_rate", "success_fraction")
+                "solver_iterations", "solver_ls_iterations", "dt", "success_rate", "success_fraction",
+                "capacity_overflow_runs", "overflow_bits", "naconmax")
 
 
 def _one_run(a, n: int, dev) -> dict:
@@ -103,6 +104,9 @@ def _one_run(a, n: int, dev) -> dict:
         "graph_errors": st.get("graph_errors"), "solver_iterations": st.get("solver_iterations"),
         "solver_ls_iterations": st.get("solver_ls_iterations"),
         "batch": cfg.cpu_batch_size if st["backend"] == "mujoco_c" else cfg.gpu_batch_size,
+        # MuJoCo Warp buffer check: trial runs that dropped contacts / constraint rows (must be 0)
+        "capacity_overflow_runs": st.get("capacity_overflow_runs"), "overflow_bits": st.get("overflow_bits"),
+        "naconmax": st.get("naconmax"), "njmax": st.get("njmax"),
         "settings": st,
     }
 

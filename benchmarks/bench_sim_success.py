@@ -55,7 +55,8 @@ def main(argv=None):
                    "lift": float(np.mean(ev.labels("lift"))), "pick_shake": float(np.mean(ev.labels("pick_shake"))),
                    "lift_valid_only": float(np.mean(ev.labels("lift")[res.valid])) if res.valid.any() else float("nan"),
                    "valid_fraction": float(res.valid.mean()), "optimize_s": t_opt, "simulate_s": t_sim,
-                   "trials_per_s": float(np.asarray(ev.success).size) / t_sim}
+                   "trials_per_s": float(np.asarray(ev.success).size) / t_sim,
+                   "capacity_overflow_runs": ev.settings.get("capacity_overflow_runs")}  # MuJoCo Warp: must be 0
             rows.append(row)
             print(json.dumps(row), flush=True)
             _write(args, dev, rows)  # after every row: a time-boxed run keeps what it measured

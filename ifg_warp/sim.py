@@ -372,6 +372,18 @@ def _quiet_iteration_warnings(solver) -> None:
         pass
 
 
+def _capacity_overflow_mask() -> int:
+    """MuJoCo Warp overflow bits that mean dropped contacts / constraint rows (every bit but the iteration
+    limits, which only say that the solver stopped at ``iterations``)."""
+    try:
+        import mujoco_warp
+
+        ot = mujoco_warp.OverflowType
+        return int(ot.ALL) & ~int(ot.ITERATIONS | ot.LS_ITERATIONS)
+    except Exception:  # another mujoco_warp layout: count every bit
+        return ~0
+
+
 # Warp graphs: capture CUDA steps by default; CPU graphs (Warp APIC replay, MuJoCo Warp only) are a test
 # hook of the capture code path on machines without a GPU.
 _CPU_GRAPH_CAPTURE = False
@@ -507,6 +519,15 @@ class _Batch:
         self.graph_error = None
         self.capture_s = 0.0
         self.step_s = 0.0
+        ovf = self._overflow_array()
+        if ovf is not None:  # MuJoCo Warp keeps its overflow flags until a reset: count per run
+            ovf.zero_()
+
+    def _overflow_array(self):
+        """MuJoCo Warp's per-world overflow bit flags (``mujoco_warp.OverflowType``), or None (MuJoCo C)."""
+        if self.use_cpu:
+            return None
+        return getattr(getattr(self.solver, "mjw_data", None), "overflow", None)
 
     # -- one simulation step, no host data: targets(k) -> solver -> track(k) -> k += 1 ----------------------
     def _step(self):
@@ -598,6 +619,8 @@ class _Batch:
         self.step_s = time.perf_counter() - t0 - self.capture_s
         bq = self.s0.body_q.numpy()
         z0 = self.body_q0[L.palm_body, 2]
+        ovf = self._overflow_array()
+        self.overflow = None if ovf is None else ovf.numpy().reshape(-1).astype(np.int64)
         out = {"final": dict(max_dp=self.d_max_dp.numpy().copy(), max_dr=self.d_max_dr.numpy().copy(),
                              last_dp=self.d_last_dp.numpy().copy(), nan=self.d_nan.numpy() != 0,
                              palm_rise=np.nan_to_num(bq[L.palm_body, 2] - z0))}
@@ -735,6 +758,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     padded = 0
     n_captures = 0
     graph_used, graph_errors, solver_iters = [], [], None
+    overflow_bits, capacity_overflows = 0, 0  # MuJoCo Warp's overflow flags over all real trials and runs
     pen_done = np.zeros(B, bool)
     run = None
     bar = None
@@ -787,6 +811,10 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
             if run.graph_error:
                 graph_errors.append(run.graph_error)
             solver_iters = (run.iterations, run.ls_iterations)
+            if run.overflow is not None:
+                ob = run.overflow[:n_real]
+                overflow_bits |= int(np.bitwise_or.reduce(ob)) if len(ob) else 0
+                capacity_overflows += int(np.count_nonzero(ob & _capacity_overflow_mask()))
             for ti, which in verdicts:
                 r_ = out[which]
                 for i in range(n_real):
@@ -815,6 +843,17 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
         bar.close()
     label = success.mean(-1)
     n_trials = B * T * D
+    capacity = {}
+    if run is not None and not use_cpu:
+        d = run.solver.mjw_data
+        capacity = dict(naconmax=int(getattr(d, "naconmax", -1)), njmax=int(getattr(d, "njmax", -1)))
+    if capacity_overflows:
+        import warnings
+
+        warnings.warn(f"ifg_warp.evaluate: MuJoCo Warp ran out of buffer space in {capacity_overflows} trial runs "
+                      f"(overflow bits {overflow_bits:#x}, buffers {capacity}); contacts or constraint rows were "
+                      "dropped and those verdicts are unreliable: raise SimCfg.nconmax / SimCfg.njmax",
+                      RuntimeWarning, stacklevel=2)
     settings = dict(asdict(cfg), backend="mujoco_c" if use_cpu else "mujoco_warp", device=str(dev),
                     n_trials=n_trials, object_pieces=len(pieces), object_mass=float(template.object_mass),
                     setup_s=t_build, sim_s=t_sim, trials_per_s=n_trials / max(t_sim, 1e-9),
@@ -825,7 +864,8 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                     step_ms=1e3 * t_step / max(batch_steps, 1), graph_used=bool(graph_used) and all(graph_used),
                     graph_captures=n_captures,
                     graph_errors=graph_errors, solver_iterations=solver_iters[0] if solver_iters else None,
-                    solver_ls_iterations=solver_iters[1] if solver_iters else None)
+                    solver_ls_iterations=solver_iters[1] if solver_iters else None,
+                    overflow_bits=overflow_bits, capacity_overflow_runs=capacity_overflows, **capacity)
     return EvalResult(tasks, success, reason.astype(str), label, pos_change, rot_change, start_pen, palm_rise, gq, sq,
                       list(grasps.joint_names), settings)
 

@@ -212,8 +212,20 @@ def test_gpu_code_path_mujoco_warp_separate_worlds_on_cpu(cases):
     res = evaluate(gs.subset([0, 1]), box, tasks=("lift",), perturbations=0, cfg=cfg)
     assert res.settings["backend"] == "mujoco_warp"
     assert res.reason[:, 0, 0].tolist() == ["success", "dropped"], (res.pos_change, res.rot_change)
+    assert res.settings["capacity_overflow_runs"] == 0 and res.settings["naconmax"] > 0, res.settings
     with pytest.raises(ValueError, match="backend"):
         SimCfg(backend="physx")
+
+
+def test_mujoco_warp_buffer_overflow_is_reported(cases):
+    """Too small a MuJoCo Warp contact buffer drops contacts: evaluate warns and records it in the settings
+    (the cage grasp touches the box with several finger links, so 2 contacts per world cannot hold them)."""
+    box, gs, _ = cases
+    cfg = SimCfg(backend="mujoco_warp", lift_height=0.05, lift_time=0.2, hold_time=0.1, nconmax=2)
+    with pytest.warns(RuntimeWarning, match="nconmax"):
+        res = evaluate(gs.subset([0]), box, tasks=("lift",), perturbations=0, cfg=cfg)
+    assert res.settings["capacity_overflow_runs"] == 1, res.settings
+    assert res.settings["overflow_bits"] != 0
 
 
 @pytest.mark.cuda

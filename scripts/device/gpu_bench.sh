@@ -17,9 +17,9 @@ for s in $S; do
     regions) timeout 90 python3 benchmarks/bench_regions.py --device cuda:0 --out $OUT/regions_$C.json 2>&1 | tail -6 ;;
     sim) timeout 220 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 1024 2048 --perturbations 1 --out $OUT/sim_$C.json 2>&1 | grep -v "^Module" | tail -8 | cut -c1-900 ;;
     # sim stages: a fresh machine JITs MuJoCo Warp first (~60 s); 8k-world batches of 1,425 steps take ~15-20 s each
-    simseq) timeout 300 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 512 2048 --perturbations 5 --batch 8192 --out $OUT/sim_seq2ms_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|^\[\|simulating' | uniq | tail -40 | cut -c1-700 ;;
-    simseq4) timeout 200 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 2048 --perturbations 5 --batch 8192 --dt 0.004 --out $OUT/sim_seq4ms_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|^\[\|simulating' | uniq | tail -40 | cut -c1-700 ;;
-    simobj) (cd benchmarks && timeout 250 python3 bench_sim.py --device cuda:0 --object mug --grasps 1024 --perturbations 5 --batch 8192 --out $OUT/sim_mug2ms_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|^\[\|simulating' | uniq | tail -40 | cut -c1-700) ;;
+    simseq) timeout 300 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 512 2048 --perturbations 5 --batch 8192 --out $OUT/sim_seq2ms_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|^\[\|simulating\|Warning\|overflow' | uniq | tail -40 | cut -c1-700 ;;
+    simseq4) timeout 200 python3 benchmarks/bench_sim.py --device cuda:0 --grasps 2048 --perturbations 5 --batch 8192 --dt 0.004 --out $OUT/sim_seq4ms_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|^\[\|simulating\|Warning\|overflow' | uniq | tail -40 | cut -c1-700 ;;
+    simobj) (cd benchmarks && timeout 250 python3 bench_sim.py --device cuda:0 --object mug --grasps 1024 --perturbations 5 --batch 8192 --out $OUT/sim_mug2ms_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|^\[\|simulating\|Warning\|overflow' | uniq | tail -40 | cut -c1-700) ;;
     simkern) (cd benchmarks && for o in box_cage mug; do timeout 150 python3 profile_sim_step.py --device cuda:0 --worlds 4096 --iters 50/20 --object $o --kernels 25 --budget-s 140 --out $OUT/profile_sim_kernels_$C.jsonl 2>&1 | grep '"kernels"\|setup\|graph' | cut -c1-3000; done) ;;
     simsucc) (cd benchmarks && timeout 420 python3 bench_sim_success.py --device cuda:0 --grasps 256 --out $OUT/sim_success_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
     aot) timeout 200 python3 -m pytest tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -8 ;;
