@@ -451,6 +451,12 @@ class _Batch:
         self.d_max_dp, self.d_max_dr, self.d_last_dp = (wp.zeros(n, dtype=wp.float64, device=dev) for _ in range(3))
         self.d_nan = wp.zeros(n, dtype=wp.int32, device=dev)
         self.d_snap = wp.zeros((n, 5), dtype=wp.float64, device=dev)
+        # MuJoCo Warp's per-world overflow bits (mujoco_warp.OverflowType): Newton clears them before every step,
+        # so ``sim_overflow`` ORs each step's into a per-run total (None on MuJoCo C)
+        ovf = None if use_cpu else getattr(getattr(self.solver, "mjw_data", None), "overflow", None)
+        self.d_overflow_step = ovf if ovf is not None and ovf.shape[0] == n else None
+        self.d_overflow = None if self.d_overflow_step is None else wp.zeros(n, dtype=wp.int32, device=dev)
+        self.overflow = None
         self._scheds = {}  # task -> (schedule dict, device arrays)
         self._graphs = {}  # (task, id(s0)) -> captured graph
         self.stepped = False
@@ -519,15 +525,8 @@ class _Batch:
         self.graph_error = None
         self.capture_s = 0.0
         self.step_s = 0.0
-        ovf = self._overflow_array()
-        if ovf is not None:  # MuJoCo Warp keeps its overflow flags until a reset: count per run
-            ovf.zero_()
-
-    def _overflow_array(self):
-        """MuJoCo Warp's per-world overflow bit flags (``mujoco_warp.OverflowType``), or None (MuJoCo C)."""
-        if self.use_cpu:
-            return None
-        return getattr(getattr(self.solver, "mjw_data", None), "overflow", None)
+        if self.d_overflow is not None:
+            self.d_overflow.zero_()
 
     # -- one simulation step, no host data: targets(k) -> solver -> track(k) -> k += 1 ----------------------
     def _step(self):
@@ -552,6 +551,8 @@ class _Batch:
                           self.s0.body_q, int(L.bodies_per_copy), self.d_palm_body, self.d_object_body, self.d_com],
                   outputs=[self.d_p_ref, self.d_R_ref, self.d_max_dp, self.d_max_dr, self.d_last_dp, self.d_nan,
                            self.d_snap])
+        if self.d_overflow is not None:
+            wp.launch(K.sim_overflow, dim=n, device=dev, inputs=[self.d_overflow_step], outputs=[self.d_overflow])
         wp.launch(K.sim_advance, dim=1, device=dev, inputs=[self.d_step])
         self.stepped = True
 
@@ -619,8 +620,7 @@ class _Batch:
         self.step_s = time.perf_counter() - t0 - self.capture_s
         bq = self.s0.body_q.numpy()
         z0 = self.body_q0[L.palm_body, 2]
-        ovf = self._overflow_array()
-        self.overflow = None if ovf is None else ovf.numpy().reshape(-1).astype(np.int64)
+        self.overflow = None if self.d_overflow is None else self.d_overflow.numpy().astype(np.int64)
         out = {"final": dict(max_dp=self.d_max_dp.numpy().copy(), max_dr=self.d_max_dr.numpy().copy(),
                              last_dp=self.d_last_dp.numpy().copy(), nan=self.d_nan.numpy() != 0,
                              palm_rise=np.nan_to_num(bq[L.palm_body, 2] - z0))}

@@ -72,6 +72,13 @@ def sim_advance(step_io: wp.array(dtype=wp.int32)):
     step_io[0] = step_io[0] + 1
 
 
+@wp.kernel
+def sim_overflow(overflow_in: wp.array(dtype=wp.int32), acc_out: wp.array(dtype=wp.int32)):
+    """OR one step's per-world MuJoCo Warp overflow bits (cleared by Newton before every step) into a run total."""
+    w = wp.tid()
+    acc_out[w] = acc_out[w] | overflow_in[w]
+
+
 @wp.func
 def _quat_to_mat_d(x: wp.float64, y: wp.float64, z: wp.float64, w: wp.float64) -> wp.mat33d:
     """Same formula as ``ifg_warp.sim_scene._quat_to_mat`` (x, y, z, w; unit quaternion assumed)."""

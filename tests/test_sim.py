@@ -218,12 +218,18 @@ def test_gpu_code_path_mujoco_warp_separate_worlds_on_cpu(cases):
 
 
 def test_mujoco_warp_buffer_overflow_is_reported(cases):
-    """Too small a MuJoCo Warp contact buffer drops contacts: evaluate warns and records it in the settings
-    (the cage grasp touches the box with several finger links, so 2 contacts per world cannot hold them)."""
+    """Too small a MuJoCo Warp contact buffer drops contacts: evaluate warns and records it in the settings.
+    The hand closes on the box (several finger links touch it: 4 contacts per world cannot hold them), then
+    re-opens (squeeze target = pregrasp) and drops it, so the last steps have no contacts: the overflow of the
+    middle of the run must still be counted (Newton clears MuJoCo Warp's flags before every step)."""
     box, gs, _ = cases
-    cfg = SimCfg(backend="mujoco_warp", lift_height=0.05, lift_time=0.2, hold_time=0.1, nconmax=2)
+    cage = gs.subset([0])
+    release = GraspSet(cage.hand, cage.joint_names, cage.wrist_pos, cage.wrist_rot, cage.grasp_q, cage.pregrasp_q,
+                       cage.pregrasp_q)
+    cfg = SimCfg(backend="mujoco_warp", lift_height=0.05, lift_time=0.2, hold_time=0.1, nconmax=4)
     with pytest.warns(RuntimeWarning, match="nconmax"):
-        res = evaluate(gs.subset([0]), box, tasks=("lift",), perturbations=0, cfg=cfg)
+        res = evaluate(release, box, tasks=("lift",), perturbations=0, cfg=cfg)
+    assert res.reason[0, 0, 0] == "dropped"
     assert res.settings["capacity_overflow_runs"] == 1, res.settings
     assert res.settings["overflow_bits"] != 0
 
