@@ -70,10 +70,27 @@ def main(argv=None):
                        "median_contact_distance_mm": s["median_contact_distance_mm"],
                        "valid_contacts_on_region": s["valid_contacts_on_region"],
                        "valid_contacts_on_true_part": float(on_part[res.valid].mean()) if res.valid.any() else float("nan"),
-                       "median_fc": s["median_fc"]}
+                       "median_fc": s["median_fc"],
+                       # which hand part makes the off-region contacts (valid grasps): group of each contact
+                       "valid_contacts_on_region_by_group": _on_region_by_group(res, cfg)}
                 rows.append(row)
                 print(json.dumps(row), flush=True)
                 _write(args, dev, rows)  # after every row: a time-boxed run keeps what it measured
+
+
+def _on_region_by_group(res, cfg) -> dict:
+    """Share of valid grasps' contacts on the region per hand group (finger / palm) of the contact candidate."""
+    from ifg_warp.hand import load_hand
+
+    hand = load_hand(res.grasps.hand)
+    group = hand.contacts[cfg.energy.contact_set].group[res.contact_idx]  # (B, n) group index per contact
+    v = res.valid
+    out = {}
+    for gi, name in enumerate(hand.group_names):
+        sel = group[v] == gi
+        if sel.any():
+            out[name] = float(res.contact_on_region[v][sel].mean())
+    return out
 
 
 def _write(args, dev, rows) -> None:
