@@ -43,11 +43,20 @@ def _quality_table(d, title):
              f"({d['rows'][0]['iters']} steps, {d['rows'][0]['method']}), seed 0.", "",
              "| object | part | region | batch | valid | median max pen. [mm] | median contact dist. [mm] | valid contacts on region | valid contacts on true part | grasps/s | valid grasps/s |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    by_group = any("valid_contacts_on_region_by_group" in r for r in d["rows"])
+    if by_group:  # which hand part makes the off-region contacts
+        lines[-2] += " on region per group (index / middle / ring / thumb / palm) |"
+        lines[-1] += "---|"
     for r in d["rows"]:
-        lines.append(f"| {r['object']} | {r['part']} | {r['region']} | {r['batch']} | {r['valid_fraction']:.0%} | {r['median_max_penetration_mm']:.2f} | "
-                     f"{r['median_contact_distance_mm']:.2f} | {r['valid_contacts_on_region']:.0%} | {r['valid_contacts_on_true_part']:.0%} | "
-                     f"{r['grasps_per_s']:.1f} | {r['valid_grasps_per_s']:.1f} |")
-    return "\n".join(lines) + "\n"
+        line = (f"| {r['object']} | {r['part']} | {r['region']} | {r['batch']} | {r['valid_fraction']:.0%} | {r['median_max_penetration_mm']:.2f} | "
+                f"{r['median_contact_distance_mm']:.2f} | {r['valid_contacts_on_region']:.0%} | {r['valid_contacts_on_true_part']:.0%} | "
+                f"{r['grasps_per_s']:.1f} | {r['valid_grasps_per_s']:.1f} |")
+        if by_group:
+            g = r.get("valid_contacts_on_region_by_group", {})
+            line += " " + " / ".join(f"{g[k]:.0%}" if k in g else "-" for k in ("index", "middle", "ring", "thumb", "palm")) + " |"
+        lines.append(line)
+    overrides = d.get("overrides")
+    return "\n".join(lines) + "\n" + (f"\nOverrides: `{' '.join(overrides)}`.\n" if overrides else "")
 
 
 def _sim_success_table(d, title):
@@ -174,6 +183,10 @@ def main():
     parts.append(_quality_table(_load("quality_h100_before.json"),
                                 "GPU (H100), all built-in objects, previous version (penetration measured with the optimiser's sparse samples)"))
     parts.append(_quality_table(_load("quality_cpu.json"), "CPU, all built-in objects"))
+    parts.append(_quality_table(_load("quality_cpu_b64.json"), "CPU, B=64, region rows (session 5), with the on-region share per hand group"))
+    parts.append(_quality_table(_load("quality_cpu_b64_refine20.json"),
+                                "CPU, B=64, `refine_iters=20` (same run as the table above): lower penetration, lower valid share on mug / spoon / screwdriver"))
+    parts.append(_quality_table(_load("quality_cpu_b256.json"), "CPU, B=256, the four weakest parts (session 5)"))
     parts.append("## Region proposal (issue #4)\n")
     keys = ["device", "device_name", "views", "width", "height", "faces", "rays", "cold.total_s", "warm_mean.total_s",
             "warm_mean.render_s", "warm_mean.segment_s", "warm_mean.clean_s", "warm_mean.deproject_vote_s", "warm_mean.area_iou",
