@@ -185,7 +185,10 @@ def main():
     parts.append(_quality_table(_load("quality_cpu.json"), "CPU, all built-in objects"))
     parts.append(_quality_table(_load("quality_cpu_b64.json"), "CPU, B=64, region rows (session 5), with the on-region share per hand group"))
     parts.append(_quality_table(_load("quality_cpu_b64_refine20.json"),
-                                "CPU, B=64, `refine_iters=20` (same run as the table above): lower penetration, lower valid share on mug / spoon / screwdriver"))
+                                "CPU, B=64, `refine_iters=20` with `refine_keep_better` (session 5): valid share >= the table above on every object, "
+                                "median penetration 10-45 % lower, 15-100 % more time on this 2-core CPU"))
+    parts.append(_quality_table(_load("quality_cpu_b64_refine20_plain.json"),
+                                "CPU, B=64, `refine_iters=20` applied to every grasp (before `refine_keep_better`): lower penetration but fewer valid grasps on mug / spoon / screwdriver"))
     parts.append(_quality_table(_load("quality_cpu_b256.json"), "CPU, B=256, the four weakest parts (session 5)"))
     parts.append("## Region proposal (issue #4)\n")
     keys = ["device", "device_name", "views", "width", "height", "faces", "rays", "cold.total_s", "warm_mean.total_s",

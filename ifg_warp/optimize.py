@@ -108,6 +108,10 @@ class OptimizeCfg:
             (CPU, B=64, 300 + 20) cut the dense-check median penetration mug 2.4 -> 1.7, pan 1.9 -> 1.0, hammer
             0.9 -> 0.5 mm, for +10-45 % time; the valid share moved mug 19 -> 12 %, pan 67 -> 70 %, hammer
             78 -> 73 % (E_fc rises a little). Use it when the simulator must not start in collision.
+        refine_keep_better: keep a grasp's refined state only where it is better than the unrefined one (valid
+            where that was not, or equally valid with a smaller dense-check penetration): alone, the refinement
+            turned some valid grasps invalid (it lifts contacts off the surface; CPU B=64 mug 17 -> 11 %, spoon
+            58 -> 50 % valid). Costs one more dense check.
         refine_lr_scale: step-size factor of the refinement; refine_hand_spacing [m] / refine_object_samples:
             its sample density (drawn with another seed than the final check's samples).
         progress: show a progress bar.
@@ -134,6 +138,7 @@ class OptimizeCfg:
     init: InitCfg = field(default_factory=InitCfg)
     validity: ValidityCfg = field(default_factory=ValidityCfg)
     refine_iters: int = 0
+    refine_keep_better: bool = True
     refine_lr_scale: float = 0.3
     refine_hand_spacing: float = 0.005
     refine_object_samples: int = 8192
@@ -502,6 +507,30 @@ def _dense_penetration(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspO
     return Ev.max_penetration(), Ev
 
 
+def _final_metrics(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspOptimizer, E: GraspEnergy, device, seed: int,
+                   Ev: GraspEnergy | None = None, max_pen: np.ndarray | None = None) -> dict:
+    """Energy, terms, contacts, dense-check penetration and validity (``cfg.validity``) of every grasp's best state
+    (``opt.best_x`` / ``opt.best_idx``); ``Ev``: the dense check energy of an earlier call, reused (same samples);
+    ``max_pen``: the dense-check result when already known for these states (skips the check)."""
+    opt._evaluate(opt.best_x, opt.best_idx, False, opt.e_cur)  # also unpacks the best state into opt.pos/rot6/q
+    energy = opt.e_cur.numpy().copy()
+    terms = E.terms_numpy()
+    cdist = E.contact_dist.numpy().copy()
+    if max_pen is not None:
+        pass
+    elif Ev is None:
+        max_pen, Ev = _dense_penetration(hand, objs, grasp_obj, rfs, cfg, opt, device, seed)
+    else:
+        Ev.forward(opt.pos, opt.rot6, opt.q, opt.best_idx)
+        max_pen = Ev.max_penetration()
+    vc = cfg.validity
+    valid = ((max_pen <= vc.max_penetration) & (np.abs(cdist).mean(1) <= vc.max_contact_distance)
+             & (terms["fc"] <= vc.max_fc) & (terms["spen"] <= vc.max_spen) & (terms["joints"] <= vc.max_joint_violation)
+             & np.isfinite(energy))
+    return dict(energy=energy, terms=terms, cpos=E.contact_pos.numpy().copy(), cdist=cdist,
+                cnrm=E.obj_normal.numpy().copy(), max_pen=max_pen, Ev=Ev, valid=valid)
+
+
 def _refine_dense(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspOptimizer, device, seed: int) -> None:
     """``cfg.refine_iters`` extra Adam steps from every grasp's best state with dense penetration samples
     (``refine_hand_spacing``, ``refine_object_samples`` area-uniform, drawn with another seed than the final
@@ -598,28 +627,31 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
     opt.set_state(wpos, R, q, idx)
     t1 = time.perf_counter()
     history = opt.run(cfg.n_iters, progress=cfg.progress)
+    Ev = merged_pen = None
     if cfg.refine_iters > 0:
+        if cfg.refine_keep_better:
+            x0, idx0 = opt.best_x.numpy().copy(), opt.best_idx.numpy().copy()
+            pre = _final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed)
         _refine_dense(h, objs, grasp_obj, rfs, cfg, opt, dev, seed)
+        if cfg.refine_keep_better:  # per grasp: the refined state only where it is better (see OptimizeCfg)
+            post = _final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed, Ev=pre["Ev"])
+            take = (post["valid"] & ~pre["valid"]) | ((post["valid"] == pre["valid"]) & (post["max_pen"] < pre["max_pen"]))
+            opt.best_x.assign(np.where(take[:, None], opt.best_x.numpy(), x0))
+            opt.best_idx.assign(np.where(take[:, None], opt.best_idx.numpy(), idx0))
+            Ev, merged_pen = pre["Ev"], np.where(take, post["max_pen"], pre["max_pen"])
     wp.synchronize_device(dev)
     t2 = time.perf_counter()
     # final evaluation at the best state of every grasp
     x = opt.best_x.numpy().copy()
+    m = _final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed, Ev=Ev, max_pen=merged_pen)
+    energy, terms, cpos, cdist, cnrm, max_pen, Ev, valid = (m[k] for k in ("energy", "terms", "cpos", "cdist", "cnrm",
+                                                                             "max_pen", "Ev", "valid"))
     idx = opt.best_idx.numpy().copy()
-    opt._evaluate(opt.best_x, opt.best_idx, False, opt.e_cur)
-    energy = opt.e_cur.numpy().copy()
-    terms = E.terms_numpy()
-    cpos = E.contact_pos.numpy().copy()
-    cdist = E.contact_dist.numpy().copy()
-    cnrm = E.obj_normal.numpy().copy()
-    max_pen, Ev = _dense_penetration(h, objs, grasp_obj, rfs, cfg, opt, dev, seed)
     wrist_pos, rot6, qf = x[:, :3].astype(np.float64), x[:, 3:9].astype(np.float64), x[:, 9:].astype(np.float64)
     Rf = rot6d_to_matrix(rot6)
     qf = np.clip(qf, h.lower, h.upper)
     opening = _pregrasp_openings(h, Ev, opt, qf, opt.best_idx, cfg)
     vc = cfg.validity
-    valid = ((max_pen <= vc.max_penetration) & (np.abs(cdist).mean(1) <= vc.max_contact_distance)
-             & (terms["fc"] <= vc.max_fc) & (terms["spen"] <= vc.max_spen) & (terms["joints"] <= vc.max_joint_violation)
-             & np.isfinite(energy))
     d = h.closing_direction
     results = []
     for k, (obj, rf) in enumerate(zip(objs, rfs)):

@@ -270,12 +270,24 @@ def test_region_weighted_object_samples(objects):
 
 def test_dense_refinement_reduces_penetration(objects):
     """OptimizeCfg.refine_iters: extra steps with dense penetration samples lower the (independently sampled)
-    final penetration check; off by default; bad settings are refused."""
-    obj = objects["hammer"]
+    final penetration check; off by default; bad settings are refused. With ``refine_keep_better`` (default) a
+    grasp takes its refined state only where that is better: no valid grasp is lost and none ends deeper. On
+    these spoon grasps the plain refinement leaves 2 of 8 deeper than before."""
+    obj = load_object(builtin_object("spoon"), name="spoon")
     rf = np.where(obj.face_mask("handle"))[0]
     base = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60), seed=2)
     ref = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=15), seed=2)
+    raw = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=15, refine_keep_better=False), seed=2)
     assert np.all(np.isfinite(ref.energy))
     assert ref.max_penetration.mean() < base.max_penetration.mean()
+    assert not (base.valid & ~ref.valid).any(), (base.valid, ref.valid)
+    same = ref.valid == base.valid
+    assert np.all(ref.max_penetration[same] <= base.max_penetration[same] + 1e-7)
+    # the plain refinement made some grasps worse; exactly those kept their unrefined state
+    worse = (raw.valid == base.valid) & (raw.max_penetration > base.max_penetration + 1e-7) | (base.valid & ~raw.valid)
+    assert worse.any()
+    kept = np.all(np.isclose(ref.grasps.wrist_pos, base.grasps.wrist_pos), axis=1)
+    assert kept[worse].all(), (kept, worse)
+    assert np.allclose(raw.grasps.wrist_pos[~kept], ref.grasps.wrist_pos[~kept])
     with pytest.raises(ValueError, match="refine"):
         optimize(obj, rf, n_grasps=2, cfg=OptimizeCfg(n_iters=2, refine_iters=-1))
