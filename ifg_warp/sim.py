@@ -454,7 +454,8 @@ class _Batch:
         # MuJoCo Warp's per-world overflow bits (mujoco_warp.OverflowType): Newton clears them before every step,
         # so ``sim_overflow`` ORs each step's into a per-run total (None on MuJoCo C)
         ovf = None if use_cpu else getattr(getattr(self.solver, "mjw_data", None), "overflow", None)
-        self.d_overflow_step = ovf if ovf is not None and ovf.shape[0] == n else None
+        ok = ovf is not None and ovf.ndim == 1 and ovf.shape[0] == n and ovf.dtype == wp.int32
+        self.d_overflow_step = ovf if ok else None  # another layout: no check rather than a failing launch
         self.d_overflow = None if self.d_overflow_step is None else wp.zeros(n, dtype=wp.int32, device=dev)
         self.overflow = None
         self._scheds = {}  # task -> (schedule dict, device arrays)
