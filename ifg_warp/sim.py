@@ -209,7 +209,10 @@ class EvalResult:
             ``protocol="separate"``). For a sequential run's Lift verdict: the rise at the end of the lift hold.
         trial_grasp_q / trial_squeeze_q: (B, 1+d, J) joint targets used per trial [rad].
         joint_names: order of the J joints.
-        settings: SimCfg as a dict plus backend/device/timing info.
+        settings: SimCfg as a dict plus backend/device/timing info; on MuJoCo Warp also ``capacity_overflow_runs``
+            (trial runs in which MuJoCo Warp dropped contacts or constraint rows: their verdicts are unreliable and
+            ``evaluate`` warns; raise ``SimCfg.nconmax`` / ``njmax``), ``overflow_bits`` (``mujoco_warp.OverflowType``
+            flags OR-ed over every step and trial, iteration limits included) and the ``naconmax`` / ``njmax`` used.
     """
 
     tasks: tuple
