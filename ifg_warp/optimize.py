@@ -516,11 +516,9 @@ def _final_metrics(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspOptim
     energy = opt.e_cur.numpy().copy()
     terms = E.terms_numpy()
     cdist = E.contact_dist.numpy().copy()
-    if max_pen is not None:
-        pass
-    elif Ev is None:
+    if max_pen is None and Ev is None:
         max_pen, Ev = _dense_penetration(hand, objs, grasp_obj, rfs, cfg, opt, device, seed)
-    else:
+    elif max_pen is None:
         Ev.forward(opt.pos, opt.rot6, opt.q, opt.best_idx)
         max_pen = Ev.max_penetration()
     vc = cfg.validity

@@ -360,31 +360,36 @@ def _resolve_device(device):
     return _wp.device(device)
 
 
+def _iteration_limit_bits() -> int | None:
+    """MuJoCo Warp's overflow bits for reaching the solver / line-search iteration limits (an accuracy knob, not
+    dropped data), or None when this mujoco_warp has another layout."""
+    try:
+        import mujoco_warp
+
+        ot = mujoco_warp.OverflowType
+        return int(ot.ITERATIONS | ot.LS_ITERATIONS)
+    except Exception:
+        return None
+
+
 def _quiet_iteration_warnings(solver) -> None:
     """Clear MuJoCo Warp's printf warnings for reaching the solver / line-search iteration limits (the
     overflow bits are still recorded); capacity overflows (contacts, constraint rows) keep warning."""
     mjw_model = getattr(solver, "mjw_model", None)
-    if mjw_model is None:
+    bits = _iteration_limit_bits()
+    if mjw_model is None or bits is None:  # another mujoco_warp layout: keep its warnings
         return
     try:
-        import mujoco_warp
-
-        ot = mujoco_warp.OverflowType
-        mjw_model.opt.warn_overflow = int(mjw_model.opt.warn_overflow) & ~int(ot.ITERATIONS | ot.LS_ITERATIONS)
-    except Exception:  # another mujoco_warp layout: keep its warnings
+        mjw_model.opt.warn_overflow = int(mjw_model.opt.warn_overflow) & ~bits
+    except Exception:  # no such option in this layout: keep its warnings
         pass
 
 
 def _capacity_overflow_mask() -> int:
-    """MuJoCo Warp overflow bits that mean dropped contacts / constraint rows (every bit but the iteration
-    limits, which only say that the solver stopped at ``iterations``)."""
-    try:
-        import mujoco_warp
-
-        ot = mujoco_warp.OverflowType
-        return int(ot.ALL) & ~int(ot.ITERATIONS | ot.LS_ITERATIONS)
-    except Exception:  # another mujoco_warp layout: count every bit
-        return ~0
+    """MuJoCo Warp overflow bits that mean dropped contacts / constraint rows: every bit but the iteration limits
+    (every bit when the layout is unknown)."""
+    bits = _iteration_limit_bits()
+    return ~0 if bits is None else ~bits
 
 
 # Warp graphs: capture CUDA steps by default; CPU graphs (Warp APIC replay, MuJoCo Warp only) are a test
@@ -763,6 +768,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     n_captures = 0
     graph_used, graph_errors, solver_iters = [], [], None
     overflow_bits, capacity_overflows = 0, 0  # MuJoCo Warp's overflow flags over all real trials and runs
+    capacity_mask = _capacity_overflow_mask()
     pen_done = np.zeros(B, bool)
     run = None
     bar = None
@@ -817,8 +823,8 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
             solver_iters = (run.iterations, run.ls_iterations)
             if run.overflow is not None:
                 ob = run.overflow[:n_real]
-                overflow_bits |= int(np.bitwise_or.reduce(ob)) if len(ob) else 0
-                capacity_overflows += int(np.count_nonzero(ob & _capacity_overflow_mask()))
+                overflow_bits |= int(np.bitwise_or.reduce(ob))
+                capacity_overflows += int(np.count_nonzero(ob & capacity_mask))
             for ti, which in verdicts:
                 r_ = out[which]
                 for i in range(n_real):

@@ -268,7 +268,7 @@ def test_region_weighted_object_samples(objects):
     assert np.isin(obj.sdf(base).face, rf).mean() < on.mean()
 
 
-def test_dense_refinement_reduces_penetration(objects):
+def test_dense_refinement_reduces_penetration():
     """OptimizeCfg.refine_iters: extra steps with dense penetration samples lower the (independently sampled)
     final penetration check; off by default; bad settings are refused. With ``refine_keep_better`` (default) a
     grasp takes its refined state only where that is better: no valid grasp is lost and none ends deeper. On
