@@ -23,7 +23,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--batch", type=int, nargs="+", default=[16])
-    ap.add_argument("--iters", type=int, default=200)
+    ap.add_argument("--iters", type=int, default=None, help="optimisation steps (default: OptimizeCfg's default)")
     ap.add_argument("--objects", nargs="+", default=list(PARTS))
     ap.add_argument("--method", default="adam")
     ap.add_argument("--whole", action="store_true", help="also run region_faces=None")
@@ -39,6 +39,8 @@ def main(argv=None):
     from ifg_warp.optimize import OptimizeCfg, optimize
 
     dev = _wp.device(args.device)
+    if args.iters is None:
+        args.iters = OptimizeCfg().n_iters
     rows = []
     for B in args.batch:
         for name in args.objects:
