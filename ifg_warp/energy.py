@@ -170,6 +170,14 @@ class ObjectSet:
         s.lower = wp.array(np.array([o.bounds[0] - 1e-4 for o in objects], np.float32), dtype=wp.vec3, device=device)
         s.upper = wp.array(np.array([o.bounds[1] + 1e-4 for o in objects], np.float32), dtype=wp.vec3, device=device)
         s.region_mesh = wp.array(np.array(ids, np.uint64), dtype=wp.uint64, device=device)
+        flags = []
+        for o, rf in zip(objects, region_faces):
+            f = np.zeros(len(o.trimesh.faces), np.uint8)
+            if rf is not None:
+                f[np.asarray(rf)] = 1
+            flags.append(f)
+        s.region_face = wp.array(np.concatenate(flags), dtype=wp.uint8, device=device)
+        s.face_start = wp.array(np.cumsum([0] + [len(f) for f in flags[:-1]]).astype(np.int32), dtype=int, device=device)
         s.samples = wp.array(samples, dtype=wp.vec3, device=device)
         grids = [o.coarse_sdf(device=device) for o in objects]
         starts = np.cumsum([0] + [g.values.size for g in grids[:-1]])
@@ -195,8 +203,8 @@ class ObjectSet:
         from .kernels import energy as ke
 
         s = ke.ObjectBatch()
-        for k in ("mesh", "winding", "com", "inv_size", "max_dist", "lower", "upper", "region_mesh", "samples",
-                  "grid", "grid_start", "grid_dims", "grid_origin", "grid_h"):
+        for k in ("mesh", "winding", "com", "inv_size", "max_dist", "lower", "upper", "region_mesh", "region_face",
+                  "face_start", "samples", "grid", "grid_start", "grid_dims", "grid_origin", "grid_h"):
             setattr(s, k, getattr(self.struct, k))
         s.grasp_obj = wp.array(np.asarray(grasp_obj, np.int32), dtype=int, device=self.device)
         return s

@@ -53,6 +53,8 @@ class ObjectBatch:
     lower: wp.array(dtype=wp.vec3)  # (O,) AABB of the mesh [m]
     upper: wp.array(dtype=wp.vec3)
     region_mesh: wp.array(dtype=wp.uint64)  # (O,) region sub-mesh id, 0 = none
+    region_face: wp.array(dtype=wp.uint8)  # 1 where a face of the object lies in its region, all objects concatenated
+    face_start: wp.array(dtype=int)  # (O,) first face of each object in ``region_face``
     samples: wp.array2d(dtype=wp.vec3)  # (O, N_o) surface samples [m]
     grid: wp.array(dtype=float)  # coarse SDF node values of all objects, concatenated [m]
     grid_start: wp.array(dtype=int)  # (O,) first node of each object in ``grid``
@@ -68,6 +70,7 @@ class Query:
     n: wp.vec3  # outward face normal at the closest point
     g: wp.vec3  # d(d)/dx: sign * (x - c) / |x - c|, the face normal on the surface
     hit: int
+    face: int  # closest face (valid when hit == 1)
 
 
 @wp.func
@@ -102,6 +105,7 @@ def signed_distance(mesh: wp.uint64, winding: int, p: wp.vec3, max_dist: float) 
         r = wp.length(p - c)
         out.n = n
         out.hit = 1
+        out.face = face
         if r > 1.0e-9:
             out.d = sign * r
             out.g = (p - c) * (sign / r)
@@ -200,14 +204,21 @@ def _contacts_kernel(
         g = weights_in[TERM_DIS] * s * q.g
     rm = obj.region_mesh[o]
     if rm != wp.uint64(0):
-        rq = wp.mesh_query_point_no_sign(rm, x, max_query)
         dr = max_query
-        if rq.result:
-            cr = wp.mesh_eval_position(rm, rq.face, rq.u, rq.v)
-            r = wp.length(x - cr)
-            dr = r
-            if r > 1.0e-9:
-                g += weights_in[TERM_REGION] * (x - cr) / r
+        # the region is a subset of the mesh: when the mesh's closest face is a region face, its closest point is
+        # also the region's (exact), and the second BVH query is skipped (most contacts of a seeded grasp)
+        if q.hit == 1 and obj.region_face[obj.face_start[o] + q.face] != wp.uint8(0):
+            dr = wp.abs(q.d)
+            if dr > 1.0e-9:
+                g += weights_in[TERM_REGION] * wp.where(q.d < 0.0, -1.0, 1.0) * q.g
+        else:
+            rq = wp.mesh_query_point_no_sign(rm, x, max_query)
+            if rq.result:
+                cr = wp.mesh_eval_position(rm, rq.face, rq.u, rq.v)
+                r = wp.length(x - cr)
+                dr = r
+                if r > 1.0e-9:
+                    g += weights_in[TERM_REGION] * (x - cr) / r
         wp.atomic_add(terms_out, b, TERM_REGION, dr)
     if grad == 1:
         add_point_grad(link_gpos_out, link_grot_out, b, l, g, a)

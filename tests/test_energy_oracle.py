@@ -133,6 +133,11 @@ def test_terms_match_warp(setup):
     for k, name in enumerate(TERM_NAMES):
         assert (w["terms"][:, k] > 1e-4).any(), f"Warp term {name} is zero for every grasp: set-up does not exercise it"
         assert (t[:, k] > 1e-4).any(), name
+    # E_region has two code paths (closest mesh face in the region: no second BVH query; else the region's own
+    # query): both must be exercised by these contacts
+    face = s["mug"].sdf(s["ge"].contact_pos.numpy().reshape(-1, 3), max_dist=1.0).face
+    in_region = np.isin(face, s["region"])
+    assert 0 < in_region.sum() < len(in_region), in_region.mean()
     # E_fc's force magnitudes come from an inner minimisation (float32 in Warp, float64 in torch) whose
     # discrete pivot choices may differ at the last digits: rtol 2e-3 there, RTOL everywhere else
     fc = TERM_NAMES.index("fc")
