@@ -39,8 +39,13 @@ def _energy_table(d, title):
 def _quality_table(d, title):
     if d is None:
         return f"### {title}\n\n_not measured yet_\n"
-    lines = [f"### {title}", "", f"Device: **{d.get('device_name', d.get('device'))}**; date {d.get('date')}; default `OptimizeCfg` "
-             f"({d['rows'][0]['iters']} steps, {d['rows'][0]['method']}), seed 0.", "",
+    from ifg_warp.optimize import OptimizeCfg
+
+    it = d["rows"][0]["iters"]
+    n0 = OptimizeCfg().n_iters
+    steps = f"defaults ({it} steps" if it == n0 else f"defaults except **n_iters = {it}** (default {n0}"
+    lines = [f"### {title}", "", f"Device: **{d.get('device_name', d.get('device'))}**; date {d.get('date')}; `OptimizeCfg` "
+             f"{steps}; {d['rows'][0]['method']}), seed 0.", "",
              "| object | part | region | batch | valid | median max pen. [mm] | median contact dist. [mm] | valid contacts on region | valid contacts on true part | grasps/s | valid grasps/s |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     by_group = any("valid_contacts_on_region_by_group" in r for r in d["rows"])
