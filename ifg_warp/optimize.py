@@ -104,14 +104,18 @@ class OptimizeCfg:
             body under its handle, and a simulator then starts in collision).
         squeeze: squeeze = grasp closed by this angle [rad] (the fingers press when driven there).
         energy: EnergyCfg; init: InitCfg; validity: ValidityCfg.
-        refine_iters: extra Adam steps after the optimisation with dense penetration samples (0 = off). 20 steps
-            (CPU, B=64, 300 + 20) cut the dense-check median penetration mug 2.4 -> 1.7, pan 1.9 -> 1.0, hammer
-            0.9 -> 0.5 mm, for +10-45 % time; the valid share moved mug 19 -> 12 %, pan 67 -> 70 %, hammer
-            78 -> 73 % (E_fc rises a little). Use it when the simulator must not start in collision.
+        refine_iters: extra Adam steps after the optimisation with dense penetration samples (0 = off), on the
+            grasps selected by ``refine_min_penetration``, keeping the better state (``refine_keep_better``).
+            Default 20: CPU, B=256, dense-check median penetration mug handle 2.10 -> 1.75 mm (the < 2 mm target),
+            pan 1.81 -> 1.00, drill 1.16 -> 0.84, spray neck 1.28 -> 0.93 mm, valid share within +-3 points, about
+            the same time; B=64, all 9 objects: +2-30 % time in two runs (refining every grasp: +15-100 %).
         refine_keep_better: keep a grasp's refined state only where it is better than the unrefined one (valid
             where that was not, or equally valid with a smaller dense-check penetration): alone, the refinement
             turned some valid grasps invalid (it lifts contacts off the surface; CPU B=64 mug 17 -> 11 %, spoon
             58 -> 50 % valid). Costs one more dense check.
+        refine_min_penetration: only grasps that are invalid or whose dense-check penetration exceeds this [m] are
+            refined (they are gathered into a smaller batch); 0 refines every grasp. Valid grasps that are already
+            shallow gain little from the refinement, and on parts where most grasps are valid this cuts its cost.
         refine_lr_scale: step-size factor of the refinement; refine_hand_spacing [m] / refine_object_samples:
             its sample density (drawn with another seed than the final check's samples).
         progress: show a progress bar.
@@ -137,8 +141,9 @@ class OptimizeCfg:
     energy: EnergyCfg = field(default_factory=EnergyCfg)
     init: InitCfg = field(default_factory=InitCfg)
     validity: ValidityCfg = field(default_factory=ValidityCfg)
-    refine_iters: int = 0
+    refine_iters: int = 20
     refine_keep_better: bool = True
+    refine_min_penetration: float = 0.001
     refine_lr_scale: float = 0.3
     refine_hand_spacing: float = 0.005
     refine_object_samples: int = 8192
@@ -153,9 +158,10 @@ class OptimizeCfg:
         if self.resample_every < 1:
             raise ValueError("OptimizeCfg.resample_every must be >= 1")
         if int(self.refine_iters) < 0 or not (self.refine_lr_scale > 0 and self.refine_hand_spacing > 0
-                                                and int(self.refine_object_samples) >= 1):
+                                                and int(self.refine_object_samples) >= 1
+                                                and self.refine_min_penetration >= 0):
             raise ValueError("OptimizeCfg.refine_iters must be >= 0, refine_lr_scale and refine_hand_spacing > 0, "
-                             "refine_object_samples >= 1")
+                             "refine_object_samples >= 1, refine_min_penetration >= 0")
         if not (self.validity.check_hand_spacing > 0 and int(self.validity.check_object_samples) >= 1):
             raise ValueError("ValidityCfg.check_hand_spacing must be > 0 and check_object_samples >= 1")
         self.energy.validate()
@@ -529,24 +535,33 @@ def _final_metrics(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspOptim
                 cnrm=E.obj_normal.numpy().copy(), max_pen=max_pen, Ev=Ev, valid=valid)
 
 
-def _refine_dense(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspOptimizer, device, seed: int) -> None:
-    """``cfg.refine_iters`` extra Adam steps from every grasp's best state with dense penetration samples
-    (``refine_hand_spacing``, ``refine_object_samples`` area-uniform, drawn with another seed than the final
-    check's), contacts fixed, step sizes scaled by ``refine_lr_scale``; the refined best states replace
-    ``opt.best_x`` / ``opt.best_idx``."""
+def _refine_dense(hand, objs, grasp_obj, rfs, cfg: OptimizeCfg, opt: GraspOptimizer, device, seed: int,
+                  select: np.ndarray | None = None) -> None:
+    """``cfg.refine_iters`` extra Adam steps from the best state of the grasps in ``select`` ((B,) bool; None = all)
+    with dense penetration samples (``refine_hand_spacing``, ``refine_object_samples`` area-uniform, drawn with
+    another seed than the final check's), contacts fixed, step sizes scaled by ``refine_lr_scale``; the selected
+    grasps run as one smaller batch and their refined best states replace theirs in ``opt.best_x`` / ``opt.best_idx``."""
     import dataclasses
 
-    Er = _dense_energy(hand, objs, grasp_obj, rfs, cfg, cfg.refine_hand_spacing, cfg.refine_object_samples, device,
-                       seed + 11)
+    sel = np.arange(len(grasp_obj)) if select is None else np.flatnonzero(select)
+    if len(sel) == 0:
+        return
+    Er = _dense_energy(hand, objs, np.asarray(grasp_obj)[sel], rfs, cfg, cfg.refine_hand_spacing,
+                       cfg.refine_object_samples, device, seed + 11)
     f = float(cfg.refine_lr_scale)
     rcfg = dataclasses.replace(cfg, n_iters=cfg.refine_iters, resample_every=cfg.refine_iters + 1, refine_iters=0,
                                lr_pos=cfg.lr_pos * f, lr_rot=cfg.lr_rot * f, lr_joint=cfg.lr_joint * f, progress=False)
     ro = GraspOptimizer(Er, rcfg, seed=seed)
-    xb = opt.best_x.numpy()
-    ro.set_state(xb[:, :3], rot6d_to_matrix(xb[:, 3:9].astype(np.float64)), xb[:, 9:], opt.best_idx.numpy())
+    xb, ib = opt.best_x.numpy(), opt.best_idx.numpy()
+    ro.set_state(xb[sel, :3], rot6d_to_matrix(xb[sel, 3:9].astype(np.float64)), xb[sel, 9:], ib[sel])
     ro.run(cfg.refine_iters)
-    wp.copy(opt.best_x, ro.best_x)
-    wp.copy(opt.best_idx, ro.best_idx)
+    if len(sel) == len(grasp_obj):
+        wp.copy(opt.best_x, ro.best_x)
+        wp.copy(opt.best_idx, ro.best_idx)
+    else:
+        xb[sel], ib[sel] = ro.best_x.numpy(), ro.best_idx.numpy()
+        opt.best_x.assign(xb)
+        opt.best_idx.assign(ib)
 
 
 def _pregrasp_openings(hand, E_dense: GraspEnergy, opt: GraspOptimizer, q: np.ndarray, idx, cfg: OptimizeCfg) -> np.ndarray:
@@ -627,11 +642,16 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
     history = opt.run(cfg.n_iters, progress=cfg.progress)
     Ev = merged_pen = None
     if cfg.refine_iters > 0:
-        if cfg.refine_keep_better:
+        select = None
+        if cfg.refine_keep_better or cfg.refine_min_penetration > 0:
             x0, idx0 = opt.best_x.numpy().copy(), opt.best_idx.numpy().copy()
             pre = _final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed)
-        _refine_dense(h, objs, grasp_obj, rfs, cfg, opt, dev, seed)
-        if cfg.refine_keep_better:  # per grasp: the refined state only where it is better (see OptimizeCfg)
+            if cfg.refine_min_penetration > 0:
+                select = ~pre["valid"] | (pre["max_pen"] > cfg.refine_min_penetration)
+        _refine_dense(h, objs, grasp_obj, rfs, cfg, opt, dev, seed, select)
+        if not cfg.refine_keep_better:
+            Ev = pre["Ev"] if select is not None else None
+        else:  # per grasp: the refined state only where it is better (see OptimizeCfg)
             post = _final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed, Ev=pre["Ev"])
             take = (post["valid"] & ~pre["valid"]) | ((post["valid"] == pre["valid"]) & (post["max_pen"] < pre["max_pen"]))
             opt.best_x.assign(np.where(take[:, None], opt.best_x.numpy(), x0))

@@ -270,14 +270,15 @@ def test_region_weighted_object_samples(objects):
 
 def test_dense_refinement_reduces_penetration():
     """OptimizeCfg.refine_iters: extra steps with dense penetration samples lower the (independently sampled)
-    final penetration check; off by default; bad settings are refused. With ``refine_keep_better`` (default) a
+    final penetration check; bad settings are refused. With ``refine_keep_better`` (default) a
     grasp takes its refined state only where that is better: no valid grasp is lost and none ends deeper. On
     these spoon grasps the plain refinement leaves 2 of 8 deeper than before."""
     obj = load_object(builtin_object("spoon"), name="spoon")
     rf = np.where(obj.face_mask("handle"))[0]
-    base = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60), seed=2)
-    ref = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=15), seed=2)
-    raw = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=15, refine_keep_better=False), seed=2)
+    base = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=0), seed=2)
+    ref = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=15, refine_min_penetration=0.0), seed=2)
+    raw = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=15, refine_keep_better=False,
+                                                        refine_min_penetration=0.0), seed=2)
     assert np.all(np.isfinite(ref.energy))
     assert ref.max_penetration.mean() < base.max_penetration.mean()
     assert not (base.valid & ~ref.valid).any(), (base.valid, ref.valid)
@@ -291,3 +292,25 @@ def test_dense_refinement_reduces_penetration():
     assert np.allclose(raw.grasps.wrist_pos[~kept], ref.grasps.wrist_pos[~kept])
     with pytest.raises(ValueError, match="refine"):
         optimize(obj, rf, n_grasps=2, cfg=OptimizeCfg(n_iters=2, refine_iters=-1))
+    with pytest.raises(ValueError, match="refine_min_penetration"):
+        optimize(obj, rf, n_grasps=2, cfg=OptimizeCfg(n_iters=2, refine_iters=1, refine_min_penetration=-1.0))
+
+
+def test_dense_refinement_of_selected_grasps_only():
+    """``refine_min_penetration``: grasps that are valid and shallower than it keep their unrefined state exactly;
+    the others, refined as a smaller batch, end where refining the whole batch puts them (the grasps of a batch
+    are independent, so gathering and scattering them must not change a bit of the result)."""
+    obj = load_object(builtin_object("screwdriver"), name="screwdriver")
+    rf = np.where(obj.face_mask("handle"))[0]
+    kw = dict(n_iters=120, refine_iters=15, refine_keep_better=False)
+    base = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=120, refine_iters=0), seed=2)
+    every = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(**kw, refine_min_penetration=0.0), seed=2)
+    thr = float(np.median(base.max_penetration[base.valid]))  # some valid grasps below it, some above
+    some = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(**kw, refine_min_penetration=thr), seed=2)
+    skipped = base.valid & (base.max_penetration <= thr)
+    assert 0 < skipped.sum() < len(skipped), skipped
+    for a in ("wrist_pos", "wrist_rot", "grasp_q"):
+        np.testing.assert_array_equal(getattr(some.grasps, a)[skipped], getattr(base.grasps, a)[skipped])
+        np.testing.assert_allclose(getattr(some.grasps, a)[~skipped], getattr(every.grasps, a)[~skipped], atol=1e-6)
+    assert not np.allclose(every.grasps.wrist_pos[skipped], base.grasps.wrist_pos[skipped])  # refining them moves them
+    np.testing.assert_allclose(some.max_penetration[~skipped], every.max_penetration[~skipped], atol=1e-6)

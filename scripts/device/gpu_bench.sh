@@ -10,9 +10,9 @@ for s in $S; do
   case $s in
     tests) timeout 200 python3 -m pytest tests/test_hand.py tests/test_objects.py tests/test_render.py tests/test_optimize.py tests/test_regions.py tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -25 ;;
     energy) timeout 240 python3 benchmarks/bench_energy.py --device cuda --batch 4096 --repeats 3 --out $OUT/energy_$C.json 2>&1 | grep -E "^B=|object" ;;
-    # opt: the default schedule (300 steps); optref: the same with the dense refinement (decides refine_iters' default)
+    # opt: the defaults (300 steps + the selective dense refinement); optnoref: the same without the refinement (its cost)
     opt) timeout 200 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 8192 --iters 300 --objects hammer screwdriver --out $OUT/opt4096_$C.json 2>&1 | grep '^{' | cut -c1-400 ;;
-    optref) timeout 200 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 --iters 300 --objects hammer screwdriver mug --set refine_iters=20 --out $OUT/opt4096_refine20_$C.json 2>&1 | grep '^{' | cut -c1-400 ;;
+    optnoref) timeout 200 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 8192 --iters 300 --objects hammer screwdriver --set refine_iters=0 --out $OUT/opt4096_norefine_$C.json 2>&1 | grep '^{' | cut -c1-400 ;;
     opt200) timeout 150 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 8192 --iters 200 --objects hammer screwdriver --out $OUT/opt4096_200it_$C.json 2>&1 | grep '^{' | cut -c1-400 ;;
     prof) (cd benchmarks && timeout 120 python3 profile_optimize.py --device cuda:0 --batch 4096 --iters 50 --out $OUT/profile_optimize_$C.json 2>&1 | grep '^{' | cut -c1-3500) ;;
     simprof) (cd benchmarks && timeout 240 python3 profile_sim_step.py --device cuda:0 --out $OUT/profile_sim_$C.json 2>&1 | tail -30 | cut -c1-600) ;;
