@@ -109,10 +109,11 @@ def test_same_seed_same_grasps_on_cpu(objects):
 
 def test_anneal_baseline_lowers_the_energy(objects):
     obj = objects["knife"]
-    res0 = optimize(obj, None, n_grasps=8, cfg=OptimizeCfg(n_iters=0, method="anneal"), seed=1)
-    res = optimize(obj, None, n_grasps=8, cfg=OptimizeCfg(n_iters=40, method="anneal"), seed=1)
+    # the optimisers alone (the dense refinement after them is off)
+    res0 = optimize(obj, None, n_grasps=8, cfg=OptimizeCfg(n_iters=0, method="anneal", refine_iters=0), seed=1)
+    res = optimize(obj, None, n_grasps=8, cfg=OptimizeCfg(n_iters=40, method="anneal", refine_iters=0), seed=1)
     assert np.median(res.energy) < np.median(res0.energy)
-    adam = optimize(obj, None, n_grasps=8, cfg=OptimizeCfg(n_iters=40, method="adam"), seed=1)
+    adam = optimize(obj, None, n_grasps=8, cfg=OptimizeCfg(n_iters=40, method="adam", refine_iters=0), seed=1)
     assert np.median(adam.energy) < np.median(res0.energy)
 
 
