@@ -13,6 +13,7 @@ for s in $S; do
     # opt: the defaults (300 steps + the selective dense refinement); optnoref: the same without the refinement (its cost)
     opt) timeout 200 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 8192 --iters 300 --objects hammer screwdriver --out $OUT/opt4096_$C.json 2>&1 | grep '^{' | cut -c1-400 ;;
     optnoref) timeout 200 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 8192 --iters 300 --objects hammer screwdriver --set refine_iters=0 --out $OUT/opt4096_norefine_$C.json 2>&1 | grep '^{' | cut -c1-400 ;;
+    optquick) timeout 150 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 8192 --objects hammer --out $OUT/opt4096_$C.json 2>&1 | grep '^{' | cut -c1-400 ;;
     opt200) timeout 150 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 4096 8192 --iters 200 --objects hammer screwdriver --out $OUT/opt4096_200it_$C.json 2>&1 | grep '^{' | cut -c1-400 ;;
     prof) (cd benchmarks && timeout 120 python3 profile_optimize.py --device cuda:0 --batch 4096 --iters 50 --out $OUT/profile_optimize_$C.json 2>&1 | grep '^{' | cut -c1-3500) ;;
     simprof) (cd benchmarks && timeout 240 python3 profile_sim_step.py --device cuda:0 --out $OUT/profile_sim_$C.json 2>&1 | tail -30 | cut -c1-600) ;;
