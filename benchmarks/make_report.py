@@ -45,12 +45,15 @@ def _quality_table(d, title):
     n0 = OptimizeCfg().n_iters
     steps = f"defaults ({it} steps" if it == n0 else f"defaults except **n_iters = {it}** (default {n0}"
     r0 = d["rows"][0]
-    if "refine_iters" not in r0:  # written before session 6, when the defaults had no refinement
-        steps += ", no dense refinement: the defaults then"
+    ov = list(d.get("overrides") or [])
+    if "refine_iters" not in r0:  # written before session 6: no refinement unless overridden, on every grasp
+        n_ref = next((int(o.split("=", 1)[1]) for o in ov if o.startswith("refine_iters=")), 0)
+        steps += (f", dense refinement {n_ref} steps on every grasp" if n_ref
+                  else ", no dense refinement: the defaults then")
     elif r0["refine_iters"]:
         steps += f", dense refinement {r0['refine_iters']} steps on grasps invalid or deeper than {r0['refine_min_penetration'] * 1e3:g} mm"
     lines = [f"### {title}", "", f"Device: **{d.get('device_name', d.get('device'))}**; date {d.get('date')}; `OptimizeCfg` "
-             f"{steps}; {d['rows'][0]['method']}), seed 0.", "",
+             f"{steps}; {d['rows'][0]['method']}), seed 0." + (f" Overrides: `{' '.join(ov)}`." if ov else ""), "",
              "| object | part | region | batch | valid | median max pen. [mm] | median contact dist. [mm] | valid contacts on region | valid contacts on true part | grasps/s | valid grasps/s |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     by_group = any("valid_contacts_on_region_by_group" in r for r in d["rows"])
