@@ -41,10 +41,9 @@ def _quality_table(d, title):
         return f"### {title}\n\n_not measured yet_\n"
     from ifg_warp.optimize import OptimizeCfg
 
-    it = d["rows"][0]["iters"]
-    n0 = OptimizeCfg().n_iters
-    steps = f"defaults ({it} steps" if it == n0 else f"defaults except **n_iters = {it}** (default {n0}"
     r0 = d["rows"][0]
+    it, n0 = r0["iters"], OptimizeCfg().n_iters
+    steps = f"defaults ({it} steps" if it == n0 else f"defaults except **n_iters = {it}** (default {n0}"
     ov = list(d.get("overrides") or [])
     if "refine_iters" not in r0:  # written before session 6: no refinement unless overridden, on every grasp
         n_ref = next((int(o.split("=", 1)[1]) for o in ov if o.startswith("refine_iters=")), 0)
@@ -53,7 +52,7 @@ def _quality_table(d, title):
     elif r0["refine_iters"]:
         steps += f", dense refinement {r0['refine_iters']} steps on grasps invalid or deeper than {r0['refine_min_penetration'] * 1e3:g} mm"
     lines = [f"### {title}", "", f"Device: **{d.get('device_name', d.get('device'))}**; date {d.get('date')}; `OptimizeCfg` "
-             f"{steps}; {d['rows'][0]['method']}), seed 0." + (f" Overrides: `{' '.join(ov)}`." if ov else ""), "",
+             f"{steps}; {r0['method']}), seed 0." + (f" Overrides: `{' '.join(ov)}`." if ov else ""), "",
              "| object | part | region | batch | valid | median max pen. [mm] | median contact dist. [mm] | valid contacts on region | valid contacts on true part | grasps/s | valid grasps/s |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     by_group = any("valid_contacts_on_region_by_group" in r for r in d["rows"])
@@ -195,17 +194,20 @@ def main():
     parts.append(_quality_table(_load("quality_h200.json"), "GPU (H200), all built-in objects, session 2 (sparser sampling defaults: 1.5 cm hand grid, 1,024 object samples)"))
     parts.append(_quality_table(_load("quality_h100_before.json"),
                                 "GPU (H100), all built-in objects, previous version (penetration measured with the optimiser's sparse samples)"))
-    parts.append(_quality_table(_load("quality_cpu.json"), "CPU, all built-in objects, B=32, current defaults (session 6)"))
-    parts.append(_quality_table(_load("quality_cpu_b64.json"), "CPU, B=64, region rows, current defaults (session 6), with the on-region share per hand group"))
-    parts.append(_quality_table(_load("quality_cpu_b256.json"), "CPU, B=256, the four weakest parts, current defaults (session 6)"))
-    parts.append(_quality_table(_load("quality_cpu_b32_norefine.json"), "CPU, all built-in objects, B=32, session-4/5 defaults (no refinement)"))
-    parts.append(_quality_table(_load("quality_cpu_b64_norefine.json"), "CPU, B=64, region rows, session-5 defaults (no refinement)"))
-    parts.append(_quality_table(_load("quality_cpu_b64_refine20.json"),
-                                "CPU, B=64, session 5: `refine_iters=20` with `refine_keep_better` on every grasp (no `refine_min_penetration` "
-                                "selection): median penetration 10-45 % lower than without, 15-100 % more time on this 2-core CPU"))
-    parts.append(_quality_table(_load("quality_cpu_b64_refine20_plain.json"),
-                                "CPU, B=64, `refine_iters=20` applied to every grasp (before `refine_keep_better`): lower penetration but fewer valid grasps on mug / spoon / screwdriver"))
-    parts.append(_quality_table(_load("quality_cpu_b256_norefine.json"), "CPU, B=256, the four weakest parts, session-5 defaults (no refinement)"))
+    for name, title in [
+        ("quality_cpu.json", "CPU, all built-in objects, B=32, current defaults (session 6)"),
+        ("quality_cpu_b64.json", "CPU, B=64, region rows, current defaults (session 6), with the on-region share per hand group"),
+        ("quality_cpu_b256.json", "CPU, B=256, the four weakest parts, current defaults (session 6)"),
+        ("quality_cpu_b32_norefine.json", "CPU, all built-in objects, B=32, session-4/5 defaults (no refinement)"),
+        ("quality_cpu_b64_norefine.json", "CPU, B=64, region rows, session-5 defaults (no refinement)"),
+        ("quality_cpu_b64_refine20.json",
+         "CPU, B=64, session 5: `refine_iters=20` with `refine_keep_better` on every grasp (no `refine_min_penetration` "
+         "selection): median penetration 10-45 % lower than without, 15-100 % more time on this 2-core CPU"),
+        ("quality_cpu_b64_refine20_plain.json",
+         "CPU, B=64, `refine_iters=20` applied to every grasp (before `refine_keep_better`): lower penetration but fewer valid grasps on mug / spoon / screwdriver"),
+        ("quality_cpu_b256_norefine.json", "CPU, B=256, the four weakest parts, session-5 defaults (no refinement)"),
+    ]:
+        parts.append(_quality_table(_load(name), title))
     parts.append("## Region proposal (issue #4)\n")
     keys = ["device", "device_name", "views", "width", "height", "faces", "rays", "cold.total_s", "warm_mean.total_s",
             "warm_mean.render_s", "warm_mean.segment_s", "warm_mean.clean_s", "warm_mean.deproject_vote_s", "warm_mean.area_iou",

@@ -644,19 +644,20 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
     if cfg.refine_iters > 0:
         select = None
         if cfg.refine_keep_better or cfg.refine_min_penetration > 0:
-            x0, idx0 = opt.best_x.numpy().copy(), opt.best_idx.numpy().copy()
+            # dense check of the unrefined states; its energy (same samples) serves every later check
             pre = _final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed)
+            Ev = pre["Ev"]
             if cfg.refine_min_penetration > 0:
                 select = ~pre["valid"] | (pre["max_pen"] > cfg.refine_min_penetration)
+        if cfg.refine_keep_better:
+            x0, idx0 = opt.best_x.numpy().copy(), opt.best_idx.numpy().copy()
         _refine_dense(h, objs, grasp_obj, rfs, cfg, opt, dev, seed, select)
-        if not cfg.refine_keep_better:
-            Ev = pre["Ev"] if select is not None else None
-        else:  # per grasp: the refined state only where it is better (see OptimizeCfg)
-            post = _final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed, Ev=pre["Ev"])
+        if cfg.refine_keep_better:  # per grasp: the refined state only where it is better (see OptimizeCfg)
+            post = _final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed, Ev=Ev)
             take = (post["valid"] & ~pre["valid"]) | ((post["valid"] == pre["valid"]) & (post["max_pen"] < pre["max_pen"]))
             opt.best_x.assign(np.where(take[:, None], opt.best_x.numpy(), x0))
             opt.best_idx.assign(np.where(take[:, None], opt.best_idx.numpy(), idx0))
-            Ev, merged_pen = pre["Ev"], np.where(take, post["max_pen"], pre["max_pen"])
+            merged_pen = np.where(take, post["max_pen"], pre["max_pen"])
     wp.synchronize_device(dev)
     t2 = time.perf_counter()
     # final evaluation at the best state of every grasp
