@@ -27,6 +27,8 @@ def main(argv=None):
     ap.add_argument("--objects", nargs="+", default=list(PARTS))
     ap.add_argument("--method", default="adam")
     ap.add_argument("--whole", action="store_true", help="also run region_faces=None")
+    ap.add_argument("--scale", type=float, default=1.0,
+                    help="uniform object scale (the LEAP Hand is ~1.4x a human hand; built-in objects are human-sized)")
     ap.add_argument("--out", default="outputs/bench_optimize.json")
     ap.add_argument("--set", nargs="*", default=[], help="cfg overrides like energy.w_dis=200 lr_pos=0.002")
     args = ap.parse_args(argv)
@@ -44,7 +46,7 @@ def main(argv=None):
     rows = []
     for B in args.batch:
         for name in args.objects:
-            obj = load_object(builtin_object(name), name=name)
+            obj = load_object(builtin_object(name, scale=args.scale), name=name)
             part = PARTS[name]
             regions = [("region", np.where(obj.face_mask(part))[0])] + ([("whole", None)] if args.whole else [])
             for tag, rf in regions:
@@ -65,7 +67,7 @@ def main(argv=None):
                 # contacts on the *true part* (for whole-object runs too)
                 truth = np.where(obj.face_mask(part))[0]
                 on_part = np.isin(obj.sdf(res.contact_points.reshape(-1, 3), device=dev).face, truth).reshape(res.contact_distance.shape)
-                row = {"object": name, "part": part, "region": tag, "batch": B, "iters": args.iters, "method": args.method,
+                row = {"object": name, "part": part, "region": tag, "batch": B, "scale": args.scale, "iters": args.iters, "method": args.method,
                        "refine_iters": int(cfg.refine_iters), "refine_min_penetration": float(cfg.refine_min_penetration),
                        "seconds": sec, "grasps_per_s": B / sec, "valid_grasps_per_s": float(res.valid.sum()) / sec,
                        "valid_fraction": float(res.valid.mean()),

@@ -60,7 +60,8 @@ def _quality_table(d, title):
         lines[-2] += " on region per group (index / middle / ring / thumb / palm) |"
         lines[-1] += "---|"
     for r in d["rows"]:
-        line = (f"| {r['object']} | {r['part']} | {r['region']} | {r['batch']} | {r['valid_fraction']:.0%} | {r['median_max_penetration_mm']:.2f} | "
+        obj = r["object"] + (f" x{r['scale']:g}" if r.get("scale", 1.0) != 1.0 else "")  # bench_optimize --scale
+        line = (f"| {obj} | {r['part']} | {r['region']} | {r['batch']} | {r['valid_fraction']:.0%} | {r['median_max_penetration_mm']:.2f} | "
                 f"{r['median_contact_distance_mm']:.2f} | {r['valid_contacts_on_region']:.0%} | {r['valid_contacts_on_true_part']:.0%} | "
                 f"{r['grasps_per_s']:.1f} | {r['valid_grasps_per_s']:.1f} |")
         if by_group:
@@ -68,7 +69,8 @@ def _quality_table(d, title):
             line += " " + " / ".join(f"{g[k]:.0%}" if k in g else "-" for k in ("index", "middle", "ring", "thumb", "palm")) + " |"
         lines.append(line)
     overrides = d.get("overrides")
-    return "\n".join(lines) + "\n" + (f"\nOverrides: `{' '.join(overrides)}`.\n" if overrides else "")
+    return ("\n".join(lines) + "\n" + (f"\nOverrides: `{' '.join(overrides)}`.\n" if overrides else "")
+            + (f"\n_Note: {d['note']}_\n" if d.get("note") else ""))
 
 
 def _sim_success_table(d, title):
@@ -206,6 +208,8 @@ def main():
         ("quality_cpu_b64_refine20_plain.json",
          "CPU, B=64, `refine_iters=20` applied to every grasp (before `refine_keep_better`): lower penetration but fewer valid grasps on mug / spoon / screwdriver"),
         ("quality_cpu_b256_norefine.json", "CPU, B=256, the four weakest parts, session-5 defaults (no refinement)"),
+        ("quality_cpu_scales.json",
+         "CPU, B=32, the weakest parts scaled up (`bench_optimize.py --scale`)"),
     ]:
         parts.append(_quality_table(_load(name), title))
     parts.append("## Region proposal (issue #4)\n")
