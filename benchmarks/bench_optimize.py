@@ -69,6 +69,7 @@ def main(argv=None):
                 on_part = np.isin(obj.sdf(res.contact_points.reshape(-1, 3), device=dev).face, truth).reshape(res.contact_distance.shape)
                 row = {"object": name, "part": part, "region": tag, "batch": B, "scale": args.scale, "iters": args.iters, "method": args.method,
                        "refine_iters": int(cfg.refine_iters), "refine_min_penetration": float(cfg.refine_min_penetration),
+                       "init_candidates": int(cfg.init.n_candidates),
                        "seconds": sec, "grasps_per_s": B / sec, "valid_grasps_per_s": float(res.valid.sum()) / sec,
                        "valid_fraction": float(res.valid.mean()),
                        "median_max_penetration_mm": s["median_max_penetration_mm"],

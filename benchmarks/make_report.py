@@ -51,6 +51,11 @@ def _quality_table(d, title):
                   else ", no dense refinement: the defaults then")
     elif r0["refine_iters"]:
         steps += f", dense refinement {r0['refine_iters']} steps on grasps invalid or deeper than {r0['refine_min_penetration'] * 1e3:g} mm"
+    if "init_candidates" not in r0:  # written before session 7
+        k0 = next((int(o.split("=", 1)[1]) for o in ov if o.startswith("init.n_candidates=")), 1)
+        steps += f", {k0} initial candidates per grasp" if k0 > 1 else ", one initial candidate per grasp"
+    else:
+        steps += f", {r0['init_candidates']} initial candidates per grasp (least colliding kept)"
     lines = [f"### {title}", "", f"Device: **{d.get('device_name', d.get('device'))}**; date {d.get('date')}; `OptimizeCfg` "
              f"{steps}; {r0['method']}), seed 0." + (f" Overrides: `{' '.join(ov)}`." if ov else ""), "",
              "| object | part | region | batch | valid | median max pen. [mm] | median contact dist. [mm] | valid contacts on region | valid contacts on true part | grasps/s | valid grasps/s |",
@@ -188,18 +193,24 @@ def main():
     parts.append(_energy_table(_load("energy_h100_tape_adjoints.json"),
                                "GPU, earlier version with Warp-generated (wp.Tape) adjoints, for comparison"))
     parts.append("## Whole optimisation: quality and throughput (issue #3)\n")
-    parts.append(_quality_table(_load("opt4096_h100.json"), "H100, large batch (throughput)"))
+    parts.append(_quality_table(_load("opt4096_h100.json"), "H100, large batch (throughput), current defaults (session 7)"))
+    parts.append(_quality_table(_load("opt4096_norefine_h100.json"), "H100, same machine, without the dense refinement (`refine_iters=0`): its cost"))
+    parts.append(_quality_table(_load("opt4096_h100_s2.json"), "H100, large batch, session 2 (200 steps, sparser sampling, no refinement)"))
     parts.append(_quality_table(_load("opt4096_h100_before.json"), "H100, large batch, previous version (same card kind, earlier session)"))
     parts.append(_quality_table(_load("opt4096_h200.json"), "H200, large batch (throughput), current defaults (hand grid 1 cm, 2,048 object samples, dense final check)"))
     parts.append(_quality_table(_load("opt4096_h200_olddefaults.json"), "H200, large batch, session 2 with the sparser sampling defaults (1.5 cm, 1,024)"))
     parts.append(_quality_table(_load("opt4096_h200_before.json"), "H200, large batch, previous version (same machine, same call)"))
+    parts.append(_quality_table(_load("quality_h100.json"), "GPU (H100), all built-in objects, current defaults (session 7)"))
     parts.append(_quality_table(_load("quality_h200.json"), "GPU (H200), all built-in objects, session 2 (sparser sampling defaults: 1.5 cm hand grid, 1,024 object samples)"))
     parts.append(_quality_table(_load("quality_h100_before.json"),
                                 "GPU (H100), all built-in objects, previous version (penetration measured with the optimiser's sparse samples)"))
     for name, title in [
-        ("quality_cpu.json", "CPU, all built-in objects, B=32, current defaults (session 6)"),
-        ("quality_cpu_b64.json", "CPU, B=64, region rows, current defaults (session 6), with the on-region share per hand group"),
-        ("quality_cpu_b256.json", "CPU, B=256, the four weakest parts, current defaults (session 6)"),
+        ("quality_cpu.json", "CPU, all built-in objects, B=32, current defaults (session 7)"),
+        ("quality_cpu_b64.json", "CPU, B=64, region rows, current defaults (session 7), with the on-region share per hand group"),
+        ("quality_cpu_b256.json", "CPU, B=256, the four weakest parts, current defaults (session 7)"),
+        ("quality_cpu_b32_s6.json", "CPU, all built-in objects, B=32, session-6 defaults (one initial candidate per grasp)"),
+        ("quality_cpu_b64_s6.json", "CPU, B=64, region rows, session-6 defaults (one initial candidate per grasp)"),
+        ("quality_cpu_b256_s6.json", "CPU, B=256, the four weakest parts, session-6 defaults (one initial candidate per grasp)"),
         ("quality_cpu_b32_norefine.json", "CPU, all built-in objects, B=32, session-4/5 defaults (no refinement)"),
         ("quality_cpu_b64_norefine.json", "CPU, B=64, region rows, session-5 defaults (no refinement)"),
         ("quality_cpu_b64_refine20.json",
@@ -209,7 +220,9 @@ def main():
          "CPU, B=64, `refine_iters=20` applied to every grasp (before `refine_keep_better`): lower penetration but fewer valid grasps on mug / spoon / screwdriver"),
         ("quality_cpu_b256_norefine.json", "CPU, B=256, the four weakest parts, session-5 defaults (no refinement)"),
         ("quality_cpu_scales.json",
-         "CPU, B=32, the weakest parts scaled up (`bench_optimize.py --scale`)"),
+         "CPU, B=32, the weakest parts scaled up (`bench_optimize.py --scale`), current defaults"),
+        ("quality_cpu_scales_k1.json",
+         "CPU, B=32, the weakest parts scaled up, one initial candidate per grasp (session 7 before `n_candidates`)"),
     ]:
         parts.append(_quality_table(_load(name), title))
     parts.append("## Region proposal (issue #4)\n")
@@ -221,12 +234,16 @@ def main():
         parts.append(_kv_table(_load(f), t, keys))
     parts.append("## Simulation (issue #5)\n")
     simkeys = ["device", "device_name", "backend", "n_trials", "trials_per_s", "trials_per_s_wall", "copy_steps_per_s", "setup_s",
-               "sim_s", "step_ms", "dt", "success_rate"]
-    for f, t in (("sim_seq2ms_h100.json", "H100, sequential protocol, dt 2 ms (default)"),
+               "sim_s", "step_ms", "dt", "success_rate", "capacity_overflow_runs", "naconmax", "njmax"]
+    for f, t in (("sim_seq2ms_h100.json", "H100, sequential protocol, dt 2 ms (default), box cage, current buffer sizes (session 7)"),
+                 ("sim_seq2ms_newtoncap_h100.json", "H100, sequential protocol, dt 2 ms, box cage, Newton's buffer estimates (session 7, before the capacity fix)"),
+                 ("sim_seq2ms_b24k_newtoncap_h100.json", "H100, sequential protocol, dt 2 ms, box cage, 24,576 worlds per batch (Newton's buffer estimates)"),
+                 ("sim_seq4ms_newtoncap_h100.json", "H100, sequential protocol, dt 4 ms, box cage (Newton's buffer estimates)"),
                  ("sim_seq2ms_h200.json", "H200, sequential protocol, dt 2 ms (default)"),
                  ("sim_seq4ms_h100.json", "H100, sequential protocol, dt 4 ms"),
                  ("sim_seq4ms_h200.json", "H200, sequential protocol, dt 4 ms"),
-                 ("sim_mug2ms_h100.json", "H100, mug with optimiser grasps, dt 2 ms"),
+                 ("sim_mug2ms_h100.json", "H100, mug with optimiser grasps, dt 2 ms, current buffer sizes (no overflow)"),
+                 ("sim_mug2ms_newtoncap_h100.json", "H100, mug, Newton's buffer estimates: every trial overflowed (verdicts unreliable; kept to show the failure)"),
                  ("sim_mug2ms_h200.json", "H200, mug with optimiser grasps, dt 2 ms"),
                  ("sim_h100.json", "H100 throughput, session 2 (separate runs per task)"),
                  ("sim_h100_before.json", "H100 throughput, session 1 (host-driven steps)"),
@@ -242,7 +259,9 @@ def main():
                  "1,024 worlds 23 ms eager vs 2.0 ms captured per step (50/20 iterations), 4,096 worlds 22.6 vs 5.3 ms; "
                  "10/5 iterations 5.2 ms and 4/2 iterations 4.5 ms captured at 4,096 worlds (the solver converges in ~4 iterations "
                  "here, so the iteration cap matters little once the step is graph-captured).\n")
-    parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU"))
+    parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU (H100), current defaults (session 7)"))
+    parts.append(_sim_success_table(_load("sim_success_newtoncap_h100.json"), "Success of raw optimiser grasps, GPU (H100), session 7 first run: mug and spoon rows overflowed Newton's buffer estimates (unreliable)"))
+    parts.append(_sim_success_table(_load("sim_success_h100_s1.json"), "Success of raw optimiser grasps, GPU (H100), session 1"))
     parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU, sequential protocol (default since session 3; MuJoCo C; 48 grasps per object: about +-7 % per row; session 4: approach-filtered seeding, power-grasp roll for short parts, start check with 2 mm surface samples)"))
     parts.append(_sim_success_table(_load("sim_success_cpu_separate.json"), "Success of raw optimiser grasps, CPU, separate runs per task (session 2)"))
     parts.append(_sim_success_table(_load("sim_success_cpu_gap5mm.json"), "Success of raw optimiser grasps, CPU, sequential, contact_gap 5 mm with MuJoCo's default contact time constant 0.02 s (session-4 intermediate step; superseded by the defaults above)"))

@@ -143,8 +143,13 @@ class SimCfg:
     seed: int = 0
     # --- backend / batching ---
     backend: str = "auto"  #: "auto" (MuJoCo C on CPU, MuJoCo Warp on CUDA), "mujoco_c", "mujoco_warp"
-    nconmax: int | None = None  #: MuJoCo Warp contacts per world (None = Newton's estimate)
-    njmax: int | None = None  #: MuJoCo Warp constraint rows per world (None = Newton's estimate)
+    #: MuJoCo Warp contacts per world (pooled over the worlds; broadphase pairs count against it too). None =
+    #: 64 + 16 per convex piece of the object (:func:`gpu_capacity`): Newton's estimate (48) overflowed the
+    #: broadphase on every mug (32 pieces) and spoon trial (H100, session 7).
+    nconmax: int | None = None
+    #: MuJoCo Warp constraint rows per world. None = 512 (:func:`gpu_capacity`): Newton's estimate (64) overflowed
+    #: on the mug and spoon (elliptic cones: 3 rows per contact, plus joint-limit rows).
+    njmax: int | None = None
     cpu_batch_size: int = 32  #: trials packed into one MuJoCo C world
     cpu_workers: int = 1  #: CPU processes (MuJoCo C is single-threaded: one per core scales ~linearly)
     gpu_batch_size: int = 4096  #: Newton worlds per MuJoCo Warp batch
@@ -183,7 +188,7 @@ class SimCfg:
             raise ValueError(f"SimCfg.backend must be 'auto', 'mujoco_c' or 'mujoco_warp', got {self.backend!r}")
         if self.cpu_batch_size < 1 or self.gpu_batch_size < 1 or self.record_every < 1 or self.cpu_workers < 1:
             raise ValueError("SimCfg batch sizes and record_every must be >= 1")
-        for name in ("gpu_iterations", "gpu_ls_iterations"):
+        for name in ("gpu_iterations", "gpu_ls_iterations", "nconmax", "njmax"):
             v = getattr(self, name)
             if v is not None and (int(v) != v or v < 1):
                 raise ValueError(f"SimCfg.{name} must be None or a positive integer, got {v}")
@@ -397,6 +402,14 @@ def _capacity_overflow_mask() -> int:
 _CPU_GRAPH_CAPTURE = False
 
 
+def gpu_capacity(cfg: SimCfg, n_pieces: int) -> dict:
+    """MuJoCo Warp buffer sizes per world: ``SimCfg.nconmax`` / ``njmax`` where set, else sized by the object's
+    convex pieces (every piece is a broadphase candidate against every finger box near it)."""
+    ncon = int(cfg.nconmax) if cfg.nconmax is not None else 64 + 16 * int(n_pieces)
+    nj = int(cfg.njmax) if cfg.njmax is not None else 512
+    return {"nconmax": ncon, "njmax": nj}
+
+
 class _Batch:
     """One batch of trials: model, solver, per-step control, pose tracking; reusable for further tasks and,
     with :meth:`load`, for further batches of trials of the same size (MuJoCo Warp and MuJoCo C).
@@ -429,7 +442,7 @@ class _Batch:
         self.solver = newton.solvers.SolverMuJoCo(
             m, use_mujoco_cpu=use_cpu, separate_worlds=not use_cpu, solver=cfg.solver, integrator=cfg.integrator,
             cone=cfg.cone, impratio=cfg.impratio, iterations=self.iterations, ls_iterations=self.ls_iterations,
-            use_mujoco_contacts=True, nconmax=None if use_cpu else cfg.nconmax, njmax=None if use_cpu else cfg.njmax)
+            use_mujoco_contacts=True, **({} if use_cpu else gpu_capacity(cfg, len(template.pieces))))
         if not use_cpu and not cfg.gpu_iteration_warnings:
             _quiet_iteration_warnings(self.solver)
         self.ctl = m.control()

@@ -138,6 +138,11 @@ def test_bad_arguments_are_named(objects):
         optimize(objects["knife"], None, n_grasps=0)
     with pytest.raises(ValueError, match="method"):
         optimize(objects["knife"], None, n_grasps=2, cfg=OptimizeCfg(method="sgd"))
+    for bad in (0, 2.5, True, "4"):
+        with pytest.raises(ValueError, match="n_candidates"):
+            cfg = OptimizeCfg()
+            cfg.init.n_candidates = bad
+            optimize(objects["knife"], None, n_grasps=2, cfg=cfg)
     with pytest.raises(ValueError, match="w_dis"):
         optimize(objects["knife"], None, n_grasps=2, cfg=OptimizeCfg(energy=EnergyCfg(w_dis=float("nan"))))
 
@@ -200,6 +205,46 @@ def test_initialisation_wraps_short_parts():
         finger = np.einsum("bij,j->bi", R, hand.finger_axis / np.linalg.norm(hand.finger_axis))
         across[elong] = float(np.median(np.abs(finger @ u)))
     assert across[OptimizeCfg().init.elongation] < 0.45 < across[1.8], across
+
+
+def test_initial_candidates_keep_the_least_colliding():
+    """InitCfg.n_candidates: initial_grasps' first candidate set is the single-candidate result, and the optimiser
+    starts each grasp from its candidate with the least E_pen, checked against a fresh energy per candidate set
+    (a mix-up of candidate and grasp indices fails it). On the mug handle some open hands start with fingers
+    through the cup, so the chosen starts collide less in total."""
+    import importlib
+
+    import warp as wp
+
+    from ifg_warp.hand import matrix_to_rot6d
+
+    O = importlib.import_module("ifg_warp.optimize")
+    obj = load_object(builtin_object("mug"), name="mug")
+    rf = np.where(obj.face_mask("handle"))[0]
+    hand = load_hand("leap")
+    cfg = OptimizeCfg()
+    B, K = 12, 3
+    one = initial_grasps(hand, obj, rf, B, cfg.init, seed=5)
+    many = initial_grasps(hand, obj, rf, B, cfg.init, seed=5, candidates=K)
+    assert all(a.shape[0] == B and m.shape[0] == K * B and np.array_equal(a, m[:B]) for a, m in zip(one, many))
+    wpos, R, q = (m.reshape(K, B, *m.shape[1:]) for m in many)
+    assert not np.allclose(wpos[0], wpos[1])  # other farthest-point sets / noise
+    E = GraspEnergy(hand, [obj], np.zeros(B, np.int32), cfg.energy, region_faces=[rf])
+    idx = np.zeros((B, E.pools.n), np.int32)
+    wb, Rb, qb = O._least_colliding(O.GraspOptimizer(E, cfg), wpos, R, q, idx)
+    oracle = GraspEnergy(hand, [obj], np.zeros(B, np.int32), cfg.energy, region_faces=[rf])
+    cost = []
+    for k in range(K):
+        oracle.forward(wp.array(wpos[k].astype(np.float32), dtype=wp.vec3), wp.array(matrix_to_rot6d(R[k]).astype(np.float32)),
+                       wp.array(q[k].astype(np.float32)), wp.array(idx))
+        cost.append(oracle.terms_numpy()["pen"])
+    cost = np.array(cost)
+    best = np.argmin(cost, axis=0)
+    b = np.arange(B)
+    np.testing.assert_allclose(wb, wpos[best, b])
+    np.testing.assert_allclose(Rb, R[best, b])
+    np.testing.assert_allclose(qb, q[best, b])
+    assert cost[best, b].sum() < 0.8 * cost[0].sum(), cost
 
 
 def test_degenerate_inputs_stay_finite(objects):

@@ -234,6 +234,20 @@ def test_mujoco_warp_buffer_overflow_is_reported(cases):
     assert res.settings["overflow_bits"] != 0
 
 
+def test_gpu_capacity_defaults_grow_with_the_pieces():
+    """MuJoCo Warp buffers: Newton's estimate (48 contacts, 64 rows per world) overflowed on every mug (32 convex
+    pieces) and spoon trial on an H100; the defaults grow with the pieces, and explicit SimCfg values win."""
+    from ifg_warp.sim import gpu_capacity
+
+    one, many = gpu_capacity(SimCfg(), 1), gpu_capacity(SimCfg(), 32)
+    assert one["nconmax"] > 48 and one["njmax"] > 64
+    assert many["nconmax"] >= 16 * 32 > one["nconmax"]
+    assert gpu_capacity(SimCfg(nconmax=7, njmax=9), 32) == {"nconmax": 7, "njmax": 9}
+    for bad in (0, -3, 2.5):
+        with pytest.raises(ValueError, match="nconmax"):
+            SimCfg(nconmax=bad)
+
+
 @pytest.mark.cuda
 def test_cuda_known_cases(cases):
     box, gs, res_cpu = cases
