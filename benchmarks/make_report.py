@@ -36,6 +36,11 @@ def _energy_table(d, title):
     return "\n".join(lines) + "\n" + note
 
 
+def _override(overrides, key, default):
+    """The integer value of ``key=...`` among a table's ``--set`` overrides, else ``default``."""
+    return next((int(o.split("=", 1)[1]) for o in overrides if o.startswith(key + "=")), default)
+
+
 def _quality_table(d, title):
     if d is None:
         return f"### {title}\n\n_not measured yet_\n"
@@ -46,13 +51,13 @@ def _quality_table(d, title):
     steps = f"defaults ({it} steps" if it == n0 else f"defaults except **n_iters = {it}** (default {n0}"
     ov = list(d.get("overrides") or [])
     if "refine_iters" not in r0:  # written before session 6: no refinement unless overridden, on every grasp
-        n_ref = next((int(o.split("=", 1)[1]) for o in ov if o.startswith("refine_iters=")), 0)
+        n_ref = _override(ov, "refine_iters", 0)
         steps += (f", dense refinement {n_ref} steps on every grasp" if n_ref
                   else ", no dense refinement: the defaults then")
     elif r0["refine_iters"]:
         steps += f", dense refinement {r0['refine_iters']} steps on grasps invalid or deeper than {r0['refine_min_penetration'] * 1e3:g} mm"
     if "init_candidates" not in r0:  # written before session 7
-        k0 = next((int(o.split("=", 1)[1]) for o in ov if o.startswith("init.n_candidates=")), 1)
+        k0 = _override(ov, "init.n_candidates", 1)
         steps += f", {k0} initial candidates per grasp" if k0 > 1 else ", one initial candidate per grasp"
     else:
         steps += f", {r0['init_candidates']} initial candidates per grasp (least colliding kept)"

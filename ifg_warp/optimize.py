@@ -279,6 +279,8 @@ def initial_grasps(hand: HandModel, obj, region_faces, n: int, cfg: InitCfg, see
     others place the hands on the same farthest-point hull samples, shuffled over the grasps, with other noise."""
     import trimesh
 
+    from .objects import farthest_point_sampling
+
     rng = np.random.default_rng(seed)
     tm = obj.trimesh
     faces = np.arange(len(tm.faces)) if region_faces is None else np.asarray(region_faces)
@@ -300,8 +302,6 @@ def initial_grasps(hand: HandModel, obj, region_faces, n: int, cfg: InitCfg, see
             keep = np.zeros(len(dense), bool)
             keep[np.argsort(-clear)[: min(len(dense), max(n, 1))]] = True
         dense, dnrm = dense[keep], dnrm[keep]
-    from .objects import farthest_point_sampling
-
     sel = farthest_point_sampling(dense, n, start=int(rng.integers(len(dense))))
     if len(sel) < n:  # more grasps than samples: reuse with replacement
         sel = np.concatenate([sel, rng.choice(sel, n - len(sel))])
@@ -680,8 +680,8 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
     inits = [initial_grasps(h, o, rf, c, cfg.init, seed=seed + 1000 * k, candidates=K)
              for k, (o, rf, c) in enumerate(zip(objs, rfs, counts))]
     # (K, B, ...): candidate set k of every grasp, grasps in batch order
-    wpos, R, q = (np.stack([np.concatenate([it[i].reshape(K, c, *it[i].shape[1:])[k] for it, c in zip(inits, counts)])
-                            for k in range(K)]) for i in range(3))
+    wpos, R, q = (np.concatenate([it[i].reshape(K, c, *it[i].shape[1:]) for it, c in zip(inits, counts)], axis=1)
+                  for i in range(3))
     rng = np.random.default_rng(seed + 1)
     p = E.pools
     idx = p.pool[p.start[None, :] + (rng.random((B, p.n)) * p.count[None, :]).astype(np.int64)]
