@@ -34,7 +34,7 @@ SUMMARY_KEYS = ("object", "grasps", "n_trials", "trials_per_s", "trials_per_s_wa
 def _one_run(a, n: int, dev) -> dict:
     from ifg_warp.sim import SimCfg, evaluate, schedule
 
-    cfg = SimCfg()
+    cfg = SimCfg(**json.loads(a.set))  # validated by SimCfg
     if a.batch:
         cfg.cpu_batch_size = cfg.gpu_batch_size = a.batch
     cfg.cpu_workers = a.workers
@@ -129,6 +129,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--graph-steps", type=int, default=None, help="steps per captured graph (SimCfg.graph_steps)")
     ap.add_argument("--protocol", default=None, choices=["sequential", "separate"], help="SimCfg.protocol")
     ap.add_argument("--object", default=None, help="a built-in object with optimiser grasps (default: the box cage)")
+    ap.add_argument("--set", default="{}", help='JSON SimCfg overrides, e.g. \'{"gpu_jacobian": "sparse"}\' (applied first)')
     ap.add_argument("--out", default="bench_sim.json")
     a = ap.parse_args(argv)
 

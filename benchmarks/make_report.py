@@ -148,6 +148,10 @@ AGREEMENT_TABLES = [  # (JSON in docs/bench, title, note) of benchmarks/sim_agre
      "Session 4, contact time constant 10 ms and detection distance 5 mm: dt 4 ms now changes mean Lift by "
      "-2 points (soft contacts: -8) and keeps every verdict on the box cage and the mug; the knife, chaotic "
      "under every setting, moves most."),
+    ("sim_agreement_cone_cpu.json", "Friction cone and time step (CPU, 32 grasps per object, 2 workers, session 8)",
+     "Pyramidal cones step 3x faster on the H100 (no elliptic cone Hessian, table above) but lose 8-15 points of "
+     "success through friction creep (the box cage drops in 6-12 % of Pick & Shake trials): elliptic stays. "
+     "dt 4 ms with elliptic cones keeps 98 % of the Lift and 96 % of the Pick & Shake verdicts."),
     ("sim_agreement_hulls_cpu.json", "Fewer convex pieces (CPU, 32 grasps per object, 2 workers)",
      "Step seconds = MuJoCo C stepping of the first worker: 12 pieces halve it (the narrowphase over the "
      "pieces dominates a CPU step) but flip 20-30 % of the verdicts and lose Lift on the mug and pan (coarser "
@@ -172,6 +176,48 @@ def _agreement_table(d, title, note=""):
             lines.append(f"| {r['object']} | {name} | `{json.dumps(d['settings'][name])}` | {v['lift']:.0%} | {v['pick_shake']:.0%} | "
                          f"{v['agree_lift']:.0%} | {v['agree_pick_shake']:.0%} | {v['seconds']:.1f} | {step} |")
     return "\n".join(lines) + "\n"
+
+
+def _load_jsonl(name):
+    p = BENCH / name
+    return [json.loads(line) for line in p.read_text().splitlines() if line.strip()] if p.exists() else None
+
+
+def _step_profile_tables(name, title, note=""):
+    """``profile_sim_step.py`` JSON lines: per run (its ``start`` line names object and SimCfg overrides) the
+    captured-step times, and the top kernels of ``--kernels`` runs."""
+    recs = _load_jsonl(name)
+    if not recs:
+        return ""
+    rows, kern, head = [], [], {}
+    for r in recs:
+        if r.get("event") == "start":
+            head = r
+        elif r.get("mode") == "graph" and "ms_per_step" in r:
+            rows.append((head, r))
+        elif r.get("mode") == "kernels" and "top" in r:
+            kern.append((head, r))
+    out = [f"### {title}", "", f"Device: **{head.get('device_name', '?')}**; `benchmarks/profile_sim_step.py`, JSON lines in "
+           f"`docs/bench/{name}`; the hand closed and squeezing on the object, 50 / 20 solver / line-search iterations."
+           + (f" {note}" if note else ""), ""]
+    if rows:
+        out += ["| object | worlds | SimCfg overrides | ms per captured step | world-steps/s | contacts per world | "
+                "constraint rows (mean) | solver iterations (mean / max) | overflow bits |", "|---|---|---|---|---|---|---|---|---|"]
+        for h, r in rows:
+            out.append(f"| {h.get('object')} | {r['worlds']} | `{json.dumps(h.get('set', {}))}` | {r['ms_per_step']:.2f} | "
+                       f"{r['world_steps_per_s']:,.0f} | {r.get('contacts_per_world', float('nan')):.1f} | "
+                       f"{r.get('nefc_mean', float('nan')):.1f} | {r.get('solver_niter_mean', float('nan')):.1f} / "
+                       f"{r.get('solver_niter_max', '?')} | {r.get('overflow_bits')} |")
+        out.append("")
+    for h, r in kern:
+        out += [f"Kernels of {r['steps']} eager steps, {h.get('object')}, {r['worlds']} worlds, `{json.dumps(h.get('set', {}))}`: "
+                f"{r['kernel_ms_per_step']:.2f} ms of GPU kernel time per step.", "",
+                "| kernel | ms per step | launches per step | share |", "|---|---|---|---|"]
+        for k in r["top"][:8]:
+            nm = k["kernel"].replace("forward kernel ", "").split("__locals__")[0]
+            out.append(f"| `{nm}` | {k['ms_per_step']:.3f} | {k['launches_per_step']:.1f} | {k['share']:.0%} |")
+        out.append("")
+    return "\n".join(out) + "\n"
 
 
 def _kv_table(d, title, keys):
@@ -264,10 +310,17 @@ def main():
                  "1,024 worlds 23 ms eager vs 2.0 ms captured per step (50/20 iterations), 4,096 worlds 22.6 vs 5.3 ms; "
                  "10/5 iterations 5.2 ms and 4/2 iterations 4.5 ms captured at 4,096 worlds (the solver converges in ~4 iterations "
                  "here, so the iteration cap matters little once the step is graph-captured).\n")
+    parts.append(_step_profile_tables("profile_sim_kernels_h100.jsonl", "Where a MuJoCo Warp step goes (H100, session 8)",
+                                      "Elliptic cones: `_update_gradient_JTCJ_dense` (the cone Hessian, one atomic add per "
+                                      "contact and DoF pair, every Newton iteration) is 42 % of the box cage's kernel time; on the "
+                                      "mug (32 convex pieces) convex collision (`ccd_kernel`) adds 44 %."))
+    parts.append(_step_profile_tables("profile_sim_var_h100.jsonl", "MuJoCo Warp step under contact and solver variants (H100, session 8)",
+                                      "Overflow bit 1024 / 512 = line-search / solver iteration limit reached (not a buffer)."))
     parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU (H100), current defaults (session 7)"))
     parts.append(_sim_success_table(_load("sim_success_newtoncap_h100.json"), "Success of raw optimiser grasps, GPU (H100), session 7 first run: mug and spoon rows overflowed Newton's buffer estimates (unreliable)"))
     parts.append(_sim_success_table(_load("sim_success_h100_s1.json"), "Success of raw optimiser grasps, GPU (H100), session 1"))
     parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU, current defaults (session 7: dense refinement, 4 initial candidates; MuJoCo C; 48 grasps per object: about +-7 % per row)"))
+    parts.append(_sim_success_table(_load("sim_success_cpu_dt4_s8.json"), "Success of raw optimiser grasps, CPU, current defaults but dt 4 ms (session 8; same grasps as the table above: Lift equal, P&S 4 points lower)"))
     parts.append(_sim_success_table(_load("sim_success_cpu_s4.json"), "Success of raw optimiser grasps, CPU, session-4 defaults (sequential protocol; approach-filtered seeding, power-grasp roll for short parts, start check with 2 mm surface samples)"))
     parts.append(_sim_success_table(_load("sim_success_cpu_separate.json"), "Success of raw optimiser grasps, CPU, separate runs per task (session 2)"))
     parts.append(_sim_success_table(_load("sim_success_cpu_gap5mm.json"), "Success of raw optimiser grasps, CPU, sequential, contact_gap 5 mm with MuJoCo's default contact time constant 0.02 s (session-4 intermediate step; superseded by the defaults above)"))

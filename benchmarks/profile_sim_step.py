@@ -75,15 +75,14 @@ def _scene(n: int, obj_name: str, cfg, device, seed: int):
     return model, layout, tgt_q, len(pieces)
 
 
-def _solver(model, cfg, it: int, ls: int, nconmax, njmax):
+def _solver(model, cfg, it: int, ls: int, pieces: int, nconmax, njmax):
     import newton
 
-    from ifg_warp.sim import _quiet_iteration_warnings
+    from ifg_warp.sim import _quiet_iteration_warnings, solver_options
 
-    s = newton.solvers.SolverMuJoCo(
-        model, use_mujoco_cpu=False, separate_worlds=True, solver=cfg.solver, integrator=cfg.integrator,
-        cone=cfg.cone, impratio=cfg.impratio, iterations=it, ls_iterations=ls, use_mujoco_contacts=True,
-        nconmax=nconmax, njmax=njmax)
+    kw = solver_options(cfg, pieces, use_cpu=False)  # exactly as ``evaluate`` builds its MuJoCo Warp solver ...
+    kw.update({k: v for k, v in (("nconmax", nconmax), ("njmax", njmax)) if v is not None})  # ... unless given
+    s = newton.solvers.SolverMuJoCo(model, iterations=it, ls_iterations=ls, **kw)
     _quiet_iteration_warnings(s)
     return s
 
@@ -177,6 +176,8 @@ def main(argv=None) -> int:
     ap.add_argument("--kernels", type=int, default=0,
                     help="also print the N most expensive kernels of a few eager steps (CUDA; first --iters setting)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", default="{}", help='JSON SimCfg overrides, e.g. \'{"condim": 3, "cone": "pyramidal"}\' '
+                    "(recorded in every line)")
     ap.add_argument("--out", default=None, help="also append the JSON lines to this file")
     a = ap.parse_args(argv)
     if a.graph_steps < 2 or a.graph_steps % 2:
@@ -189,10 +190,13 @@ def main(argv=None) -> int:
     import warp as wp
 
     dev = _wp.device(a.device)
-    cfg = SimCfg() if a.dt is None else SimCfg(dt=a.dt)
+    overrides = json.loads(a.set)
+    if a.dt is not None:
+        overrides["dt"] = a.dt
+    cfg = SimCfg(**overrides)  # validated: a bad key or value stops here with SimCfg's message
     out = open(a.out, "a") if a.out else None
     base = {"device": str(dev), "device_name": getattr(dev, "name", str(dev)), "host": platform.node(),
-            "object": a.object, "dt": cfg.dt, "warp": wp.__version__}
+            "object": a.object, "dt": cfg.dt, "warp": wp.__version__, "set": overrides}
     try:
         import mujoco_warp
         import newton
@@ -217,7 +221,7 @@ def main(argv=None) -> int:
             model, layout, tgt_q, pieces = _scene(n, a.object, cfg, dev, a.seed)
             t_build = time.perf_counter() - t0
             t0 = time.perf_counter()
-            solver = _solver(model, cfg, *iters[0], a.nconmax, a.njmax)
+            solver = _solver(model, cfg, *iters[0], pieces, a.nconmax, a.njmax)
             t_solver = time.perf_counter() - t0
             sim = _Sim(model, solver, tgt_q, cfg.dt)
             t0 = time.perf_counter()
@@ -239,7 +243,7 @@ def main(argv=None) -> int:
                 continue
             try:
                 if a.fresh_solver and (it, ls) != iters[0]:
-                    solver = _solver(model, cfg, it, ls, a.nconmax, a.njmax)
+                    solver = _solver(model, cfg, it, ls, pieces, a.nconmax, a.njmax)
                     sim = _Sim(model, solver, tgt_q, cfg.dt)
                     sim.eager(max(2, a.warmup_steps // 2))
                 else:

@@ -77,6 +77,7 @@ class SimCfg:
     solver: str = "newton"  #: MuJoCo constraint solver
     integrator: str = "implicitfast"  #: implicit in the PD damping -> stable stiff servos
     condim: int | None = 4  #: MuJoCo contact dimensionality (3 = sliding, 4 = + torsional friction)
+    ccd_iterations: int | None = None  #: MuJoCo convex-collision (GJK/EPA) iterations; None = MuJoCo's 35
     #: [m] contact detection distance of every shape (Newton's ``rigid_gap``; Newton's default 0.1 m). MuJoCo generates
     #: contacts for pairs closer than this and keeps only the touching ones in the solver: at 0.1 m MuJoCo C computed
     #: ~540 contacts per mug trial per step, 2-8 of them active; 5 mm is 5x the motion of a step here and makes a CPU
@@ -158,6 +159,9 @@ class SimCfg:
     # --- MuJoCo Warp (GPU) speed knobs; the MuJoCo C backend ignores them ---
     gpu_iterations: int | None = None  #: MuJoCo Warp solver iterations (None = ``iterations``)
     gpu_ls_iterations: int | None = None  #: MuJoCo Warp line-search iterations (None = ``ls_iterations``)
+    #: MuJoCo Warp constraint-Jacobian layout: "auto" (MuJoCo's rule: sparse above 32 DoFs; hand + wrist + object have
+    #: 28), "dense" or "sparse". The same equations in another layout (another kernel set), a pure speed knob.
+    gpu_jacobian: str = "auto"
     cuda_graph: bool = True  #: on CUDA, capture ``graph_steps`` steps into one CUDA graph and replay it
     graph_steps: int = 10  #: steps per captured graph (even: the two state buffers swap back)
     gpu_iteration_warnings: bool = False  #: let MuJoCo Warp printf "solver/linesearch iterations limit reached"
@@ -184,11 +188,13 @@ class SimCfg:
             raise ValueError(f"SimCfg.protocol must be 'sequential' or 'separate', got {self.protocol!r}")
         if self.cone not in ("elliptic", "pyramidal"):
             raise ValueError(f"SimCfg.cone must be 'elliptic' or 'pyramidal', got {self.cone!r}")
+        if self.gpu_jacobian not in ("auto", "dense", "sparse"):
+            raise ValueError(f"SimCfg.gpu_jacobian must be 'auto', 'dense' or 'sparse', got {self.gpu_jacobian!r}")
         if self.backend not in ("auto", "mujoco_c", "mujoco_warp"):
             raise ValueError(f"SimCfg.backend must be 'auto', 'mujoco_c' or 'mujoco_warp', got {self.backend!r}")
         if self.cpu_batch_size < 1 or self.gpu_batch_size < 1 or self.record_every < 1 or self.cpu_workers < 1:
             raise ValueError("SimCfg batch sizes and record_every must be >= 1")
-        for name in ("gpu_iterations", "gpu_ls_iterations", "nconmax", "njmax"):
+        for name in ("gpu_iterations", "gpu_ls_iterations", "nconmax", "njmax", "ccd_iterations"):
             v = getattr(self, name)
             if v is not None and (int(v) != v or v < 1):
                 raise ValueError(f"SimCfg.{name} must be None or a positive integer, got {v}")
@@ -402,6 +408,20 @@ def _capacity_overflow_mask() -> int:
 _CPU_GRAPH_CAPTURE = False
 
 
+def solver_options(cfg: SimCfg, n_pieces: int, *, use_cpu: bool) -> dict:
+    """Keyword arguments of ``newton.solvers.SolverMuJoCo`` besides the iteration counts, for one backend:
+    contact model and integrator from ``cfg``; on MuJoCo Warp also the buffer sizes (:func:`gpu_capacity`) and
+    the Jacobian layout (``gpu_jacobian``)."""
+    kw = dict(use_mujoco_cpu=use_cpu, separate_worlds=not use_cpu, solver=cfg.solver, integrator=cfg.integrator,
+              cone=cfg.cone, impratio=cfg.impratio, use_mujoco_contacts=True)
+    if cfg.ccd_iterations is not None:
+        kw["ccd_iterations"] = int(cfg.ccd_iterations)
+    if not use_cpu:
+        kw.update(gpu_capacity(cfg, n_pieces))
+        kw["jacobian"] = cfg.gpu_jacobian
+    return kw
+
+
 def gpu_capacity(cfg: SimCfg, n_pieces: int) -> dict:
     """MuJoCo Warp buffer sizes per world: ``SimCfg.nconmax`` / ``njmax`` where set, else sized by the object's
     convex pieces (every piece is a broadphase candidate against every finger box near it)."""
@@ -440,9 +460,8 @@ class _Batch:
             ls_iters = cfg.ls_iterations if cfg.gpu_ls_iterations is None else cfg.gpu_ls_iterations
         self.iterations, self.ls_iterations = int(iters), int(ls_iters)
         self.solver = newton.solvers.SolverMuJoCo(
-            m, use_mujoco_cpu=use_cpu, separate_worlds=not use_cpu, solver=cfg.solver, integrator=cfg.integrator,
-            cone=cfg.cone, impratio=cfg.impratio, iterations=self.iterations, ls_iterations=self.ls_iterations,
-            use_mujoco_contacts=True, **({} if use_cpu else gpu_capacity(cfg, len(template.pieces))))
+            m, iterations=self.iterations, ls_iterations=self.ls_iterations,
+            **solver_options(cfg, len(template.pieces), use_cpu=use_cpu))
         if not use_cpu and not cfg.gpu_iteration_warnings:
             _quiet_iteration_warnings(self.solver)
         self.ctl = m.control()

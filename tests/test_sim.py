@@ -217,6 +217,27 @@ def test_gpu_code_path_mujoco_warp_separate_worlds_on_cpu(cases):
         SimCfg(backend="physx")
 
 
+def test_sparse_and_dense_jacobian_give_the_same_trials(cases):
+    """``SimCfg.gpu_jacobian`` only changes MuJoCo Warp's matrix layout (and kernels): the same trials give the same
+    verdicts and, to float32 round-off, the same pose changes (Warp CPU device, a holding and a dropping trial)."""
+    box, gs, _ = cases
+    res = {}
+    for jac in ("dense", "sparse"):
+        cfg = SimCfg(backend="mujoco_warp", lift_height=0.05, lift_time=0.2, hold_time=0.1, gpu_jacobian=jac)
+        res[jac] = evaluate(gs.subset([0, 1]), box, tasks=("lift",), perturbations=0, cfg=cfg)
+        assert res[jac].settings["gpu_jacobian"] == jac and res[jac].settings["capacity_overflow_runs"] == 0
+    dense, sparse = res["dense"], res["sparse"]
+    assert dense.reason[:, 0, 0].tolist() == ["success", "dropped"]
+    np.testing.assert_array_equal(sparse.reason, dense.reason)
+    held = dense.success[:, 0, 0]
+    np.testing.assert_allclose(sparse.pos_change[held], dense.pos_change[held], rtol=0, atol=2e-4)
+    np.testing.assert_allclose(sparse.rot_change[held], dense.rot_change[held], rtol=0, atol=0.2)
+    with pytest.raises(ValueError, match="gpu_jacobian"):
+        SimCfg(gpu_jacobian="csr")
+    with pytest.raises(ValueError, match="ccd_iterations"):
+        SimCfg(ccd_iterations=0)
+
+
 def test_mujoco_warp_buffer_overflow_is_reported(cases):
     """Too small a MuJoCo Warp contact buffer drops contacts: evaluate warns and records it in the settings.
     The hand closes on the box (several finger links touch it: 4 contacts per world cannot hold them), then
