@@ -466,6 +466,7 @@ class _Batch:
             _quiet_iteration_warnings(self.solver)
         self.ctl = m.control()
         self.s0, self.s1 = m.state(), m.state()
+        self._s_start = self.s0  # every run starts on this buffer: one captured graph per task for any step parity
         n = L.n
         dev = m.device
         # wrist dofs == wrist coords (D6: one coord per dof); finger dof index == coord index - copy shift
@@ -540,6 +541,8 @@ class _Batch:
         m, cfg = self.model, self.cfg
         dev = m.device
         self.task = task
+        if self.s0 is not self._s_start:  # an odd number of steps swapped the buffers: start on the same one again
+            self.s0, self.s1 = self.s1, self.s0
         if self.stepped:  # clear what the solver kept from the previous run (warm-start, applied forces)
             self.solver.reset(self.s0)
         newton.eval_fk(m, m.joint_q, m.joint_qd, self.s0)

@@ -640,6 +640,11 @@ def test_batches_reuse_one_model_and_graph(cases, monkeypatch, backend):
     assert two.settings["worlds_per_batch"] == 2 and two.settings["padded_trials"] == 1
     if backend == "mujoco_warp":
         assert two.settings["graph_used"] and two.settings["graph_captures"] == 1  # captured once, replayed after
+        # one step more flips the parity of the steps per run: every run still starts on the same state buffer
+        odd = {**cfg, "hold_time": cfg["hold_time"] + SimCfg().dt}
+        assert schedule("lift", SimCfg(**odd))["n_steps"] % 2 != schedule("lift", SimCfg(**cfg))["n_steps"] % 2
+        three = evaluate(sub, box, tasks=("lift",), perturbations=0, cfg=SimCfg(**odd, gpu_batch_size=2))
+        assert three.settings["batches"] == 2 and three.settings["graph_captures"] == 1
     assert one.reason[:, 0, 0].tolist() == ["dropped", "success", "dropped"]
     np.testing.assert_array_equal(two.reason, one.reason)
     np.testing.assert_allclose(two.pos_change, one.pos_change, rtol=0, atol=1e-6)
