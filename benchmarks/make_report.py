@@ -152,6 +152,10 @@ AGREEMENT_TABLES = [  # (JSON in docs/bench, title, note) of benchmarks/sim_agre
      "Pyramidal cones step 3x faster on the H100 (no elliptic cone Hessian, table above) but lose 8-15 points of "
      "success through friction creep (the box cage drops in 6-12 % of Pick & Shake trials): elliptic stays. "
      "dt 4 ms with elliptic cones keeps 98 % of the Lift and 96 % of the Pick & Shake verdicts."),
+    ("sim_agreement_tolerance_cpu.json", "Constraint-solver tolerance (CPU, 32 grasps per object, 2 workers, session 8)",
+     "MuJoCo C solves to 1e-8, MuJoCo Warp (float32) to 1e-6: 1e-6 on MuJoCo C keeps 99.4 % of the verdicts, so the "
+     "backends' tolerances do not explain CPU/GPU differences; 1e-5 keeps 99-100 % (`SimCfg.tolerance`, default None = "
+     "MuJoCo's). CPU step seconds fall 14 % at 1e-6 (mug 31 %)."),
     ("sim_agreement_hulls_cpu.json", "Fewer convex pieces (CPU, 32 grasps per object, 2 workers)",
      "Step seconds = MuJoCo C stepping of the first worker: 12 pieces halve it (the narrowphase over the "
      "pieces dominates a CPU step) but flip 20-30 % of the verdicts and lose Lift on the mug and pan (coarser "

@@ -78,6 +78,9 @@ class SimCfg:
     integrator: str = "implicitfast"  #: implicit in the PD damping -> stable stiff servos
     condim: int | None = 4  #: MuJoCo contact dimensionality (3 = sliding, 4 = + torsional friction)
     ccd_iterations: int | None = None  #: MuJoCo convex-collision (GJK/EPA) iterations; None = MuJoCo's 35
+    #: MuJoCo constraint-solver tolerance (relative cost improvement that stops the iterations); None = MuJoCo's 1e-8
+    #: (MuJoCo Warp, float32, raises it to 1e-6 itself). On MuJoCo Warp every world iterates until the slowest converges.
+    tolerance: float | None = None
     #: [m] contact detection distance of every shape (Newton's ``rigid_gap``; Newton's default 0.1 m). MuJoCo generates
     #: contacts for pairs closer than this and keeps only the touching ones in the solver: at 0.1 m MuJoCo C computed
     #: ~540 contacts per mug trial per step, 2-8 of them active; 5 mm is 5x the motion of a step here and makes a CPU
@@ -181,6 +184,9 @@ class SimCfg:
         v = self.contact_timeconst
         if v is not None and not (np.isfinite(v) and v > 0):
             raise ValueError(f"SimCfg.contact_timeconst must be None or a positive time [s], got {v}")
+        v = self.tolerance
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise ValueError(f"SimCfg.tolerance must be None or positive, got {v}")
         v = self.start_check_spacing
         if v is not None and not (np.isfinite(v) and v > 0):
             raise ValueError(f"SimCfg.start_check_spacing must be None or a positive spacing [m], got {v}")
@@ -416,6 +422,8 @@ def solver_options(cfg: SimCfg, n_pieces: int, *, use_cpu: bool) -> dict:
               cone=cfg.cone, impratio=cfg.impratio, use_mujoco_contacts=True)
     if cfg.ccd_iterations is not None:
         kw["ccd_iterations"] = int(cfg.ccd_iterations)
+    if cfg.tolerance is not None:
+        kw["tolerance"] = float(cfg.tolerance)
     if not use_cpu:
         kw.update(gpu_capacity(cfg, n_pieces))
         kw["jacobian"] = cfg.gpu_jacobian

@@ -490,6 +490,34 @@ def test_contact_timeconst_reaches_both_mujoco_models(cases):
         SimCfg(contact_timeconst=-0.01)
 
 
+def test_solver_options_reach_both_mujoco_models(cases):
+    """``solver_options``: the solver tolerance and convex-collision iterations reach MuJoCo C and MuJoCo Warp, the
+    Jacobian layout and the buffer sizes only MuJoCo Warp; None keeps MuJoCo's defaults (1e-8, 35 iterations;
+    MuJoCo Warp solves to 1e-6 at most)."""
+    import newton
+
+    from ifg_warp.sim import solver_options
+    from ifg_warp.sim_scene import HandObjectTemplate
+
+    box, gs, _ = cases
+    pieces = object_pieces(box, scale=gs.object_scale)
+    sub = gs.subset([0])
+    for cfg, tol, ccd in ((SimCfg(tolerance=1e-5, ccd_iterations=12, gpu_jacobian="sparse"), 1e-5, 12), (SimCfg(), 1e-8, 35)):
+        for use_cpu in (True, False):
+            model, _ = HandObjectTemplate(pieces, cfg, list(sub.joint_names)).build(
+                sub.wrist_pos, sub.wrist_rot, sub.grasp_q, separate_worlds=not use_cpu, device="cpu")
+            kw = solver_options(cfg, len(pieces), use_cpu=use_cpu)
+            assert ("jacobian" in kw) == ("nconmax" in kw) == (not use_cpu)
+            solver = newton.solvers.SolverMuJoCo(model, **kw)
+            opt = solver.mj_model.opt
+            assert opt.tolerance == pytest.approx(tol) and opt.ccd_iterations == ccd
+            if not use_cpu:  # MuJoCo Warp (float32) raises the tolerance to at least 1e-6 itself
+                assert float(solver.mjw_model.opt.tolerance.numpy().reshape(-1)[0]) == pytest.approx(max(tol, 1e-6))
+                assert bool(solver.mjw_model.is_sparse) == (cfg.gpu_jacobian == "sparse")
+    with pytest.raises(ValueError, match="tolerance"):
+        SimCfg(tolerance=0.0)
+
+
 # ----------------------------------------------------------------------------------------------
 # start-collision check: Warp kernels (ifg_warp.kernels.sim.start_pen_*) vs the float64 NumPy loop
 # ----------------------------------------------------------------------------------------------

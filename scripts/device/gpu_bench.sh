@@ -37,6 +37,9 @@ for s in $S; do
     # s8: session 8's one-call plan (~400 s on a fresh machine): sparse-Jacobian step, whole evaluations at dt 2 / 4 ms
     s8) (cd benchmarks && timeout 150 python3 profile_sim_step.py --device cuda:0 --worlds 12288 --iters 50/20 --no-eager --set '{"gpu_jacobian":"sparse"}' --out $OUT/profile_sim_var_$C.jsonl 2>&1 | grep '"graph"\|error' | cut -c1-700
         for dt in 0.002 0.004; do timeout 110 python3 bench_sim.py --device cuda:0 --grasps 2048 --perturbations 5 --batch 12288 --dt $dt --set '{"gpu_jacobian":"sparse"}' --out $OUT/sim_seq${dt}_sparse_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|Warning\|overflow' | uniq | tail -3 | cut -c1-700; done) ;;
+    # s8b: the same for a short budget: whole evaluations first (their step_ms compares with the dense 16.05 ms), then the step
+    s8b) (cd benchmarks && for dt in 0.002 0.004; do timeout $([ $dt = 0.002 ] && echo 170 || echo 90) python3 bench_sim.py --device cuda:0 --grasps 2048 --perturbations 5 --batch 12288 --dt $dt --set '{"gpu_jacobian":"sparse"}' --out $OUT/sim_seq${dt}_sparse_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|Warning\|overflow' | uniq | tail -3 | cut -c1-700; done
+        timeout 100 python3 profile_sim_step.py --device cuda:0 --worlds 12288 --iters 50/20 --no-eager --set '{"gpu_jacobian":"sparse"}' --out $OUT/profile_sim_var_$C.jsonl 2>&1 | grep '"graph"\|error' | cut -c1-700) ;;
     simsucc) (cd benchmarks && timeout 420 python3 bench_sim_success.py --device cuda:0 --grasps 256 --out $OUT/sim_success_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
     aot) timeout 200 python3 -m pytest tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -8 ;;
   esac
