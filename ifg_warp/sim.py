@@ -181,15 +181,11 @@ class SimCfg:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"SimCfg.{name} must be >= 0, got {v}")
-        v = self.contact_timeconst
-        if v is not None and not (np.isfinite(v) and v > 0):
-            raise ValueError(f"SimCfg.contact_timeconst must be None or a positive time [s], got {v}")
-        v = self.tolerance
-        if v is not None and not (np.isfinite(v) and v > 0):
-            raise ValueError(f"SimCfg.tolerance must be None or positive, got {v}")
-        v = self.start_check_spacing
-        if v is not None and not (np.isfinite(v) and v > 0):
-            raise ValueError(f"SimCfg.start_check_spacing must be None or a positive spacing [m], got {v}")
+        for name, what in (("contact_timeconst", "time [s]"), ("tolerance", "number"),
+                           ("start_check_spacing", "spacing [m]")):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ValueError(f"SimCfg.{name} must be None or a positive {what}, got {v}")
         if self.protocol not in ("sequential", "separate"):
             raise ValueError(f"SimCfg.protocol must be 'sequential' or 'separate', got {self.protocol!r}")
         if self.cone not in ("elliptic", "pyramidal"):
