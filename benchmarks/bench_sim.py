@@ -73,6 +73,10 @@ def _one_run(a, n: int, dev) -> dict:
 
         box, gs = box_cage_grasps(n, seed=a.seed)
     tasks = tuple(t for t in a.tasks.split(",") if t)
+    if a.warmup:  # JIT / module loads of every kernel the timed run launches (the start check's too), not timed
+        tw = time.perf_counter()
+        evaluate(gs.subset(range(min(2, len(gs)))), box, tasks=tasks, perturbations=0, cfg=cfg, device=dev)
+        print(f"[bench_sim] warm-up (2 grasps, compiles every kernel): {time.perf_counter() - tw:.1f} s", flush=True)
     t0 = time.perf_counter()
     print(f"[bench_sim] {a.object or 'box_cage'}: {n} grasps x {a.perturbations + 1} trials, protocol {cfg.protocol}, "
           f"dt {cfg.dt}, batch {cfg.gpu_batch_size if dev.is_cuda else cfg.cpu_batch_size}", flush=True)
@@ -124,12 +128,14 @@ def main(argv=None) -> dict:
                     help="solver iterations of the backend that runs (CUDA: SimCfg.gpu_iterations; CPU: iterations)")
     ap.add_argument("--ls-iterations", type=int, default=None,
                     help="line-search iterations (CUDA: SimCfg.gpu_ls_iterations; CPU: ls_iterations)")
-    ap.add_argument("--dt", type=float, default=None, help="time step [s] (SimCfg.dt; default 0.002)")
+    ap.add_argument("--dt", type=float, default=None, help="time step [s] (SimCfg.dt; default 0.004)")
     ap.add_argument("--no-graph", action="store_true", help="no CUDA graph: step eagerly (SimCfg.cuda_graph=False)")
     ap.add_argument("--graph-steps", type=int, default=None, help="steps per captured graph (SimCfg.graph_steps)")
     ap.add_argument("--protocol", default=None, choices=["sequential", "separate"], help="SimCfg.protocol")
     ap.add_argument("--object", default=None, help="a built-in object with optimiser grasps (default: the box cage)")
     ap.add_argument("--set", default="{}", help='JSON SimCfg overrides, e.g. \'{"gpu_jacobian": "sparse"}\' (applied first)')
+    ap.add_argument("--no-warmup", dest="warmup", action="store_false",
+                    help="time the first run cold (kernel compilation and module loads included)")
     ap.add_argument("--out", default="bench_sim.json")
     a = ap.parse_args(argv)
 

@@ -290,7 +290,14 @@ def main():
     parts.append("## Simulation (issue #5)\n")
     simkeys = ["device", "device_name", "backend", "n_trials", "trials_per_s", "trials_per_s_wall", "copy_steps_per_s", "setup_s",
                "sim_s", "step_ms", "dt", "success_rate", "capacity_overflow_runs", "naconmax", "njmax"]
-    for f, t in (("sim_seq2ms_h100.json", "H100, sequential protocol, dt 2 ms (default), box cage, current buffer sizes (session 7)"),
+    for f, t in (("sim_seq_s9_h200.json", "H200, session 9 defaults (dt 4 ms, sparse Jacobian), box cage, 8,192 grasps x 6 trials x 2 tasks in 4 batches of 12,288 worlds, kernels warmed up"),
+                 ("sim_mug_s9_h200.json", "H200, session 9 defaults, mug with optimiser grasps, 6,144 worlds per batch"),
+                 ("sim_seq2ms_dense_h200.json", "H200, session 9, dt 2 ms, dense Jacobian (the session-8 defaults), box cage, one batch of 12,288 worlds (cold: build and JIT inside sim_s)"),
+                 ("sim_seq2ms_sparse_h200.json", "H200, session 9, dt 2 ms, sparse Jacobian, box cage, one batch of 12,288 worlds (cold)"),
+                 ("sim_seq4ms_sparse_h200.json", "H200, session 9, dt 4 ms, sparse Jacobian, box cage, one batch of 12,288 worlds"),
+                 ("sim_seq4ms_sparse_nj128_b4_h200.json", "H200, session 9, dt 4 ms, sparse Jacobian, njmax 128, box cage, 4 batches of 12,288 worlds (start-check JIT inside sim_s)"),
+                 ("sim_mug4ms_sparse_h200.json", "H200, session 9, dt 4 ms, sparse Jacobian, mug with optimiser grasps, one batch of 12,288 worlds"),
+                 ("sim_seq2ms_h100.json", "H100, sequential protocol, dt 2 ms (default), box cage, current buffer sizes (session 7)"),
                  ("sim_seq2ms_newtoncap_h100.json", "H100, sequential protocol, dt 2 ms, box cage, Newton's buffer estimates (session 7, before the capacity fix)"),
                  ("sim_seq2ms_b24k_newtoncap_h100.json", "H100, sequential protocol, dt 2 ms, box cage, 24,576 worlds per batch (Newton's buffer estimates)"),
                  ("sim_seq4ms_newtoncap_h100.json", "H100, sequential protocol, dt 4 ms, box cage (Newton's buffer estimates)"),
@@ -302,7 +309,8 @@ def main():
                  ("sim_mug2ms_h200.json", "H200, mug with optimiser grasps, dt 2 ms"),
                  ("sim_h100.json", "H100 throughput, session 2 (separate runs per task)"),
                  ("sim_h100_before.json", "H100 throughput, session 1 (host-driven steps)"),
-                 ("sim_cpu.json", "CPU throughput (sequential protocol)"),
+                 ("sim_cpu.json", "CPU throughput, session 9 defaults (dt 4 ms; MuJoCo C)"),
+                 ("sim_cpu_dt2ms.json", "CPU throughput, dt 2 ms (the defaults before session 9)"),
                  ("sim_cpu_separate.json", "CPU throughput, separate runs per task (same machine, same session)")):
         if _load(f) is None and "seq" in f or "mug" in f and _load(f) is None:
             continue
@@ -320,6 +328,14 @@ def main():
                                       "mug (32 convex pieces) convex collision (`ccd_kernel`) adds 44 %."))
     parts.append(_step_profile_tables("profile_sim_var_h100.jsonl", "MuJoCo Warp step under contact and solver variants (H100, session 8)",
                                       "Overflow bit 1024 / 512 = line-search / solver iteration limit reached (not a buffer)."))
+    parts.append(_step_profile_tables("profile_sim_var_h200.jsonl", "Dense vs sparse constraint Jacobian and buffer sizes (H200, session 9)",
+                                      "`gpu_jacobian=\"sparse\"` (the session-9 default): 10.8 ms per box-cage step at 12,288 worlds "
+                                      "against 16.6 ms dense in whole evaluations on the same card (`sim_seq2ms_*_h200.json`); "
+                                      "smaller `njmax` saves ~4 %."))
+    parts.append(_step_profile_tables("profile_sim_kernels_h200.jsonl", "Where a sparse MuJoCo Warp step goes (H200, session 9)",
+                                      "With the sparse Jacobian the cone Hessian (`_JTDACJ_sparse`) is 26 % of a box-cage step; "
+                                      "on the mug (32 convex pieces) convex collision (`ccd_kernel`) is 66 %."))
+    parts.append(_sim_success_table(_load("sim_success_s9_h200.json"), "Success of raw optimiser grasps, GPU (H200), session 9 defaults (dt 4 ms, sparse Jacobian), 128 grasps per object"))
     parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU (H100), current defaults (session 7)"))
     parts.append(_sim_success_table(_load("sim_success_newtoncap_h100.json"), "Success of raw optimiser grasps, GPU (H100), session 7 first run: mug and spoon rows overflowed Newton's buffer estimates (unreliable)"))
     parts.append(_sim_success_table(_load("sim_success_h100_s1.json"), "Success of raw optimiser grasps, GPU (H100), session 1"))

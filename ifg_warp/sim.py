@@ -69,7 +69,11 @@ class SimCfg:
     """
 
     # --- integration / contact (MuJoCo) ---
-    dt: float = 0.002  #: time step [s] (500 Hz; DexGraspBench 250 Hz, Get a Grip 120 Hz effective)
+    #: time step [s] (250 Hz as DexGraspBench; Get a Grip 120 Hz effective). 2 ms (500 Hz) was the default until
+    #: session 9: on CPU (9 objects x 48 raw grasps) 4 ms keeps Lift at 79 % and 98 % of the Lift / 96 % of the
+    #: P&S verdicts, P&S 69-70 % instead of 73-74 % (docs/bench/sim_success_cpu_dt4_s8.json), and every
+    #: calibration case of the tests holds at both; a trial costs half the steps (GPU trials/s x 1.8)
+    dt: float = 0.004
     cone: str = "elliptic"  #: friction cone ("elliptic" avoids pyramidal friction creep, MuJoCo #3328)
     impratio: float = 10.0  #: frictional/normal impedance ratio (DexGraspBench: 10)
     iterations: int = 50  #: MuJoCo solver iterations
@@ -162,9 +166,11 @@ class SimCfg:
     # --- MuJoCo Warp (GPU) speed knobs; the MuJoCo C backend ignores them ---
     gpu_iterations: int | None = None  #: MuJoCo Warp solver iterations (None = ``iterations``)
     gpu_ls_iterations: int | None = None  #: MuJoCo Warp line-search iterations (None = ``ls_iterations``)
-    #: MuJoCo Warp constraint-Jacobian layout: "auto" (MuJoCo's rule: sparse above 32 DoFs; hand + wrist + object have
-    #: 28), "dense" or "sparse". The same equations in another layout (another kernel set), a pure speed knob.
-    gpu_jacobian: str = "auto"
+    #: MuJoCo Warp constraint-Jacobian layout: "sparse", "dense" or "auto" (MuJoCo's rule: sparse above 32 DoFs; hand
+    #: + wrist + object have 28, so dense). The same equations in another layout (another kernel set), a pure speed
+    #: knob: on an H200 the sparse box-cage step is 10.0 ms against dense 16.6 ms at 12,288 worlds (the dense cone
+    #: Hessian's atomics were 42 % of a step), docs/bench/sim_seq2ms_*_h200.json.
+    gpu_jacobian: str = "sparse"
     cuda_graph: bool = True  #: on CUDA, capture ``graph_steps`` steps into one CUDA graph and replay it
     graph_steps: int = 10  #: steps per captured graph (even: the two state buffers swap back)
     gpu_iteration_warnings: bool = False  #: let MuJoCo Warp printf "solver/linesearch iterations limit reached"

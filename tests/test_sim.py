@@ -59,6 +59,16 @@ def test_known_cases(cases):
     assert res.settings["backend"] == "mujoco_c" and res.settings["object_mass"] == pytest.approx(500 * 0.05 * 0.09 * 0.05)
 
 
+def test_known_cases_at_the_finer_time_step(cases):
+    """The calibration holds at dt 2 ms (the default until session 9) as at the default 4 ms: the same verdicts for
+    the cage, the open and the far hand and the interpenetrating start."""
+    box, gs, res = cases
+    assert SimCfg().dt == pytest.approx(0.004)
+    fine = evaluate(gs, box, tasks=("lift", "pick_shake"), perturbations=1, cfg=SimCfg(dt=0.002))
+    np.testing.assert_array_equal(fine.reason, res.reason)
+    assert np.all(fine.pos_change[0] < 0.03) and np.all(fine.rot_change[0] < 25.0)
+
+
 def test_determinism_and_copies_do_not_interact(cases):
     box, gs, res = cases
     sub = gs.subset([0, 1])
@@ -219,19 +229,23 @@ def test_gpu_code_path_mujoco_warp_separate_worlds_on_cpu(cases):
 
 def test_sparse_and_dense_jacobian_give_the_same_trials(cases):
     """``SimCfg.gpu_jacobian`` only changes MuJoCo Warp's matrix layout (and kernels): the same trials give the same
-    verdicts and, to float32 round-off, the same pose changes (Warp CPU device, a holding and a dropping trial)."""
+    verdicts and, to float32 round-off, the same pose changes (Warp CPU device, a holding and a dropping trial).
+    At 2 ms the held box's pose change agrees within 0.2 mm / 0.2 deg; at the default 4 ms the coarser step amplifies
+    float32 round-off (another summation order) to 0.26 mm of a 4.0 mm pose change and 0.36 deg of 2.3 deg (measured;
+    1-2 % of the 5 cm / 30 deg success thresholds), hence the looser bounds there."""
     box, gs, _ = cases
-    res = {}
-    for jac in ("dense", "sparse"):
-        cfg = SimCfg(backend="mujoco_warp", lift_height=0.05, lift_time=0.2, hold_time=0.1, gpu_jacobian=jac)
-        res[jac] = evaluate(gs.subset([0, 1]), box, tasks=("lift",), perturbations=0, cfg=cfg)
-        assert res[jac].settings["gpu_jacobian"] == jac and res[jac].settings["capacity_overflow_runs"] == 0
-    dense, sparse = res["dense"], res["sparse"]
-    assert dense.reason[:, 0, 0].tolist() == ["success", "dropped"]
-    np.testing.assert_array_equal(sparse.reason, dense.reason)
-    held = dense.success[:, 0, 0]
-    np.testing.assert_allclose(sparse.pos_change[held], dense.pos_change[held], rtol=0, atol=2e-4)
-    np.testing.assert_allclose(sparse.rot_change[held], dense.rot_change[held], rtol=0, atol=0.2)
+    for dt, atol, rot_atol in ((0.002, 2e-4, 0.2), (SimCfg().dt, 1e-3, 1.0)):
+        res = {}
+        for jac in ("dense", "sparse"):
+            cfg = SimCfg(backend="mujoco_warp", lift_height=0.05, lift_time=0.2, hold_time=0.1, gpu_jacobian=jac, dt=dt)
+            res[jac] = evaluate(gs.subset([0, 1]), box, tasks=("lift",), perturbations=0, cfg=cfg)
+            assert res[jac].settings["gpu_jacobian"] == jac and res[jac].settings["capacity_overflow_runs"] == 0
+        dense, sparse = res["dense"], res["sparse"]
+        assert dense.reason[:, 0, 0].tolist() == ["success", "dropped"]
+        np.testing.assert_array_equal(sparse.reason, dense.reason)
+        held = dense.success[:, 0, 0]
+        np.testing.assert_allclose(sparse.pos_change[held], dense.pos_change[held], rtol=0, atol=atol)
+        np.testing.assert_allclose(sparse.rot_change[held], dense.rot_change[held], rtol=0, atol=rot_atol)
     with pytest.raises(ValueError, match="gpu_jacobian"):
         SimCfg(gpu_jacobian="csr")
     with pytest.raises(ValueError, match="ccd_iterations"):
@@ -434,7 +448,7 @@ def test_graph_capture_path_on_cpu_matches_eager(cases, monkeypatch):
 def test_gpu_knobs_validated_and_cpu_defaults_kept():
     cfg = SimCfg()
     assert cfg.gpu_iterations is None and cfg.gpu_ls_iterations is None and cfg.cuda_graph is True
-    assert (cfg.iterations, cfg.ls_iterations, cfg.dt) == (50, 20, 0.002)
+    assert (cfg.iterations, cfg.ls_iterations, cfg.dt) == (50, 20, 0.004)
     with pytest.raises(ValueError, match="graph_steps"):
         SimCfg(graph_steps=5)
     with pytest.raises(ValueError, match="gpu_iterations"):
@@ -660,7 +674,9 @@ def test_batches_reuse_one_model_and_graph(cases, monkeypatch, backend):
 
     box, gs, _ = cases
     monkeypatch.setattr(S, "_CPU_GRAPH_CAPTURE", True)
-    cfg = dict(backend=backend, lift_height=0.05, lift_time=0.2, hold_time=0.1, graph_steps=6)
+    # dense Jacobian: MuJoCo Warp's sparse kernels group their reductions by the number of worlds, so a batch of 2
+    # and one of 3 differ by float32 round-off (0.26 mm of pose change here, same verdicts); dense ones do not
+    cfg = dict(backend=backend, lift_height=0.05, lift_time=0.2, hold_time=0.1, graph_steps=6, gpu_jacobian="dense")
     sub = gs.subset([1, 0, 2])  # open hand first: the second batch re-poses a model that ran another grasp
     one = evaluate(sub, box, tasks=("lift",), perturbations=0, cfg=SimCfg(**cfg, gpu_batch_size=3, cpu_batch_size=3))
     two = evaluate(sub, box, tasks=("lift",), perturbations=0, cfg=SimCfg(**cfg, gpu_batch_size=2, cpu_batch_size=2))
