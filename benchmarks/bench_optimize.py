@@ -57,7 +57,8 @@ def main(argv=None):
                     *path, leaf = k.split(".")
                     for p in path:
                         tgt = getattr(tgt, p)
-                    setattr(tgt, leaf, type(getattr(tgt, leaf))(eval(v)))
+                    val, cur = eval(v), getattr(tgt, leaf)  # a Python literal: 200, 0.5, None, {"thumb": 1}
+                    setattr(tgt, leaf, val if val is None or cur is None or isinstance(val, type(cur)) else type(cur)(val))
                 optimize(obj, rf, n_grasps=B, cfg=OptimizeCfg(n_iters=2, method=args.method), device=dev)  # warm-up / JIT
                 wp.synchronize_device(dev)
                 t = time.perf_counter()

@@ -263,6 +263,10 @@ def main():
         ("quality_cpu.json", "CPU, all built-in objects, B=32, current defaults (session 7)"),
         ("quality_cpu_b64.json", "CPU, B=64, region rows, current defaults (session 7), with the on-region share per hand group"),
         ("quality_cpu_b256.json", "CPU, B=256, the four weakest parts, current defaults (session 7)"),
+        ("quality_cpu_b32_small_s9.json", "CPU, B=32, the three small parts, current defaults (session 9; baseline of the next table)"),
+        ("quality_cpu_b32_thumbquota_s9.json",
+         "CPU, B=32, the three small parts, only the thumb's quota (`contacts_per_group={\"thumb\": 1}`, 5 free contacts; session 9): "
+         "drill 38 -> 55 %, bottle 30 -> 43 %, mug 35 -> 38 % on the region: the per-finger quota is not what keeps them below 80 %"),
         ("quality_cpu_b32_s6.json", "CPU, all built-in objects, B=32, session-6 defaults (one initial candidate per grasp)"),
         ("quality_cpu_b64_s6.json", "CPU, B=64, region rows, session-6 defaults (one initial candidate per grasp)"),
         ("quality_cpu_b256_s6.json", "CPU, B=256, the four weakest parts, session-6 defaults (one initial candidate per grasp)"),

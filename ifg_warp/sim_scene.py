@@ -221,8 +221,10 @@ class HandObjectTemplate:
             offsets = np.stack([(k % side) * self.cfg.copy_spacing, (k // side) * self.cfg.copy_spacing, np.zeros(n)], 1)
         scene = newton.ModelBuilder()
         newton.solvers.SolverMuJoCo.register_custom_attributes(scene)
-        xforms = [wp.transform(wp.vec3(*map(float, o)), wp.quat_identity()) for o in offsets]
-        scene.replicate(t, n, separate_worlds=separate_worlds, xforms=None if separate_worlds else xforms)
+        # packed copies (one MuJoCo C world) sit on a grid; separate worlds all at the origin (no transforms to
+        # build: 0.8 s of Python for 12k worlds)
+        xforms = None if separate_worlds else [wp.transform(wp.vec3(*map(float, o)), wp.quat_identity()) for o in offsets]
+        scene.replicate(t, n, separate_worlds=separate_worlds, xforms=xforms)
         nb, nc, nd, ns, nj = t.body_count, t.joint_coord_count, t.joint_dof_count, t.shape_count, t.joint_count
         quats = Rotation.from_matrix(wrist_rot).as_quat()  # x, y, z, w
         for i in range(n):

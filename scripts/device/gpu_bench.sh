@@ -56,6 +56,8 @@ for s in $S; do
     # s9g: s9f without the success run (a short budget): box-cage trials/s at the defaults over 4 batches, then the mug
     s9g) (cd benchmarks && timeout 170 python3 bench_sim.py --device cuda:0 --grasps 8192 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -3 | cut -c1-700
         timeout 100 python3 bench_sim.py --device cuda:0 --object mug --grasps 2048 --perturbations 5 --batch 6144 --out $OUT/sim_mug_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
+    # s9h: the shortest check of the defaults: box cage, 6,144 grasps x 6 trials x 2 tasks in 3 batches of 12,288 worlds, warmed up
+    s9h) (cd benchmarks && timeout 150 python3 bench_sim.py --device cuda:0 --grasps 6144 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|^\[\|Warning\|overflow' | uniq | tail -8 | cut -c1-700) ;;
     simsucc) (cd benchmarks && timeout 420 python3 bench_sim_success.py --device cuda:0 --grasps 256 --out $OUT/sim_success_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
     aot) timeout 200 python3 -m pytest tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -8 ;;
   esac
