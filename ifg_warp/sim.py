@@ -685,6 +685,17 @@ class _Batch:
         return out
 
 
+def trial_verdicts(start_penetration: np.ndarray, res: dict, cfg: SimCfg) -> np.ndarray:
+    """Failure reason (``Failure`` values) per trial from its start penetration [m] and tracked results
+    (``max_dp`` / ``last_dp`` [m], ``max_dr`` [deg], ``nan``): the first that applies of start collision, NaN,
+    dropped, slipped (position), slipped (rotation), else success."""
+    return np.select([np.asarray(start_penetration) > cfg.start_penetration_tol, np.asarray(res["nan"]).astype(bool),
+                      np.asarray(res["last_dp"]) > cfg.drop_distance, np.asarray(res["max_dp"]) > cfg.max_pos_change,
+                      np.asarray(res["max_dr"]) > cfg.max_rot_change],
+                     [Failure.START_COLLISION.value, Failure.NAN.value, Failure.DROPPED.value,
+                      Failure.SLIPPED_POS.value, Failure.SLIPPED_ROT.value], Failure.SUCCESS.value).astype(object)
+
+
 def _perturbed_targets(grasps: GraspSet, d: int, std: float, lower, upper, seed: int):
     rng = np.random.default_rng(seed)
     B, J = grasps.grasp_q.shape
@@ -870,26 +881,14 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                 ob = run.overflow[:n_real]
                 overflow_bits |= int(np.bitwise_or.reduce(ob))
                 capacity_overflows += int(np.count_nonzero(ob & capacity_mask))
+            b, k = b_idx[:n_real], k_idx[:n_real]
             for ti, which in verdicts:
-                r_ = out[which]
-                for i in range(n_real):
-                    b, k = b_idx[i], k_idx[i]
-                    pos_change[b, ti, k], rot_change[b, ti, k] = r_["max_dp"][i], r_["max_dr"][i]
-                    palm_rise[b, ti, k] = r_["palm_rise"][i]
-                    if start_pen[b] > cfg.start_penetration_tol:
-                        r = Failure.START_COLLISION
-                    elif r_["nan"][i]:
-                        r = Failure.NAN
-                    elif r_["last_dp"][i] > cfg.drop_distance:
-                        r = Failure.DROPPED
-                    elif r_["max_dp"][i] > cfg.max_pos_change:
-                        r = Failure.SLIPPED_POS
-                    elif r_["max_dr"][i] > cfg.max_rot_change:
-                        r = Failure.SLIPPED_ROT
-                    else:
-                        r = Failure.SUCCESS
-                    reason[b, ti, k] = r.value
-                    success[b, ti, k] = r is Failure.SUCCESS
+                r_ = {key: np.asarray(v)[:n_real] for key, v in out[which].items()}
+                pos_change[b, ti, k], rot_change[b, ti, k] = r_["max_dp"], r_["max_dr"]
+                palm_rise[b, ti, k] = r_["palm_rise"]
+                r = trial_verdicts(start_pen[b], r_, cfg)
+                reason[b, ti, k] = r
+                success[b, ti, k] = r == Failure.SUCCESS.value
             if bar is not None:
                 bar.update(n_real)
                 bar.set_postfix(run=rtask, build_s=f"{t_batch_build:.1f}", steps_s=f"{t_step:.1f}")

@@ -6,7 +6,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from ifg_warp.grasps import GraspSet
-from ifg_warp.sim import EvalResult, Failure, SimCfg, box_cage_grasp, evaluate, filter_grasps, schedule
+from ifg_warp.sim import EvalResult, Failure, SimCfg, box_cage_grasp, evaluate, filter_grasps, schedule, trial_verdicts
 from ifg_warp.sim_scene import object_pieces
 
 OVERLAP = 0.010  # [m] how far the "penetrating" case pushes the box into the palm
@@ -67,6 +67,26 @@ def test_known_cases_at_the_finer_time_step(cases):
     fine = evaluate(gs, box, tasks=("lift", "pick_shake"), perturbations=1, cfg=SimCfg(dt=0.002))
     np.testing.assert_array_equal(fine.reason, res.reason)
     assert np.all(fine.pos_change[0] < 0.03) and np.all(fine.rot_change[0] < 25.0)
+
+
+def test_trial_verdicts_take_the_first_failure_that_applies():
+    """``trial_verdicts`` (vectorised) against the rule written out per trial, on every combination of the five
+    failure conditions just above / below their thresholds."""
+    from itertools import product
+
+    cfg = SimCfg()
+    eps = 1e-4
+    combos = np.array(list(product([0, 1], repeat=5)), bool)  # start collision, nan, dropped, slipped pos, slipped rot
+    pen = np.where(combos[:, 0], cfg.start_penetration_tol + eps, cfg.start_penetration_tol - eps)
+    res = dict(nan=combos[:, 1], last_dp=np.where(combos[:, 2], cfg.drop_distance + eps, 0.0),
+               max_dp=np.where(combos[:, 3] | combos[:, 2], cfg.max_pos_change + eps, cfg.max_pos_change - eps),
+               max_dr=np.where(combos[:, 4], cfg.max_rot_change + eps, cfg.max_rot_change - eps))
+    got = trial_verdicts(pen, res, cfg)
+    names = [Failure.START_COLLISION, Failure.NAN, Failure.DROPPED, Failure.SLIPPED_POS, Failure.SLIPPED_ROT]
+    for c, g in zip(combos, got):
+        want = next((n.value for n, on in zip(names, c) if on), Failure.SUCCESS.value)
+        assert g == want, (c, g, want)
+    assert set(got) == {n.value for n in names} | {Failure.SUCCESS.value}
 
 
 def test_determinism_and_copies_do_not_interact(cases):
