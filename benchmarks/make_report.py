@@ -263,6 +263,11 @@ def main():
         ("quality_cpu.json", "CPU, all built-in objects, B=32, current defaults (session 7)"),
         ("quality_cpu_b64.json", "CPU, B=64, region rows, current defaults (session 7), with the on-region share per hand group"),
         ("quality_cpu_b256.json", "CPU, B=256, the four weakest parts, current defaults (session 7)"),
+        ("quality_cpu_b64_smallpart_s9.json",
+         "CPU, B=64, the small parts with the opt-in `EnergyCfg.small_part()` preset (thumb quota only, w_region 120; session 9): "
+         "mug 77 %, drill 83 %, bottle 67 %, spray neck 98 % of valid grasps' contacts on the part (defaults, B=64 above: 37 / 34 / 36 / 80 %)"),
+        ("quality_cpu_b64_smallpart_wr200_s9.json", "CPU, B=64, `EnergyCfg.small_part(w_region=200)` (session 9): mug 93 % on the handle at 16 % valid"),
+        ("quality_cpu_b32_smallpart_s9.json", "CPU, B=32, `EnergyCfg.small_part()` (session 9): mug 83 %, drill 84 %, bottle 75 %"),
         ("quality_cpu_b32_small_s9.json", "CPU, B=32, the three small parts, current defaults (session 9; baseline of the next table)"),
         ("quality_cpu_b32_thumbquota_s9.json",
          "CPU, B=32, the three small parts, only the thumb's quota (`contacts_per_group={\"thumb\": 1}`, 5 free contacts; session 9): "

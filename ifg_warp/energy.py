@@ -85,6 +85,17 @@ class EnergyCfg:
         return cls(w_fc=1.0, w_dis=100.0, w_pen=100.0, w_spen=10.0, w_joints=1.0, w_region=0.0, w_align=0.0,
                    fc_min_force=1.0, contacts_per_group=None, n_extra_contacts=4)
 
+    @classmethod
+    def small_part(cls, w_region: float = 120.0) -> "EnergyCfg":
+        """Opt-in preset for useful regions shorter than the LEAP's finger row (~110 mm: mug handle, drill grip,
+        bottle or spray neck): only the thumb keeps a contact quota (5 free contacts instead of one per finger) and
+        the region attraction is 4x the default, so the fingers that cannot reach the part are not pulled onto the
+        body next to it. CPU, B=64, region faces given (docs/bench/quality_cpu_b64_smallpart_s9.json): contacts of
+        valid grasps on the part mug 37 -> 77 %, drill 34 -> 83 %, bottle 36 -> 67 %, spray neck 80 -> 98 %, at a
+        valid share of 34 / 53 / 78 / 70 % (defaults: 33 / 78 / 89 / 91 %); w_region=200 gives the mug 93 % at 16 %
+        valid. Not the default: the power-grasp spec asks for a contact on every finger."""
+        return cls(contacts_per_group={"thumb": 1}, n_extra_contacts=5, w_region=float(w_region))
+
     def weights(self) -> np.ndarray:
         return np.array([self.w_fc, self.w_dis, self.w_pen, self.w_spen, self.w_joints, self.w_table, self.w_scene,
                          self.w_region, self.w_align], dtype=np.float32)

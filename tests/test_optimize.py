@@ -360,3 +360,18 @@ def test_dense_refinement_of_selected_grasps_only():
         np.testing.assert_allclose(getattr(some.grasps, a)[~skipped], getattr(every.grasps, a)[~skipped], atol=1e-6)
     assert not np.allclose(every.grasps.wrist_pos[skipped], base.grasps.wrist_pos[skipped])  # refining them moves them
     np.testing.assert_allclose(some.max_penetration[~skipped], every.max_penetration[~skipped], atol=1e-6)
+
+
+def test_small_part_preset_keeps_contacts_on_a_short_part():
+    """``EnergyCfg.small_part()`` (thumb quota only, 4x region attraction) on the drill grip (83 mm, shorter than the
+    finger row): far more of the valid grasps' contacts on the grip than the defaults (measured, CPU B=32: 84 vs 38 %),
+    at the same penetration / distance limits."""
+    obj = load_object(builtin_object("drill"), name="drill")
+    rf = np.where(obj.face_mask("grip"))[0]
+    res = {}
+    for tag, e in (("default", EnergyCfg()), ("small", EnergyCfg.small_part())):
+        res[tag] = optimize(obj, rf, n_grasps=32, cfg=OptimizeCfg(n_iters=300, energy=e), seed=0).summary()
+    s, d = res["small"], res["default"]
+    assert s["median_max_penetration_mm"] < 2.0 and s["median_contact_distance_mm"] < 5.0, s
+    assert s["n_valid"] >= 8, s
+    assert s["valid_contacts_on_region"] >= 0.75 and s["valid_contacts_on_region"] > d["valid_contacts_on_region"] + 0.3, (s, d)
