@@ -28,6 +28,8 @@ def main(argv=None):
     ap.add_argument("--objects", nargs="+", default=list(PARTS))
     ap.add_argument("--workers", type=int, default=1, help="CPU worker processes (SimCfg.cpu_workers)")
     ap.add_argument("--sim", default="{}", help='JSON SimCfg overrides, e.g. \'{"dt": 0.004}\' (recorded in the JSON)')
+    ap.add_argument("--energy-preset", default=None, choices=["small_part", "dexgraspnet"],
+                    help="an EnergyCfg preset for the optimiser (default: EnergyCfg())")
     ap.add_argument("--out", default="outputs/bench_sim_success.json")
     args = ap.parse_args(argv)
     args.sim = json.loads(args.sim)  # fail before any work on bad JSON
@@ -35,6 +37,7 @@ def main(argv=None):
     from ifg_warp import _wp
     from ifg_warp.builtin_objects import builtin_object
     from ifg_warp.objects import load_object
+    from ifg_warp.energy import EnergyCfg
     from ifg_warp.optimize import OptimizeCfg, optimize
     from ifg_warp.sim import SimCfg, evaluate
 
@@ -45,7 +48,9 @@ def main(argv=None):
         rf = np.where(obj.face_mask(PARTS[name]))[0]
         for tag, region in (("region", rf), ("whole", None)):
             t = time.perf_counter()
-            res = optimize(obj, region, n_grasps=args.grasps, cfg=OptimizeCfg(n_iters=args.iters), device=dev, seed=0)
+            energy = getattr(EnergyCfg, args.energy_preset)() if args.energy_preset else EnergyCfg()
+            res = optimize(obj, region, n_grasps=args.grasps, cfg=OptimizeCfg(n_iters=args.iters, energy=energy), device=dev,
+                           seed=0)
             t_opt = time.perf_counter() - t
             t = time.perf_counter()
             ev = evaluate(res.grasps, obj, tasks=("lift", "pick_shake"), perturbations=args.perturbations, device=dev,
@@ -70,7 +75,7 @@ def _write(args, dev, rows) -> dict:
         sel = [r for r in rows if r["region"] == tag]
         if sel:
             summary[tag] = {k: float(np.mean([r[k] for r in sel])) for k in ("lift", "pick_shake")}
-    out = {**run_header(dev), "iters": args.iters, "sim_overrides": args.sim, "perturbations": args.perturbations, "objects": args.objects,
+    out = {**run_header(dev), "iters": args.iters, "energy_preset": args.energy_preset, "sim_overrides": args.sim, "perturbations": args.perturbations, "objects": args.objects,
            "rows": rows, "mean": summary}
     write_json(args.out, out)
     return out
