@@ -32,9 +32,6 @@ for s in $S; do
     simvar) (cd benchmarks && for v in '{}' '{"condim": 3}' '{"cone": "pyramidal"}' '{"solver": "cg"}'; do timeout 60 python3 profile_sim_step.py --device cuda:0 --worlds 12288 --iters 50/20 --no-eager --set "$v" --out $OUT/profile_sim_var_$C.jsonl 2>&1 | grep '"graph"\|error' | cut -c1-700; done) ;;
     # simjac: the mug with the sparse constraint Jacobian (same equations) and fewer convex-collision iterations, per captured step; kernels of the sparse box-cage step
     simjac) (cd benchmarks && for v in 'mug 4096 {"gpu_jacobian":"sparse"}' 'mug 4096 {"ccd_iterations":10}' 'mug 4096 {"gpu_jacobian":"sparse","ccd_iterations":10}'; do set -- $v; timeout 100 python3 profile_sim_step.py --device cuda:0 --object $1 --worlds $2 --iters 50/20 --no-eager --set "$3" --out $OUT/profile_sim_var_$C.jsonl 2>&1 | grep '"graph"\|error' | cut -c1-700; done; timeout 90 python3 profile_sim_step.py --device cuda:0 --worlds 4096 --iters 50/20 --kernels 12 --set '{"gpu_jacobian":"sparse"}' --out $OUT/profile_sim_kernels_$C.jsonl 2>&1 | grep '"kernels"' | cut -c1-1500) ;;
-    # s8b: session 8's one-call plan (~370 s on a fresh machine), sparse Jacobian: whole box-cage evaluations at dt 2 / 4 ms first (their step_ms compares with the dense 16.05 ms), then the step
-    s8b) (cd benchmarks && for dt in 0.002 0.004; do timeout $([ $dt = 0.002 ] && echo 170 || echo 90) python3 bench_sim.py --device cuda:0 --grasps 2048 --perturbations 5 --batch 12288 --dt $dt --set '{"gpu_jacobian":"sparse"}' --out $OUT/sim_seq${dt}_sparse_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|Warning\|overflow' | uniq | tail -3 | cut -c1-700; done
-        timeout 100 python3 profile_sim_step.py --device cuda:0 --worlds 12288 --iters 50/20 --no-eager --set '{"gpu_jacobian":"sparse"}' --out $OUT/profile_sim_var_$C.jsonl 2>&1 | grep '"graph"\|error' | cut -c1-700) ;;
     # s9: dense vs sparse Jacobian per captured box-cage step at 12,288 worlds on this card, then a whole sparse evaluation at dt 2 ms
     s9) (cd benchmarks && for v in '{}' '{"gpu_jacobian":"sparse"}'; do timeout 100 python3 profile_sim_step.py --device cuda:0 --worlds 12288 --iters 50/20 --no-eager --set "$v" --out $OUT/profile_sim_var_$C.jsonl 2>&1 | grep '"graph"\|error' | cut -c1-700; done
         timeout 200 python3 bench_sim.py --device cuda:0 --grasps 2048 --perturbations 5 --batch 12288 --set '{"gpu_jacobian":"sparse"}' --out $OUT/sim_seq0.002_sparse_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
@@ -49,15 +46,11 @@ for s in $S; do
     # s9e: where the sparse mug step goes (kernels), and a whole mug evaluation with the sparse Jacobian at dt 4 ms
     s9e) (cd benchmarks && timeout 100 python3 profile_sim_step.py --device cuda:0 --object mug --worlds 4096 --iters 50/20 --kernels 15 --set '{"gpu_jacobian":"sparse"}' --out $OUT/profile_sim_kernels_$C.jsonl 2>&1 | grep '"kernels"' | cut -c1-2500
         timeout 200 python3 bench_sim.py --device cuda:0 --object mug --grasps 2048 --perturbations 5 --batch 12288 --dt 0.004 --set '{"gpu_jacobian":"sparse"}' --out $OUT/sim_mug4ms_sparse_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
-    # s9f: session 9's defaults (dt 4 ms, sparse Jacobian): box-cage trials/s over 4 batches, the mug, raw-grasp success on every object
-    s9f) (cd benchmarks && timeout 170 python3 bench_sim.py --device cuda:0 --grasps 8192 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -3 | cut -c1-700
-        timeout 130 python3 bench_sim.py --device cuda:0 --object mug --grasps 2048 --perturbations 5 --batch 6144 --out $OUT/sim_mug_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|Warning\|overflow' | uniq | tail -3 | cut -c1-700
-        timeout 240 python3 bench_sim_success.py --device cuda:0 --grasps 128 --out $OUT/sim_success_s9_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
-    # s9g: s9f without the success run (a short budget): box-cage trials/s at the defaults over 4 batches, then the mug
-    s9g) (cd benchmarks && timeout 170 python3 bench_sim.py --device cuda:0 --grasps 8192 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -3 | cut -c1-700
-        timeout 100 python3 bench_sim.py --device cuda:0 --object mug --grasps 2048 --perturbations 5 --batch 6144 --out $OUT/sim_mug_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
-    # s9h: the shortest check of the defaults: box cage, 6,144 grasps x 6 trials x 2 tasks in 3 batches of 12,288 worlds, warmed up
-    s9h) (cd benchmarks && timeout 150 python3 bench_sim.py --device cuda:0 --grasps 6144 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|^\[\|Warning\|overflow' | uniq | tail -8 | cut -c1-700) ;;
+    # session 9's defaults (dt 4 ms, sparse Jacobian), one measurement per stage, most important first (STAGES="s9box s9mug s9succ",
+    # ~450-560 s on a fresh machine; a short budget drops the later ones): box-cage trials/s over 4 batches, warmed up
+    s9box) (cd benchmarks && timeout 170 python3 bench_sim.py --device cuda:0 --grasps 8192 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
+    s9mug) (cd benchmarks && timeout 130 python3 bench_sim.py --device cuda:0 --object mug --grasps 2048 --perturbations 5 --batch 6144 --out $OUT/sim_mug_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
+    s9succ) (cd benchmarks && timeout 240 python3 bench_sim_success.py --device cuda:0 --grasps 128 --out $OUT/sim_success_s9_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
     simsucc) (cd benchmarks && timeout 420 python3 bench_sim_success.py --device cuda:0 --grasps 256 --out $OUT/sim_success_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
     aot) timeout 200 python3 -m pytest tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -8 ;;
   esac
