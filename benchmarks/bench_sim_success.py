@@ -28,8 +28,11 @@ def main(argv=None):
     ap.add_argument("--objects", nargs="+", default=list(PARTS))
     ap.add_argument("--workers", type=int, default=1, help="CPU worker processes (SimCfg.cpu_workers)")
     ap.add_argument("--sim", default="{}", help='JSON SimCfg overrides, e.g. \'{"dt": 0.004}\' (recorded in the JSON)')
-    ap.add_argument("--energy-preset", default=None, choices=["small_part", "dexgraspnet"],
-                    help="an EnergyCfg preset for the optimiser (default: EnergyCfg())")
+    ap.add_argument("--energy-preset", default=None, choices=["quotas", "dexgraspnet"],
+                    help="an EnergyCfg preset for the optimiser (default: EnergyCfg()); 'quotas' = per-finger contact "
+                         "quotas on every part (small_part_extent=0, the scheme before session 10)")
+    ap.add_argument("--regions", nargs="+", default=["region", "whole"], choices=["region", "whole"],
+                    help="region-seeded (the true part) and/or whole-hull rows")
     ap.add_argument("--out", default="outputs/bench_sim_success.json")
     args = ap.parse_args(argv)
     args.sim = json.loads(args.sim)  # fail before any work on bad JSON
@@ -47,8 +50,13 @@ def main(argv=None):
         obj = load_object(builtin_object(name), name=name)
         rf = np.where(obj.face_mask(PARTS[name]))[0]
         for tag, region in (("region", rf), ("whole", None)):
+            if tag not in args.regions:
+                continue
             t = time.perf_counter()
-            energy = getattr(EnergyCfg, args.energy_preset)() if args.energy_preset else EnergyCfg()
+            if args.energy_preset == "quotas":
+                energy = EnergyCfg(small_part_extent=0.0)
+            else:
+                energy = getattr(EnergyCfg, args.energy_preset)() if args.energy_preset else EnergyCfg()
             res = optimize(obj, region, n_grasps=args.grasps, cfg=OptimizeCfg(n_iters=args.iters, energy=energy), device=dev,
                            seed=0)
             t_opt = time.perf_counter() - t

@@ -44,6 +44,16 @@ class EnergyCfg:
         contacts_per_group: minimum number of contacts drawn from each finger group ("palm" allowed);
             None = no quotas (DexGraspNet).
         n_extra_contacts: contacts drawn from all groups on top of the quotas.
+        extra_contact_groups: groups the ``n_extra_contacts`` free contacts draw from (None = every group).
+        small_part_extent: [m] an object whose region (region_faces given) has an oriented bounding box with its
+            longest side below this is optimised with :meth:`small_part_scheme` of this cfg (``optimize`` /
+            ``optimize_batch`` split mixed batches; ``GraspSet.meta["contact_scheme"]`` says which); 0 = never.
+            Default 0.115 = the LEAP finger row's outer span (2 x 45.4 mm finger pitch + a 24 mm pad): a shorter
+            part cannot take a contact from each of index, middle and ring side by side, so per-finger quotas put
+            contacts off the part (CPU, B=64: mug handle 37 %, drill grip 34 %, bottle neck 36 %, spoon 77 % of
+            valid grasps' contacts on the part with quotas; 92 / 96 / 85 / 99 % with the scheme). Triggers on the
+            built-in mug handle (72 mm), bottle neck (37), spray-bottle neck (88), drill grip (93), screwdriver (106),
+            knife (110) and spoon handle (111); the pan (204) and hammer (271) handles keep the quotas.
         n_object_samples: object surface samples (farthest-point) for the penetration term. 2048 with
             ``hand_sample_spacing`` 0.01 (was 1024 / 0.015) cut the dense-check median penetration on the pan
             handle 2.8 -> 1.7 mm and on the mug handle 3.1 -> 2.3 mm (CPU, B=64) for ~20 % more time per step.
@@ -71,6 +81,8 @@ class EnergyCfg:
     contact_set: str = "power"
     contacts_per_group: dict | None = field(default_factory=lambda: {"index": 1, "middle": 1, "ring": 1, "thumb": 1})
     n_extra_contacts: int = 2
+    extra_contact_groups: tuple | None = None
+    small_part_extent: float = 0.115
     n_object_samples: int = 2048
     region_sample_fraction: float = 0.0
     object_sample_method: str = "fps"
@@ -81,20 +93,24 @@ class EnergyCfg:
     @classmethod
     def dexgraspnet(cls) -> "EnergyCfg":
         """DexGraspNet-compatible preset (E_fc + 100 E_dis + 100 E_pen + 10 E_spen + E_joints, 4 contacts
-        anywhere on the power set, no region/alignment terms) for like-for-like speed comparisons."""
+        anywhere on the power set, no region/alignment terms, no small-part scheme) for like-for-like speed
+        comparisons."""
         return cls(w_fc=1.0, w_dis=100.0, w_pen=100.0, w_spen=10.0, w_joints=1.0, w_region=0.0, w_align=0.0,
-                   fc_min_force=1.0, contacts_per_group=None, n_extra_contacts=4)
+                   fc_min_force=1.0, contacts_per_group=None, n_extra_contacts=4, small_part_extent=0.0)
 
-    @classmethod
-    def small_part(cls, w_region: float = 120.0) -> "EnergyCfg":
-        """Opt-in preset for useful regions shorter than the LEAP's finger row (~110 mm: mug handle, drill grip,
-        bottle or spray neck): only the thumb keeps a contact quota (5 free contacts instead of one per finger) and
-        the region attraction is 4x the default, so the fingers that cannot reach the part are not pulled onto the
-        body next to it. CPU, B=64, region faces given (docs/bench/quality_cpu_b64_smallpart_s9.json): contacts of
-        valid grasps on the part mug 37 -> 77 %, drill 34 -> 83 %, bottle 36 -> 67 %, spray neck 80 -> 98 %, at a
-        valid share of 34 / 53 / 78 / 70 % (defaults: 33 / 78 / 89 / 91 %); w_region=200 gives the mug 93 % at 16 %
-        valid. Not the default: the power-grasp spec asks for a contact on every finger."""
-        return cls(contacts_per_group={"thumb": 1}, n_extra_contacts=5, w_region=float(w_region))
+    def small_part_scheme(self) -> "EnergyCfg":
+        """This cfg with the contact scheme for regions shorter than the finger row (``small_part_extent``): a thumb
+        quota and 5 free contacts on the fingers and thumb (no palm candidates: on a short part the palm lands on
+        the body next to it), contacts attracted to the region's surface only (the E_dis weight moved into E_region:
+        w_dis 0, w_region 220) and 3x the force-closure weight (which restored the valid share the other changes
+        cost: drill 62 -> 81 %, bottle 61 -> 75 %). Measured against the session-9 opt-in preset it replaces
+        (thumb quota, 5 free contacts anywhere, w_region 120): mug 77 -> 92 %, bottle 67 -> 85 % of valid grasps'
+        contacts on the part (CPU, B=64; docs/benchmarks.md)."""
+        import dataclasses
+
+        return dataclasses.replace(self, contacts_per_group={"thumb": 1}, n_extra_contacts=5,
+                                   extra_contact_groups=("index", "middle", "ring", "thumb"), w_dis=0.0,
+                                   w_region=220.0, w_fc=3.0 * self.w_fc, small_part_extent=0.0)
 
     def weights(self) -> np.ndarray:
         return np.array([self.w_fc, self.w_dis, self.w_pen, self.w_spen, self.w_joints, self.w_table, self.w_scene,
@@ -109,6 +125,8 @@ class EnergyCfg:
             raise ValueError(f"EnergyCfg.fc_min_force must be in [0, 1], got {self.fc_min_force}")
         if self.object_sample_method not in ("fps", "uniform"):
             raise ValueError(f"EnergyCfg.object_sample_method must be 'fps' or 'uniform', got {self.object_sample_method!r}")
+        if not (np.isfinite(self.small_part_extent) and self.small_part_extent >= 0):
+            raise ValueError(f"EnergyCfg.small_part_extent must be a finite length >= 0, got {self.small_part_extent}")
         if self.n_object_samples < 1 or self.hand_sample_spacing <= 0:
             raise ValueError("EnergyCfg.n_object_samples must be >= 1 and hand_sample_spacing > 0")
 
@@ -141,6 +159,11 @@ def contact_pools(hand: HandModel, cfg: EnergyCfg) -> ContactPools:
         for _ in range(int(k)):
             starts.append(len(pool)); counts.append(len(idx)); pool += list(idx)
     allidx = np.arange(len(cset))
+    if cfg.extra_contact_groups is not None:
+        bad = [g for g in cfg.extra_contact_groups if g not in hand.group_names]
+        if bad:
+            raise ValueError(f"extra_contact_groups names {bad}, not groups of {hand.name}: {hand.group_names}")
+        allidx = np.where(np.isin(cset.group, [hand.group_names.index(g) for g in cfg.extra_contact_groups]))[0]
     for _ in range(int(cfg.n_extra_contacts)):
         starts.append(len(pool)); counts.append(len(allidx)); pool += list(allidx)
     if not starts:

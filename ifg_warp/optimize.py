@@ -671,6 +671,11 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
         raise ValueError(f"n_grasps must be >= 1 per mesh, got {n_grasps}")
     t0 = time.perf_counter()
     rfs = [check_region_faces(rf, len(o.trimesh.faces)) for o, rf in zip(objs, region_faces)]
+    extents = [None if rf is None else region_extent(o, rf) for o, rf in zip(objs, rfs)]
+    if cfg.energy.small_part_extent > 0:  # regions shorter than the finger row: the small-part contact scheme
+        short = [e is not None and e < cfg.energy.small_part_extent for e in extents]
+        if any(short):
+            return _optimize_split(objs, rfs, short, hand, counts, cfg, device, seed)
     h = load_hand(hand)
     dev = _wp.device(device)
     grasp_obj = np.concatenate([np.full(c, k, np.int32) for k, c in enumerate(counts)])
@@ -740,7 +745,8 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
                           squeeze_q=np.clip(qk + cfg.squeeze * d, h.lower, h.upper),
                           meta={"object": obj.name, "seed": int(seed), "method": cfg.method, "n_iters": int(cfg.n_iters),
                                 "region": "whole" if rf is None else f"{len(rf)} faces", "device": str(dev),
-                                "batch_index": int(k), "batch_objects": len(objs)})
+                                "batch_index": int(k), "batch_objects": len(objs), "contact_scheme": "default",
+                                "region_extent_m": None if extents[k] is None else float(extents[k])})
         results.append(GraspResult(
             grasps=grasps, energy=energy[sel], terms={n: v[sel] for n, v in terms.items()}, contact_points=cpos[sel],
             contact_normals=cnrm[sel], contact_distance=cdist[sel], contact_on_region=on_region,
@@ -748,3 +754,39 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
             timings={"init": t1 - t0, "optimize": t2 - t1, "finalize": time.perf_counter() - t2},
             history=history, contact_idx=idx[sel]))
     return results
+
+
+def region_extent(obj, region_faces) -> float:
+    """Longest side [m] of the oriented bounding box of the region's vertices (``EnergyCfg.small_part_extent``)."""
+    import trimesh
+
+    tm = obj.trimesh
+    pts = tm.vertices[np.unique(tm.faces[np.asarray(region_faces)].reshape(-1))]
+    if len(pts) < 4:
+        return float(np.ptp(pts, axis=0).max()) if len(pts) else 0.0
+    try:
+        return float(np.max(trimesh.bounds.oriented_bounds(pts)[1]))
+    except Exception:  # degenerate (flat) region: principal-axis extent
+        c = pts - pts.mean(0)
+        return float(np.ptp(c @ np.linalg.svd(c, full_matrices=False)[2].T, axis=0).max())
+
+
+def _optimize_split(objs, rfs, short, hand, counts, cfg: OptimizeCfg, device, seed) -> list[GraspResult]:
+    """``optimize_batch`` with ``cfg.energy.small_part_scheme()`` for the objects flagged ``short`` and ``cfg.energy``
+    for the others: one device batch per scheme (contact pools and weights are per batch), results in input order
+    (``meta["batch_index"]`` / ``["batch_objects"]`` then refer to the scheme's batch)."""
+    import dataclasses
+
+    out = [None] * len(objs)
+    for flag in (False, True):
+        ks = [k for k, s in enumerate(short) if s == flag]
+        if not ks:
+            continue
+        e = cfg.energy.small_part_scheme() if flag else dataclasses.replace(cfg.energy, small_part_extent=0.0)
+        sub = optimize_batch([objs[k] for k in ks], [rfs[k] for k in ks], hand=hand, n_grasps=[counts[k] for k in ks],
+                             cfg=dataclasses.replace(cfg, energy=e), device=device, seed=seed)
+        for k, r in zip(ks, sub):
+            if flag:
+                r.grasps.meta["contact_scheme"] = "small_part"
+            out[k] = r
+    return out

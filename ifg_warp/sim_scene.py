@@ -208,7 +208,6 @@ class HandObjectTemplate:
         """Replicate the template for n trials and finalize. Returns (model, layout)."""
         import newton
         import warp as wp
-        from scipy.spatial.transform import Rotation
 
         n = len(wrist_pos)
         self._check_trials(wrist_pos, wrist_rot, pregrasp_q)
@@ -226,13 +225,8 @@ class HandObjectTemplate:
         xforms = None if separate_worlds else [wp.transform(wp.vec3(*map(float, o)), wp.quat_identity()) for o in offsets]
         scene.replicate(t, n, separate_worlds=separate_worlds, xforms=xforms)
         nb, nc, nd, ns, nj = t.body_count, t.joint_coord_count, t.joint_dof_count, t.shape_count, t.joint_count
-        quats = Rotation.from_matrix(wrist_rot).as_quat()  # x, y, z, w
-        for i in range(n):
-            j0 = i * nj  # the D6 wrist is the first joint of each copy
-            p = wrist_pos[i] + offsets[i]
-            scene.joint_X_p[j0] = wp.transform(wp.vec3(*map(float, p)), wp.quat(*map(float, quats[i])))
-            for k, c in enumerate(self.finger_coords):
-                scene.joint_q[i * nc + c] = float(pregrasp_q[i, k])
+        # the trials' wrist frames and start coordinates go in after finalize, as whole arrays (:meth:`place`; a
+        # Python loop over the builder's lists cost 0.6 s for 12k worlds)
         model = scene.finalize(device=device)
         layout = SceneLayout(
             n=n, bodies_per_copy=nb, coords_per_copy=nc, dofs_per_copy=nd,
@@ -240,6 +234,7 @@ class HandObjectTemplate:
             wrist_coords=np.arange(n)[:, None] * nc + self.wrist_coords[None],
             finger_coords=np.arange(n)[:, None] * nc + self.finger_coords[None],
             hand_box_shapes=self.hand_box_shapes, shapes_per_copy=ns, offsets=offsets, wrist_joint=np.arange(n) * nj)
+        self.place(model, layout, wrist_pos, wrist_rot, pregrasp_q)  # the D6 wrist is the first joint of each copy
         return model, layout
 
     @staticmethod

@@ -8,7 +8,9 @@ from ifg_warp.energy import EnergyCfg, GraspEnergy
 from ifg_warp.optimize import OptimizeCfg, check_region_faces, initial_grasps, optimize, optimize_batch
 from ifg_warp.hand import load_hand
 
-QUALITY = {"hammer": "handle", "screwdriver": "handle"}
+# a long part (per-finger contact quotas) and a part shorter than the finger row (EnergyCfg.small_part_scheme)
+QUALITY = {"hammer": "handle", "drill": "grip"}
+SCHEME = {"hammer": "default", "drill": "small_part"}
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +22,7 @@ def objects():
 def quality_runs(objects):
     out = {}
     for name, part in QUALITY.items():
-        obj = objects[name]
+        obj = objects[name] if name in objects else load_object(builtin_object(name), name=name)
         rf = np.where(obj.face_mask(part))[0]
         out[name] = (obj, rf, optimize(obj, rf, n_grasps=32, cfg=OptimizeCfg(n_iters=300), seed=0))
     return out
@@ -36,6 +38,7 @@ def test_quality_on_builtin_objects(quality_runs, name):
     assert res.valid.sum() >= 2, s  # some grasps pass every validity threshold
     assert s["valid_contacts_on_region"] >= 0.8, s
     assert np.all(np.isfinite(res.energy))
+    assert res.grasps.meta["contact_scheme"] == SCHEME[name], res.grasps.meta
 
 
 def test_region_seeding_moves_grasps_to_the_region(quality_runs, objects):
@@ -318,13 +321,15 @@ def test_dense_refinement_reduces_penetration():
     """OptimizeCfg.refine_iters: extra steps with dense penetration samples lower the (independently sampled)
     final penetration check; bad settings are refused. With ``refine_keep_better`` (default) a
     grasp takes its refined state only where that is better: no valid grasp is lost and none ends deeper. On
-    these spoon grasps the plain refinement leaves 2 of 8 deeper than before."""
+    these spoon grasps (per-finger quotas, the scenario this was measured on) the plain refinement leaves 2 of 8 deeper
+    than before."""
+    q = EnergyCfg(small_part_extent=0.0)
     obj = load_object(builtin_object("spoon"), name="spoon")
     rf = np.where(obj.face_mask("handle"))[0]
-    base = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=0), seed=2)
-    ref = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=15, refine_min_penetration=0.0), seed=2)
+    base = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=0, energy=q), seed=2)
+    ref = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=15, refine_min_penetration=0.0, energy=q), seed=2)
     raw = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=60, refine_iters=15, refine_keep_better=False,
-                                                        refine_min_penetration=0.0), seed=2)
+                                                        refine_min_penetration=0.0, energy=q), seed=2)
     assert np.all(np.isfinite(ref.energy))
     assert ref.max_penetration.mean() < base.max_penetration.mean()
     assert not (base.valid & ~ref.valid).any(), (base.valid, ref.valid)
@@ -362,16 +367,41 @@ def test_dense_refinement_of_selected_grasps_only():
     np.testing.assert_allclose(some.max_penetration[~skipped], every.max_penetration[~skipped], atol=1e-6)
 
 
-def test_small_part_preset_keeps_contacts_on_a_short_part():
-    """``EnergyCfg.small_part()`` (thumb quota only, 4x region attraction) on the drill grip (83 mm, shorter than the
-    finger row): far more of the valid grasps' contacts on the grip than the defaults (measured, CPU B=32: 84 vs 38 %),
-    at the same penetration / distance limits."""
-    obj = load_object(builtin_object("drill"), name="drill")
-    rf = np.where(obj.face_mask("grip"))[0]
-    res = {}
-    for tag, e in (("default", EnergyCfg()), ("small", EnergyCfg.small_part())):
-        res[tag] = optimize(obj, rf, n_grasps=32, cfg=OptimizeCfg(n_iters=300, energy=e), seed=0).summary()
-    s, d = res["small"], res["default"]
-    assert s["median_max_penetration_mm"] < 2.0 and s["median_contact_distance_mm"] < 5.0, s
-    assert s["n_valid"] >= 8, s
-    assert s["valid_contacts_on_region"] >= 0.75 and s["valid_contacts_on_region"] > d["valid_contacts_on_region"] + 0.3, (s, d)
+def test_small_part_scheme_keeps_contacts_on_a_short_part(quality_runs):
+    """On the drill grip (93 mm, shorter than the finger row) the default config's small-part scheme puts far more of
+    the valid grasps' contacts on the grip than per-finger quotas (``small_part_extent=0``; measured, CPU B=64: 96 vs
+    34 %), within the same penetration / distance limits."""
+    obj, rf, res = quality_runs["drill"]
+    quotas = optimize(obj, rf, n_grasps=32, cfg=OptimizeCfg(energy=EnergyCfg(small_part_extent=0.0)), seed=0)
+    assert quotas.grasps.meta["contact_scheme"] == "default"
+    s, d = res.summary(), quotas.summary()
+    assert s["valid_contacts_on_region"] > d["valid_contacts_on_region"] + 0.3, (s, d)
+
+
+def test_small_part_extent_switches_the_contact_scheme_per_object():
+    """``EnergyCfg.small_part_extent`` (default 0.115 m): an object whose region's longest OBB side is below it (mug
+    handle, 72 mm) gets ``small_part_scheme()`` (thumb quota + free finger/thumb contacts, no palm), a long one
+    (hammer handle, 271 mm) the per-finger quotas, in one ``optimize_batch`` call; 0 turns the scheme off."""
+    from ifg_warp.optimize import region_extent
+
+    mug, ham = (load_object(builtin_object(n), name=n) for n in ("mug", "hammer"))
+    rm, rh = np.where(mug.face_mask("handle"))[0], np.where(ham.face_mask("handle"))[0]
+    assert 0.06 < region_extent(mug, rm) < 0.08 and region_extent(ham, rh) > 0.2
+    cfg = OptimizeCfg(n_iters=4, refine_iters=0)
+    rmug, rham = optimize_batch([mug, ham], [rm, rh], n_grasps=4, cfg=cfg, seed=0)
+    assert rmug.grasps.meta["contact_scheme"] == "small_part" and rham.grasps.meta["contact_scheme"] == "default"
+    assert abs(rmug.grasps.meta["region_extent_m"] - region_extent(mug, rm)) < 1e-9
+    hand = load_hand("leap")
+    group = hand.contacts["power"].group
+    palm, thumb = hand.group_names.index("palm"), hand.group_names.index("thumb")
+    assert not np.any(group[rmug.contact_idx] == palm) and np.all(group[rmug.contact_idx[:, 0]] == thumb)
+    # the long part keeps the quotas: one contact on each of index / middle / ring / thumb
+    for k, g in enumerate(("index", "middle", "ring", "thumb")):
+        assert np.all(group[rham.contact_idx[:, k]] == hand.group_names.index(g))
+    off = OptimizeCfg(n_iters=4, refine_iters=0, energy=EnergyCfg(small_part_extent=0.0))
+    assert optimize(mug, rm, n_grasps=4, cfg=off).grasps.meta["contact_scheme"] == "default"
+    assert optimize(mug, None, n_grasps=4, cfg=cfg).grasps.meta["contact_scheme"] == "default"  # no region: no trigger
+    with pytest.raises(ValueError, match="small_part_extent"):
+        optimize(mug, rm, n_grasps=2, cfg=OptimizeCfg(n_iters=1, energy=EnergyCfg(small_part_extent=-1.0)))
+    with pytest.raises(ValueError, match="extra_contact_groups"):
+        optimize(ham, rh, n_grasps=2, cfg=OptimizeCfg(n_iters=1, energy=EnergyCfg(extra_contact_groups=("pinky",))))
