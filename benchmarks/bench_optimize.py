@@ -40,6 +40,8 @@ def main(argv=None):
     from ifg_warp.objects import load_object
     from ifg_warp.optimize import OptimizeCfg, optimize
 
+    from bench_util import apply_overrides
+
     dev = _wp.device(args.device)
     if args.iters is None:
         args.iters = OptimizeCfg().n_iters
@@ -51,14 +53,7 @@ def main(argv=None):
             regions = [("region", np.where(obj.face_mask(part))[0])] + ([("whole", None)] if args.whole else [])
             for tag, rf in regions:
                 cfg = OptimizeCfg(n_iters=args.iters, method=args.method)
-                for kv in args.set:
-                    k, v = kv.split("=")
-                    tgt = cfg
-                    *path, leaf = k.split(".")
-                    for p in path:
-                        tgt = getattr(tgt, p)
-                    val, cur = eval(v), getattr(tgt, leaf)  # a Python literal: 200, 0.5, None, {"thumb": 1}
-                    setattr(tgt, leaf, val if val is None or cur is None or isinstance(val, type(cur)) else type(cur)(val))
+                apply_overrides(cfg, args.set)
                 optimize(obj, rf, n_grasps=B, cfg=OptimizeCfg(n_iters=2, method=args.method), device=dev)  # warm-up / JIT
                 wp.synchronize_device(dev)
                 t = time.perf_counter()

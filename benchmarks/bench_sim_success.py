@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from bench_optimize import PARTS
-from bench_util import run_header, write_json
+from bench_util import apply_overrides, run_header, write_json
 
 
 def main(argv=None):
@@ -31,6 +31,7 @@ def main(argv=None):
     ap.add_argument("--energy-preset", default=None, choices=["quotas", "dexgraspnet"],
                     help="an EnergyCfg preset for the optimiser (default: EnergyCfg()); 'quotas' = per-finger contact "
                          "quotas on every part (small_part_extent=0, the scheme before session 10)")
+    ap.add_argument("--set", nargs="*", default=[], help="OptimizeCfg overrides like energy.w_pen=150 (bench_optimize.py's)")
     ap.add_argument("--regions", nargs="+", default=["region", "whole"], choices=["region", "whole"],
                     help="region-seeded (the true part) and/or whole-hull rows")
     ap.add_argument("--out", default="outputs/bench_sim_success.json")
@@ -57,8 +58,9 @@ def main(argv=None):
                 energy = EnergyCfg(small_part_extent=0.0)
             else:
                 energy = getattr(EnergyCfg, args.energy_preset)() if args.energy_preset else EnergyCfg()
-            res = optimize(obj, region, n_grasps=args.grasps, cfg=OptimizeCfg(n_iters=args.iters, energy=energy), device=dev,
-                           seed=0)
+            ocfg = OptimizeCfg(n_iters=args.iters, energy=energy)
+            apply_overrides(ocfg, args.set)
+            res = optimize(obj, region, n_grasps=args.grasps, cfg=ocfg, device=dev, seed=0)
             t_opt = time.perf_counter() - t
             t = time.perf_counter()
             ev = evaluate(res.grasps, obj, tasks=("lift", "pick_shake"), perturbations=args.perturbations, device=dev,
@@ -83,7 +85,7 @@ def _write(args, dev, rows) -> dict:
         sel = [r for r in rows if r["region"] == tag]
         if sel:
             summary[tag] = {k: float(np.mean([r[k] for r in sel])) for k in ("lift", "pick_shake")}
-    out = {**run_header(dev), "iters": args.iters, "energy_preset": args.energy_preset, "sim_overrides": args.sim, "perturbations": args.perturbations, "objects": args.objects,
+    out = {**run_header(dev), "iters": args.iters, "energy_preset": args.energy_preset, "overrides": args.set, "sim_overrides": args.sim, "perturbations": args.perturbations, "objects": args.objects,
            "rows": rows, "mean": summary}
     write_json(args.out, out)
     return out

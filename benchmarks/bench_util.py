@@ -36,3 +36,20 @@ def box_cage_grasps(n: int, seed: int = 0, noise: float = 0.003):
     return box, GraspSet(g.hand, g.joint_names, g.wrist_pos + rng.uniform(-noise, noise, (n, 3)),
                          np.repeat(g.wrist_rot, n, 0), np.repeat(g.grasp_q, n, 0), np.repeat(g.pregrasp_q, n, 0),
                          np.repeat(g.squeeze_q, n, 0))
+
+
+def apply_overrides(cfg, overrides) -> None:
+    """Set ``"path.to.field=literal"`` overrides (``--set energy.w_pen=150 lr_pos=0.002``) on a cfg dataclass in
+    place; the value is a Python literal (200, 0.5, None, {"thumb": 1}, ("index", "thumb")), cast to the field's
+    current type where that is a plain scalar type."""
+    import ast
+
+    for kv in overrides:
+        k, v = kv.split("=", 1)
+        tgt = cfg
+        *path, leaf = k.split(".")
+        for p in path:
+            tgt = getattr(tgt, p)
+        val, cur = ast.literal_eval(v), getattr(tgt, leaf)
+        setattr(tgt, leaf, val if val is None or cur is None or isinstance(val, type(cur)) else type(cur)(val))
+

@@ -162,6 +162,11 @@ AGREEMENT_TABLES = [  # (JSON in docs/bench, title, note) of benchmarks/sim_agre
      "hulls bloat into the grasp): the default stays 32. Thinning each piece's vertices to its support points "
      "(<= 0.7 mm lost) did not speed the step at all (the vertex count is not what a CPU step pays for) and blinds the start-collision "
      "check's object-vertex test (mug Lift 41 -> 81 % from missed start collisions): not adopted."),
+    ("sim_agreement_hullverts_cpu.json", "Fewer collision-hull vertices per piece (CPU, 48 grasps per object, session 10)",
+     "`SimCfg.hull_max_vertices` (MuJoCo's maxhullvert; Newton's default 64) at 32 / 16: MuJoCo C steps as fast (its "
+     "support search climbs the hull graph) and keeps 85-100 % of the verdicts, the start check is unchanged (it tests "
+     "the full pieces). The GPU question (convex collision is 66 % of the mug's sparse MuJoCo Warp step) is gpu_bench.sh's "
+     "`s10hull` stage, not run yet: the default stays None."),
 ]
 
 
@@ -255,20 +260,29 @@ def main():
     parts.append(_quality_table(_load("opt4096_h200.json"), "H200, large batch (throughput), current defaults (hand grid 1 cm, 2,048 object samples, dense final check)"))
     parts.append(_quality_table(_load("opt4096_h200_olddefaults.json"), "H200, large batch, session 2 with the sparser sampling defaults (1.5 cm, 1,024)"))
     parts.append(_quality_table(_load("opt4096_h200_before.json"), "H200, large batch, previous version (same machine, same call)"))
-    parts.append(_quality_table(_load("quality_h100.json"), "GPU (H100), all built-in objects, current defaults (session 7)"))
+    for c, card in (("h100", "H100"), ("h200", "H200")):  # whichever card session 10's s10q stage ran on
+        if _load(f"quality_s10_{c}.json") is not None:
+            parts.append(_quality_table(_load(f"quality_s10_{c}.json"), f"GPU ({card}), B=1024, region rows, session-10 defaults "
+                                        "(small-part contact scheme for regions shorter than 0.115 m)"))
+    parts.append(_quality_table(_load("quality_h100.json"), "GPU (H100), all built-in objects, session-7 defaults (per-finger quotas on every part)"))
     parts.append(_quality_table(_load("quality_h200.json"), "GPU (H200), all built-in objects, session 2 (sparser sampling defaults: 1.5 cm hand grid, 1,024 object samples)"))
     parts.append(_quality_table(_load("quality_h100_before.json"),
                                 "GPU (H100), all built-in objects, previous version (penetration measured with the optimiser's sparse samples)"))
     for name, title in [
-        ("quality_cpu.json", "CPU, all built-in objects, B=32, current defaults (session 7)"),
-        ("quality_cpu_b64.json", "CPU, B=64, region rows, current defaults (session 7), with the on-region share per hand group"),
-        ("quality_cpu_b256.json", "CPU, B=256, the four weakest parts, current defaults (session 7)"),
+        ("quality_cpu_b64_s10.json",
+         "CPU, B=64, all built-in objects, session-10 defaults: regions shorter than the finger row (0.115 m: mug, bottle, "
+         "spray bottle, drill, screwdriver, knife, spoon) get `EnergyCfg.small_part_scheme()`, the pan and hammer handles the "
+         "per-finger quotas; every part 84-100 % of valid grasps' contacts on the region"),
+        ("quality_cpu_b256_s10.json", "CPU, B=256, region rows, session-10 defaults (at scale on this 2-core VM)"),
+        ("quality_cpu.json", "CPU, all built-in objects, B=32, session-7 defaults"),
+        ("quality_cpu_b64.json", "CPU, B=64, region rows, session-7 defaults (per-finger quotas on every part), with the on-region share per hand group"),
+        ("quality_cpu_b256.json", "CPU, B=256, the four weakest parts, session-7 defaults"),
         ("quality_cpu_b64_smallpart_s9.json",
-         "CPU, B=64, the small parts with the opt-in `EnergyCfg.small_part()` preset (thumb quota only, w_region 120; session 9): "
+         "CPU, B=64, the small parts with session 9's opt-in preset (thumb quota, 5 free contacts anywhere, w_region 120; replaced by session 10's scheme): "
          "mug 77 %, drill 83 %, bottle 67 %, spray neck 98 % of valid grasps' contacts on the part (defaults, B=64 above: 37 / 34 / 36 / 80 %)"),
-        ("quality_cpu_b64_smallpart_wr200_s9.json", "CPU, B=64, `EnergyCfg.small_part(w_region=200)` (session 9): mug 93 % on the handle at 16 % valid"),
-        ("quality_cpu_b32_smallpart_s9.json", "CPU, B=32, `EnergyCfg.small_part()` (session 9): mug 83 %, drill 84 %, bottle 75 %"),
-        ("quality_cpu_b32_small_s9.json", "CPU, B=32, the three small parts, current defaults (session 9; baseline of the next table)"),
+        ("quality_cpu_b64_smallpart_wr200_s9.json", "CPU, B=64, session 9's preset with w_region 200: mug 93 % on the handle at 16 % valid"),
+        ("quality_cpu_b32_smallpart_s9.json", "CPU, B=32, session 9's preset: mug 83 %, drill 84 %, bottle 75 %"),
+        ("quality_cpu_b32_small_s9.json", "CPU, B=32, the three small parts, session-9 defaults (baseline of the next table)"),
         ("quality_cpu_b32_thumbquota_s9.json",
          "CPU, B=32, the three small parts, only the thumb's quota (`contacts_per_group={\"thumb\": 1}`, 5 free contacts; session 9): "
          "drill 38 -> 55 %, bottle 30 -> 43 %, mug 35 -> 38 % on the region: the per-finger quota is not what keeps them below 80 %"),
@@ -344,13 +358,14 @@ def main():
     parts.append(_step_profile_tables("profile_sim_kernels_h200.jsonl", "Where a sparse MuJoCo Warp step goes (H200, session 9)",
                                       "With the sparse Jacobian the cone Hessian (`_JTDACJ_sparse`) is 26 % of a box-cage step; "
                                       "on the mug (32 convex pieces) convex collision (`ccd_kernel`) is 66 %."))
+    parts.append(_sim_success_table(_load("sim_success_cpu_region_s10.json"), "Success of raw optimiser grasps, CPU, session-10 defaults (small-part contact scheme; dt 4 ms; 48 grasps per object, region rows; the whole-hull rows are unchanged: the scheme needs a region): mean Lift 75 / P&S 67 % against 79 / 69 % with per-finger quotas (dt-4-ms table below); the mug's handle-only grasps hold less often (Lift 40 vs 79 %), the bottle-neck ones more (96 vs 90 %)"))
     parts.append(_sim_success_table(_load("sim_success_s9_h200.json"), "Success of raw optimiser grasps, GPU (H200), session 9 defaults (dt 4 ms, sparse Jacobian), 128 grasps per object"))
     parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU (H100), current defaults (session 7)"))
     parts.append(_sim_success_table(_load("sim_success_newtoncap_h100.json"), "Success of raw optimiser grasps, GPU (H100), session 7 first run: mug and spoon rows overflowed Newton's buffer estimates (unreliable)"))
     parts.append(_sim_success_table(_load("sim_success_h100_s1.json"), "Success of raw optimiser grasps, GPU (H100), session 1"))
     parts.append(_sim_success_table(_load("sim_success_cpu.json"), "Success of raw optimiser grasps, CPU, dt 2 ms (the defaults of sessions 7-8: dense refinement, 4 initial candidates; MuJoCo C; 48 grasps per object: about +-7 % per row)"))
-    parts.append(_sim_success_table(_load("sim_success_cpu_dt4_s8.json"), "Success of raw optimiser grasps, CPU, dt 4 ms = the session-9 defaults (measured in session 8; same grasps as the dt-2-ms table above: Lift equal, P&S 4 points lower)"))
-    parts.append(_sim_success_table(_load("sim_success_cpu_smallpart_s9.json"), "Small parts with the opt-in `EnergyCfg.small_part()` preset, CPU, session 9 defaults (48 raw grasps; compare the dt-4-ms table): the bottle and drill hold about as well, the mug's handle-only grasps much less often (Lift 50 vs 79 %)"))
+    parts.append(_sim_success_table(_load("sim_success_cpu_dt4_s8.json"), "Success of raw optimiser grasps, CPU, dt 4 ms = the session-9 defaults (per-finger quotas on every part; measured in session 8; same grasps as the dt-2-ms table above: Lift equal, P&S 4 points lower)"))
+    parts.append(_sim_success_table(_load("sim_success_cpu_smallpart_s9.json"), "Small parts with session 9's opt-in preset (thumb quota, w_region 120), CPU, session 9 defaults (48 raw grasps; compare the dt-4-ms table): the bottle and drill hold about as well, the mug's handle-only grasps much less often (Lift 50 vs 79 %)"))
     parts.append(_sim_success_table(_load("sim_success_cpu_mug_hulls32_s9.json"), "Mug, CPU, session 9 defaults (up to 32 convex pieces; 48 grasps; baseline of the next table)"))
     parts.append(_sim_success_table(_load("sim_success_cpu_mug_hulls16_s9.json"), "Mug, CPU, `decompose_max_hulls=16` (session 9): whole-hull simulation 1.46x faster (7.1 vs 10.5 s; the region row's time includes the new decomposition), success within 1-2 grasps of 48, but the pieces' volume is 1.49x the mug's (1.13x with 32; spoon 1.56x, pan 1.29x): not adopted"))
     parts.append(_sim_success_table(_load("sim_success_cpu_s4.json"), "Success of raw optimiser grasps, CPU, session-4 defaults (sequential protocol; approach-filtered seeding, power-grasp roll for short parts, start check with 2 mm surface samples)"))

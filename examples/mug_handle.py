@@ -2,8 +2,9 @@
 
     python examples/mug_handle.py [--device cuda:0] [--grasps 64] [--out outputs/mug_handle.png]
 
-Asserts its own outcome (like Newton's examples): some grasps are valid and most of their contacts lie on
-the handle.
+Asserts its own outcome (like Newton's examples): some grasps are valid and at least 80 % of their contacts lie
+on the handle (issue #3's target; the handle is shorter than the finger row, so the default config optimises it
+with the small-part contact scheme, ``res.grasps.meta["contact_scheme"]``).
 """
 
 import argparse
@@ -32,4 +33,6 @@ res.grasps.to_npz(args.out.rsplit(".", 1)[0] + ".npz")
 print(f"wrote {args.out}")
 assert res.valid.any(), "no valid grasp on the mug handle"
 on_handle = res.contact_on_region[res.valid].mean()
-assert on_handle > 0.3, f"only {on_handle:.0%} of the valid grasps' contacts are on the handle"
+assert on_handle >= 0.8, f"only {on_handle:.0%} of the valid grasps' contacts are on the handle"
+print(f"{res.valid.sum()} of {len(res)} grasps valid, {on_handle:.0%} of their contacts on the handle "
+      f"(contact scheme: {res.grasps.meta['contact_scheme']})")

@@ -51,9 +51,15 @@ class EnergyCfg:
             Default 0.115 = the LEAP finger row's outer span (2 x 45.4 mm finger pitch + a 24 mm pad): a shorter
             part cannot take a contact from each of index, middle and ring side by side, so per-finger quotas put
             contacts off the part (CPU, B=64: mug handle 37 %, drill grip 34 %, bottle neck 36 %, spoon 77 % of
-            valid grasps' contacts on the part with quotas; 92 / 96 / 85 / 99 % with the scheme). Triggers on the
+            valid grasps' contacts on the part with quotas; 86 / 96 / 84 / 99 % with the scheme). Triggers on the
             built-in mug handle (72 mm), bottle neck (37), spray-bottle neck (88), drill grip (93), screwdriver (106),
             knife (110) and spoon handle (111); the pan (204) and hammer (271) handles keep the quotas.
+        small_part_palm_extent: [m] regions of the small-part scheme at least this long keep the palm's candidates in
+            its free contacts; on shorter ones the palm's face meets the body next to the part (0.10 m, about the
+            palm's length). CPU, B=64, 48 raw grasps simulated: with the palm the screwdriver, knife and spoon grasps
+            hold as often as with quotas (Lift 96 / 71 / 69 % vs 85 / 58 / 69 % without the palm), 99-100 % on the
+            part; on the mug handle and bottle neck the palm cost valid grasps (16 / 47 % vs 31 / 75 %) and the mug's
+            contact distance (5.3 mm median).
         n_object_samples: object surface samples (farthest-point) for the penetration term. 2048 with
             ``hand_sample_spacing`` 0.01 (was 1024 / 0.015) cut the dense-check median penetration on the pan
             handle 2.8 -> 1.7 mm and on the mug handle 3.1 -> 2.3 mm (CPU, B=64) for ~20 % more time per step.
@@ -83,6 +89,7 @@ class EnergyCfg:
     n_extra_contacts: int = 2
     extra_contact_groups: tuple | None = None
     small_part_extent: float = 0.115
+    small_part_palm_extent: float = 0.10
     n_object_samples: int = 2048
     region_sample_fraction: float = 0.0
     object_sample_method: str = "fps"
@@ -98,19 +105,24 @@ class EnergyCfg:
         return cls(w_fc=1.0, w_dis=100.0, w_pen=100.0, w_spen=10.0, w_joints=1.0, w_region=0.0, w_align=0.0,
                    fc_min_force=1.0, contacts_per_group=None, n_extra_contacts=4, small_part_extent=0.0)
 
-    def small_part_scheme(self) -> "EnergyCfg":
-        """This cfg with the contact scheme for regions shorter than the finger row (``small_part_extent``): a thumb
-        quota and 5 free contacts on the fingers and thumb (no palm candidates: on a short part the palm lands on
-        the body next to it), contacts attracted to the region's surface only (the E_dis weight moved into E_region:
-        w_dis 0, w_region 220) and 3x the force-closure weight (which restored the valid share the other changes
-        cost: drill 62 -> 81 %, bottle 61 -> 75 %). Measured against the session-9 opt-in preset it replaces
-        (thumb quota, 5 free contacts anywhere, w_region 120): mug 77 -> 92 %, bottle 67 -> 85 % of valid grasps'
-        contacts on the part (CPU, B=64; docs/benchmarks.md)."""
+    def small_part_scheme(self, extent: float | None = None) -> "EnergyCfg":
+        """This cfg with the contact scheme for regions shorter than the finger row (``small_part_extent``), for a
+        region ``extent`` [m] long (None = shortest): a thumb quota and 5 free contacts on the fingers and thumb
+        (and the palm where ``extent >= small_part_palm_extent``; on a shorter part the palm lands on the body
+        next to it), contacts attracted to the region's surface only (the E_dis weight moved into E_region:
+        w_dis 0, w_region 220), 3x the force-closure weight (which restored the valid share the other changes
+        cost: drill 62 -> 81 %, bottle 61 -> 75 %) and 1.5x the penetration weight (mug handle median penetration
+        1.72 -> 1.36 mm at B=64, 2.12 -> 1.52 mm at B=32, at the same valid share; 2x cost valid grasps: bottle 75 ->
+        62 %). Measured against the session-9 opt-in preset it replaces (thumb quota, 5 free contacts anywhere,
+        w_region 120): mug 77 -> 86 %, bottle 67 -> 84 % of valid grasps' contacts on the part (CPU, B=64;
+        docs/benchmarks.md)."""
         import dataclasses
 
+        palm = extent is not None and extent >= self.small_part_palm_extent
+        groups = ("index", "middle", "ring", "thumb") + (("palm",) if palm else ())
         return dataclasses.replace(self, contacts_per_group={"thumb": 1}, n_extra_contacts=5,
-                                   extra_contact_groups=("index", "middle", "ring", "thumb"), w_dis=0.0,
-                                   w_region=220.0, w_fc=3.0 * self.w_fc, small_part_extent=0.0)
+                                   extra_contact_groups=groups, w_dis=0.0,
+                                   w_region=220.0, w_fc=3.0 * self.w_fc, w_pen=1.5 * self.w_pen, small_part_extent=0.0)
 
     def weights(self) -> np.ndarray:
         return np.array([self.w_fc, self.w_dis, self.w_pen, self.w_spen, self.w_joints, self.w_table, self.w_scene,
@@ -125,8 +137,10 @@ class EnergyCfg:
             raise ValueError(f"EnergyCfg.fc_min_force must be in [0, 1], got {self.fc_min_force}")
         if self.object_sample_method not in ("fps", "uniform"):
             raise ValueError(f"EnergyCfg.object_sample_method must be 'fps' or 'uniform', got {self.object_sample_method!r}")
-        if not (np.isfinite(self.small_part_extent) and self.small_part_extent >= 0):
-            raise ValueError(f"EnergyCfg.small_part_extent must be a finite length >= 0, got {self.small_part_extent}")
+        for name in ("small_part_extent", "small_part_palm_extent"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"EnergyCfg.{name} must be a finite length >= 0, got {v}")
         if self.n_object_samples < 1 or self.hand_sample_spacing <= 0:
             raise ValueError("EnergyCfg.n_object_samples must be >= 1 and hand_sample_spacing > 0")
 

@@ -673,9 +673,9 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
     rfs = [check_region_faces(rf, len(o.trimesh.faces)) for o, rf in zip(objs, region_faces)]
     extents = [None if rf is None else region_extent(o, rf) for o, rf in zip(objs, rfs)]
     if cfg.energy.small_part_extent > 0:  # regions shorter than the finger row: the small-part contact scheme
-        short = [e is not None and e < cfg.energy.small_part_extent for e in extents]
-        if any(short):
-            return _optimize_split(objs, rfs, short, hand, counts, cfg, device, seed)
+        schemes = [_contact_scheme(cfg.energy, e) for e in extents]
+        if any(sc != "default" for sc in schemes):
+            return _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg, device, seed)
     h = load_hand(hand)
     dev = _wp.device(device)
     grasp_obj = np.concatenate([np.full(c, k, np.int32) for k, c in enumerate(counts)])
@@ -771,22 +771,29 @@ def region_extent(obj, region_faces) -> float:
         return float(np.ptp(c @ np.linalg.svd(c, full_matrices=False)[2].T, axis=0).max())
 
 
-def _optimize_split(objs, rfs, short, hand, counts, cfg: OptimizeCfg, device, seed) -> list[GraspResult]:
-    """``optimize_batch`` with ``cfg.energy.small_part_scheme()`` for the objects flagged ``short`` and ``cfg.energy``
-    for the others: one device batch per scheme (contact pools and weights are per batch), results in input order
-    (``meta["batch_index"]`` / ``["batch_objects"]`` then refer to the scheme's batch)."""
+def _contact_scheme(e, extent) -> str:
+    """"default", "small_part" or "small_part_palm" for a region ``extent`` [m] long (None = no region)."""
+    if extent is None or extent >= e.small_part_extent:
+        return "default"
+    return "small_part_palm" if extent >= e.small_part_palm_extent else "small_part"
+
+
+def _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg: OptimizeCfg, device, seed) -> list[GraspResult]:
+    """``optimize_batch`` with one device batch per contact scheme (contact pools and weights are per batch):
+    ``cfg.energy.small_part_scheme(extent)`` for the small-part objects, ``cfg.energy`` for the others; results
+    in input order (``meta["batch_index"]`` / ``["batch_objects"]`` then refer to the scheme's batch)."""
     import dataclasses
 
     out = [None] * len(objs)
-    for flag in (False, True):
-        ks = [k for k, s in enumerate(short) if s == flag]
+    for scheme in ("default", "small_part", "small_part_palm"):
+        ks = [k for k, s in enumerate(schemes) if s == scheme]
         if not ks:
             continue
-        e = cfg.energy.small_part_scheme() if flag else dataclasses.replace(cfg.energy, small_part_extent=0.0)
+        e = (dataclasses.replace(cfg.energy, small_part_extent=0.0) if scheme == "default" else
+             cfg.energy.small_part_scheme(extents[ks[0]]))  # the scheme's cfg depends on the extent only via the palm
         sub = optimize_batch([objs[k] for k in ks], [rfs[k] for k in ks], hand=hand, n_grasps=[counts[k] for k in ks],
                              cfg=dataclasses.replace(cfg, energy=e), device=device, seed=seed)
         for k, r in zip(ks, sub):
-            if flag:
-                r.grasps.meta["contact_scheme"] = "small_part"
+            r.grasps.meta["contact_scheme"] = scheme
             out[k] = r
     return out

@@ -105,6 +105,9 @@ class SimCfg:
     #: at 0.02 on 16 grasps, CPU); 0.02 keeps hull volume within ~0-18 % on the built-in objects
     decompose_threshold: float = 0.02
     decompose_max_hulls: int = 32  #: coacd max convex hulls
+    #: vertices MuJoCo keeps of each convex piece's hull (its ``maxhullvert``; None = Newton's 64); convex collision
+    #: (GJK/EPA over the hull vertices) is most of a real object's MuJoCo Warp step
+    hull_max_vertices: int | None = None
     table_height: float | None = None  #: z of a static table top in the object frame [m]; None = no table
     gravity_during_close: bool = False  #: if False, the object's weight is cancelled while the hand closes
     # --- hand drives (LEAP: Dynamixel XC330, 0.95 N*m) ---
@@ -206,6 +209,9 @@ class SimCfg:
             v = getattr(self, name)
             if v is not None and (int(v) != v or v < 1):
                 raise ValueError(f"SimCfg.{name} must be None or a positive integer, got {v}")
+        if self.hull_max_vertices is not None and (int(self.hull_max_vertices) != self.hull_max_vertices
+                                                   or self.hull_max_vertices < 4):
+            raise ValueError(f"SimCfg.hull_max_vertices must be None or an integer >= 4, got {self.hull_max_vertices}")
         if int(self.graph_steps) != self.graph_steps or self.graph_steps < 2 or self.graph_steps % 2:
             raise ValueError(f"SimCfg.graph_steps must be an even integer >= 2, got {self.graph_steps}")
         self.shake_axes = tuple(tuple(float(x) for x in a) for a in self.shake_axes)

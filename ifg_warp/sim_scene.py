@@ -180,8 +180,9 @@ class HandObjectTemplate:
         obj = b.add_body(xform=wp.transform_identity(), label="object")
         scfg = newton.ModelBuilder.ShapeConfig(density=density, mu=cfg.object_friction)
         for p in pieces:
+            hull_kw = {} if cfg.hull_max_vertices is None else {"maxhullvert": int(cfg.hull_max_vertices)}
             b.add_shape_mesh(obj, mesh=newton.Mesh(np.asarray(p.vertices, np.float32),
-                                                   np.asarray(p.faces, np.int32).reshape(-1)), cfg=scfg)
+                                                   np.asarray(p.faces, np.int32).reshape(-1), **hull_kw), cfg=scfg)
         self.object_body = obj
         if cfg.table_height is not None:
             lo, hi = np.min([p.bounds[0] for p in pieces], 0), np.max([p.bounds[1] for p in pieces], 0)

@@ -290,7 +290,10 @@ def test_several_objects_in_one_batch(objects):
     knife, screw = objects["knife"], objects["screwdriver"]
     rk = np.where(knife.face_mask("handle"))[0]
     rs = np.where(screw.face_mask("handle"))[0]
-    res = optimize_batch([knife, screw], [rk, rs], n_grasps=[6, 10], cfg=OptimizeCfg(n_iters=120), seed=0)
+    # per-finger quotas (small_part_extent=0): both handles are shorter than the finger row, and the small-part scheme's
+    # contacts need the full 300 steps to close in (its E_dis weight moved into E_region)
+    cfg = OptimizeCfg(n_iters=120, energy=EnergyCfg(small_part_extent=0.0))
+    res = optimize_batch([knife, screw], [rk, rs], n_grasps=[6, 10], cfg=cfg, seed=0)
     assert [len(r) for r in res] == [6, 10]
     for r, obj, rf in zip(res, (knife, screw), (rk, rs)):
         assert r.grasps.meta["object"] == obj.name
@@ -351,10 +354,11 @@ def test_dense_refinement_of_selected_grasps_only():
     """``refine_min_penetration``: grasps that are valid and shallower than it keep their unrefined state exactly;
     the others, refined as a smaller batch, end where refining the whole batch puts them (the grasps of a batch
     are independent, so gathering and scattering them must not change a bit of the result)."""
+    q = EnergyCfg(small_part_extent=0.0)  # per-finger quotas: the scenario this was measured on
     obj = load_object(builtin_object("screwdriver"), name="screwdriver")
     rf = np.where(obj.face_mask("handle"))[0]
-    kw = dict(n_iters=120, refine_iters=15, refine_keep_better=False)
-    base = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=120, refine_iters=0), seed=2)
+    kw = dict(n_iters=120, refine_iters=15, refine_keep_better=False, energy=q)
+    base = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(n_iters=120, refine_iters=0, energy=q), seed=2)
     every = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(**kw, refine_min_penetration=0.0), seed=2)
     thr = float(np.median(base.max_penetration[base.valid]))  # some valid grasps below it, some above
     some = optimize(obj, rf, n_grasps=8, cfg=OptimizeCfg(**kw, refine_min_penetration=thr), seed=2)
@@ -380,21 +384,31 @@ def test_small_part_scheme_keeps_contacts_on_a_short_part(quality_runs):
 
 def test_small_part_extent_switches_the_contact_scheme_per_object():
     """``EnergyCfg.small_part_extent`` (default 0.115 m): an object whose region's longest OBB side is below it (mug
-    handle, 72 mm) gets ``small_part_scheme()`` (thumb quota + free finger/thumb contacts, no palm), a long one
-    (hammer handle, 271 mm) the per-finger quotas, in one ``optimize_batch`` call; 0 turns the scheme off."""
+    handle, 72 mm) gets ``small_part_scheme()`` (thumb quota + free finger/thumb contacts, no palm; the palm too from
+    ``small_part_palm_extent`` = 0.10 m on: screwdriver, 106 mm), a long one (hammer handle, 271 mm) the per-finger
+    quotas, in one ``optimize_batch`` call; 0 turns the scheme off."""
     from ifg_warp.optimize import region_extent
 
-    mug, ham = (load_object(builtin_object(n), name=n) for n in ("mug", "hammer"))
-    rm, rh = np.where(mug.face_mask("handle"))[0], np.where(ham.face_mask("handle"))[0]
+    mug, ham, scr = (load_object(builtin_object(n), name=n) for n in ("mug", "hammer", "screwdriver"))
+    rm, rh, rs = (np.where(o.face_mask("handle"))[0] for o in (mug, ham, scr))
     assert 0.06 < region_extent(mug, rm) < 0.08 and region_extent(ham, rh) > 0.2
+    assert EnergyCfg().small_part_palm_extent < region_extent(scr, rs) < EnergyCfg().small_part_extent  # 106 mm
     cfg = OptimizeCfg(n_iters=4, refine_iters=0)
-    rmug, rham = optimize_batch([mug, ham], [rm, rh], n_grasps=4, cfg=cfg, seed=0)
+    rmug, rham, rscr = optimize_batch([mug, ham, scr], [rm, rh, rs], n_grasps=4, cfg=cfg, seed=0)
     assert rmug.grasps.meta["contact_scheme"] == "small_part" and rham.grasps.meta["contact_scheme"] == "default"
+    assert rscr.grasps.meta["contact_scheme"] == "small_part_palm"
     assert abs(rmug.grasps.meta["region_extent_m"] - region_extent(mug, rm)) < 1e-9
     hand = load_hand("leap")
     group = hand.contacts["power"].group
     palm, thumb = hand.group_names.index("palm"), hand.group_names.index("thumb")
     assert not np.any(group[rmug.contact_idx] == palm) and np.all(group[rmug.contact_idx[:, 0]] == thumb)
+    # the scheme's free contacts: fingers and thumb on the short handle, the palm too from small_part_palm_extent on
+    from ifg_warp.energy import contact_pools
+
+    for ext, has_palm in ((0.07, False), (0.106, True)):
+        pools = contact_pools(hand, EnergyCfg().small_part_scheme(ext))
+        free = pools.pool[pools.start[1]:pools.start[1] + pools.count[1]]
+        assert np.any(group[free] == palm) == has_palm and set(np.unique(group[free])) >= {thumb}
     # the long part keeps the quotas: one contact on each of index / middle / ring / thumb
     for k, g in enumerate(("index", "middle", "ring", "thumb")):
         assert np.all(group[rham.contact_idx[:, k]] == hand.group_names.index(g))

@@ -524,6 +524,27 @@ def test_contact_timeconst_reaches_both_mujoco_models(cases):
         SimCfg(contact_timeconst=-0.01)
 
 
+def test_hull_max_vertices_limits_the_collision_hull(cases):
+    """``SimCfg.hull_max_vertices`` becomes MuJoCo's ``maxhullvert`` of the object's pieces: the collision hull of a
+    642-vertex sphere keeps that many vertices (MuJoCo's mesh graph), Newton's 64 when None; < 4 is refused."""
+    import newton
+
+    from ifg_warp.sim_scene import HandObjectTemplate
+
+    _, gs, _ = cases
+    sub = gs.subset([0])
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.03)
+    for hv, want in ((16, 16), (None, 64)):
+        cfg = SimCfg(hull_max_vertices=hv)
+        model, _ = HandObjectTemplate([sphere], cfg, list(sub.joint_names)).build(
+            sub.wrist_pos, sub.wrist_rot, sub.grasp_q, separate_worlds=False, device="cpu")
+        mj = newton.solvers.SolverMuJoCo(model, use_mujoco_cpu=True).mj_model
+        hull = [int(mj.mesh_graph[a]) for a, n in zip(mj.mesh_graphadr, mj.mesh_vertnum) if a >= 0 and n == 642]
+        assert hull == [want], hull
+    with pytest.raises(ValueError, match="hull_max_vertices"):
+        SimCfg(hull_max_vertices=3)
+
+
 def test_solver_options_reach_both_mujoco_models(cases):
     """``solver_options``: the solver tolerance and convex-collision iterations reach MuJoCo C and MuJoCo Warp, the
     Jacobian layout and the buffer sizes only MuJoCo Warp; None keeps MuJoCo's defaults (1e-8, 35 iterations;

@@ -53,6 +53,9 @@ for s in $S; do
     s9succ) (cd benchmarks && timeout 240 python3 bench_sim_success.py --device cuda:0 --grasps 128 --out $OUT/sim_success_s9_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
     # s10q: session 10's defaults (small-part contact scheme below 0.115 m) at scale, region rows of the 9 built-in objects
     s10q) timeout 170 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 1024 --iters 300 --out $OUT/quality_s10_$C.json 2>&1 | grep '^{' | cut -c1-300 ;;
+    # s10hull: the mug's captured step with fewer hull vertices per convex piece (SimCfg.hull_max_vertices; convex collision is
+    # 66 % of its sparse step on the H200; on CPU, MuJoCo C, 32 / 16 changed neither the step time nor 94-100 % of the verdicts)
+    s10hull) (cd benchmarks && for v in '{}' '{"hull_max_vertices":32}' '{"hull_max_vertices":16}'; do timeout 70 python3 profile_sim_step.py --device cuda:0 --object mug --worlds 4096 --iters 50/20 --no-eager --set "$v" --out $OUT/profile_sim_hull_$C.jsonl 2>&1 | grep '"graph"\|error' | cut -c1-300; done) ;;
     simsucc) (cd benchmarks && timeout 420 python3 bench_sim_success.py --device cuda:0 --grasps 256 --out $OUT/sim_success_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
     aot) timeout 200 python3 -m pytest tests/test_aot.py -q -k cuda -p no:cacheprovider --tb=short 2>&1 | tail -8 ;;
   esac
