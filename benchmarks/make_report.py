@@ -313,6 +313,10 @@ def main():
     parts.append("## Simulation (issue #5)\n")
     simkeys = ["device", "device_name", "backend", "n_trials", "trials_per_s", "trials_per_s_wall", "copy_steps_per_s", "setup_s",
                "sim_s", "step_ms", "dt", "success_rate", "capacity_overflow_runs", "naconmax", "njmax"]
+    for f, t in (("sim_seq_s9_h100.json", "H100, session 9 defaults (dt 4 ms, sparse Jacobian), box cage, 8,192 grasps x 6 trials x 2 tasks in 4 batches of 12,288 worlds, kernels warmed up"),
+                 ("sim_mug_s9_h100.json", "H100, session 9 defaults, mug with optimiser grasps, 6,144 worlds per batch")):
+        if _load(f) is not None:  # gpu_bench.sh's s9box / s9mug stages on an H100
+            parts.append(_kv_table(_load(f), t, simkeys))
     for f, t in (("sim_seq_s9_h200.json", "H200, session 9 defaults (dt 4 ms, sparse Jacobian), box cage, 8,192 grasps x 6 trials x 2 tasks in 4 batches of 12,288 worlds, kernels warmed up"),
                  ("sim_mug_s9_h200.json", "H200, session 9 defaults, mug with optimiser grasps, 6,144 worlds per batch"),
                  ("sim_seq2ms_dense_h200.json", "H200, session 9, dt 2 ms, dense Jacobian (the session-8 defaults), box cage, one batch of 12,288 worlds (cold: build and JIT inside sim_s)"),
@@ -359,6 +363,8 @@ def main():
                                       "With the sparse Jacobian the cone Hessian (`_JTDACJ_sparse`) is 26 % of a box-cage step; "
                                       "on the mug (32 convex pieces) convex collision (`ccd_kernel`) is 66 %."))
     parts.append(_sim_success_table(_load("sim_success_cpu_region_s10.json"), "Success of raw optimiser grasps, CPU, session-10 defaults (small-part contact scheme; dt 4 ms; 48 grasps per object, region rows; the whole-hull rows are unchanged: the scheme needs a region): mean Lift 75 / P&S 67 % against 79 / 69 % with per-finger quotas (dt-4-ms table below); the mug's handle-only grasps hold less often (Lift 40 vs 79 %), the bottle-neck ones more (96 vs 90 %)"))
+    if _load("sim_success_s9_h100.json") is not None:
+        parts.append(_sim_success_table(_load("sim_success_s9_h100.json"), "Success of raw optimiser grasps, GPU (H100), session-9/10 defaults (dt 4 ms, sparse Jacobian, small-part scheme), 128 grasps per object"))
     parts.append(_sim_success_table(_load("sim_success_s9_h200.json"), "Success of raw optimiser grasps, GPU (H200), session 9 defaults (dt 4 ms, sparse Jacobian), 128 grasps per object"))
     parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU (H100), current defaults (session 7)"))
     parts.append(_sim_success_table(_load("sim_success_newtoncap_h100.json"), "Success of raw optimiser grasps, GPU (H100), session 7 first run: mug and spoon rows overflowed Newton's buffer estimates (unreliable)"))
