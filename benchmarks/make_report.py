@@ -363,8 +363,9 @@ def main():
                                       "With the sparse Jacobian the cone Hessian (`_JTDACJ_sparse`) is 26 % of a box-cage step; "
                                       "on the mug (32 convex pieces) convex collision (`ccd_kernel`) is 66 %."))
     parts.append(_sim_success_table(_load("sim_success_cpu_region_s10.json"), "Success of raw optimiser grasps, CPU, session-10 defaults (small-part contact scheme; dt 4 ms; 48 grasps per object, region rows; the whole-hull rows are unchanged: the scheme needs a region): mean Lift 75 / P&S 67 % against 79 / 69 % with per-finger quotas (dt-4-ms table below); the mug's handle-only grasps hold less often (Lift 40 vs 79 %), the bottle-neck ones more (96 vs 90 %)"))
-    if _load("sim_success_s9_h100.json") is not None:
-        parts.append(_sim_success_table(_load("sim_success_s9_h100.json"), "Success of raw optimiser grasps, GPU (H100), session-9/10 defaults (dt 4 ms, sparse Jacobian, small-part scheme), 128 grasps per object"))
+    for c, card in (("h100", "H100"), ("h200", "H200")):  # gpu_bench.sh's s9succ stage since session 10
+        if _load(f"sim_success_s10_{c}.json") is not None:
+            parts.append(_sim_success_table(_load(f"sim_success_s10_{c}.json"), f"Success of raw optimiser grasps, GPU ({card}), session-10 defaults (dt 4 ms, sparse Jacobian, small-part contact scheme), 128 grasps per object"))
     parts.append(_sim_success_table(_load("sim_success_s9_h200.json"), "Success of raw optimiser grasps, GPU (H200), session 9 defaults (dt 4 ms, sparse Jacobian), 128 grasps per object"))
     parts.append(_sim_success_table(_load("sim_success_h100.json"), "Success of raw optimiser grasps, GPU (H100), current defaults (session 7)"))
     parts.append(_sim_success_table(_load("sim_success_newtoncap_h100.json"), "Success of raw optimiser grasps, GPU (H100), session 7 first run: mug and spoon rows overflowed Newton's buffer estimates (unreliable)"))

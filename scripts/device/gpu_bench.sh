@@ -50,7 +50,7 @@ for s in $S; do
     # ~450-560 s on a fresh machine; a short budget drops the later ones): box-cage trials/s over 4 batches, warmed up
     s9box) (cd benchmarks && timeout 170 python3 bench_sim.py --device cuda:0 --grasps 8192 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
     s9mug) (cd benchmarks && timeout 130 python3 bench_sim.py --device cuda:0 --object mug --grasps 2048 --perturbations 5 --batch 6144 --out $OUT/sim_mug_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
-    s9succ) (cd benchmarks && timeout 240 python3 bench_sim_success.py --device cuda:0 --grasps 128 --out $OUT/sim_success_s9_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
+    s9succ) (cd benchmarks && timeout 240 python3 bench_sim_success.py --device cuda:0 --grasps 128 --out $OUT/sim_success_s10_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
     # s10q: session 10's defaults (small-part contact scheme below 0.115 m) at scale, region rows of the 9 built-in objects
     s10q) timeout 170 python3 benchmarks/bench_optimize.py --device cuda:0 --batch 1024 --iters 300 --out $OUT/quality_s10_$C.json 2>&1 | grep '^{' | cut -c1-300 ;;
     # s10hull: the mug's captured step with fewer hull vertices per convex piece (SimCfg.hull_max_vertices; convex collision is
