@@ -66,6 +66,7 @@ def main(argv=None):
                 row = {"object": name, "part": part, "region": tag, "batch": B, "scale": args.scale, "iters": args.iters, "method": args.method,
                        "refine_iters": int(cfg.refine_iters), "refine_min_penetration": float(cfg.refine_min_penetration),
                        "init_candidates": int(cfg.init.n_candidates),
+                       "contact_scheme": res.grasps.meta.get("contact_scheme"), "iters_run": res.grasps.meta.get("n_iters"),
                        "seconds": sec, "grasps_per_s": B / sec, "valid_grasps_per_s": float(res.valid.sum()) / sec,
                        "valid_fraction": float(res.valid.mean()),
                        "median_max_penetration_mm": s["median_max_penetration_mm"],

@@ -272,8 +272,8 @@ def main():
         ("quality_cpu_b64_s10.json",
          "CPU, B=64, all built-in objects, session-10 defaults: regions shorter than the finger row (0.115 m: mug, bottle, "
          "spray bottle, drill, screwdriver, knife, spoon) get `EnergyCfg.small_part_scheme()`, the pan and hammer handles the "
-         "per-finger quotas; every part 84-100 % of valid grasps' contacts on the region"),
-        ("quality_cpu_b256_s10.json", "CPU, B=256, region rows, session-10 defaults (at scale on this 2-core VM)"),
+         "per-finger quotas (and the scheme runs 5/3 the steps, `iters_run`); every part 89-100 % of valid grasps' contacts on the region"),
+        ("quality_cpu_b256_s10.json", "CPU, B=256, region rows, session-10 scheme at 300 steps (before `small_part_iters_scale`; at scale on this 2-core VM)"),
         ("quality_cpu.json", "CPU, all built-in objects, B=32, session-7 defaults"),
         ("quality_cpu_b64.json", "CPU, B=64, region rows, session-7 defaults (per-finger quotas on every part), with the on-region share per hand group"),
         ("quality_cpu_b256.json", "CPU, B=256, the four weakest parts, session-7 defaults"),
@@ -362,7 +362,7 @@ def main():
     parts.append(_step_profile_tables("profile_sim_kernels_h200.jsonl", "Where a sparse MuJoCo Warp step goes (H200, session 9)",
                                       "With the sparse Jacobian the cone Hessian (`_JTDACJ_sparse`) is 26 % of a box-cage step; "
                                       "on the mug (32 convex pieces) convex collision (`ccd_kernel`) is 66 %."))
-    parts.append(_sim_success_table(_load("sim_success_cpu_region_s10.json"), "Success of raw optimiser grasps, CPU, session-10 defaults (small-part contact scheme; dt 4 ms; 48 grasps per object, region rows; the whole-hull rows are unchanged: the scheme needs a region): mean Lift 75 / P&S 67 % against 79 / 69 % with per-finger quotas (dt-4-ms table below); the mug's handle-only grasps hold less often (Lift 40 vs 79 %), the bottle-neck ones more (96 vs 90 %)"))
+    parts.append(_sim_success_table(_load("sim_success_cpu_region_s10.json"), "Success of raw optimiser grasps, CPU, session-10 defaults (small-part contact scheme; dt 4 ms; 48 grasps per object, region rows; the whole-hull rows are unchanged: the scheme needs a region): mean Lift 77 / P&S 68 % against 79 / 69 % with per-finger quotas (dt-4-ms table below); the mug's handle-only grasps hold less often (Lift 50 vs 79 %), the bottle-neck ones more (94 vs 90 %)"))
     for c, card in (("h100", "H100"), ("h200", "H200")):  # gpu_bench.sh's s9succ stage since session 10
         if _load(f"sim_success_s10_{c}.json") is not None:
             parts.append(_sim_success_table(_load(f"sim_success_s10_{c}.json"), f"Success of raw optimiser grasps, GPU ({card}), session-10 defaults (dt 4 ms, sparse Jacobian, small-part contact scheme), 128 grasps per object"))

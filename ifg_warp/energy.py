@@ -51,7 +51,7 @@ class EnergyCfg:
             Default 0.115 = the LEAP finger row's outer span (2 x 45.4 mm finger pitch + a 24 mm pad): a shorter
             part cannot take a contact from each of index, middle and ring side by side, so per-finger quotas put
             contacts off the part (CPU, B=64: mug handle 37 %, drill grip 34 %, bottle neck 36 %, spoon 77 % of
-            valid grasps' contacts on the part with quotas; 86 / 96 / 84 / 99 % with the scheme). Triggers on the
+            valid grasps' contacts on the part with quotas; 91 / 97 / 89 / 100 % with the scheme and its 5/3 steps). Triggers on the
             built-in mug handle (72 mm), bottle neck (37), spray-bottle neck (88), drill grip (93), screwdriver (106),
             knife (110) and spoon handle (111); the pan (204) and hammer (271) handles keep the quotas.
         small_part_palm_extent: [m] regions of the small-part scheme at least this long keep the palm's candidates in
@@ -114,8 +114,8 @@ class EnergyCfg:
         cost: drill 62 -> 81 %, bottle 61 -> 75 %) and 1.5x the penetration weight (mug handle median penetration
         1.72 -> 1.36 mm at B=64, 2.12 -> 1.52 mm at B=32, at the same valid share; 2x cost valid grasps: bottle 75 ->
         62 %). Measured against the session-9 opt-in preset it replaces (thumb quota, 5 free contacts anywhere,
-        w_region 120): mug 77 -> 86 %, bottle 67 -> 84 % of valid grasps' contacts on the part (CPU, B=64;
-        docs/benchmarks.md)."""
+        w_region 120): mug 77 -> 86 %, bottle 67 -> 84 % of valid grasps' contacts on the part (CPU, B=64, 300 steps;
+        docs/benchmarks.md; ``OptimizeCfg.small_part_iters_scale`` then gives these objects 5/3 the steps)."""
         import dataclasses
 
         palm = extent is not None and extent >= self.small_part_palm_extent

@@ -129,6 +129,11 @@ class OptimizeCfg:
             shallow gain little from the refinement, and on parts where most grasps are valid this cuts its cost.
         refine_lr_scale: step-size factor of the refinement; refine_hand_spacing [m] / refine_object_samples:
             its sample density (drawn with another seed than the final check's samples).
+        small_part_iters_scale: ``n_iters`` factor for the objects optimised with the small-part contact scheme
+            (``EnergyCfg.small_part_extent``): its contacts are pulled to the region only (no E_dis), which takes
+            longer to close in. 300 -> 500 steps (the default 5/3), CPU B=64: mug handle valid 31 -> 52 %, contact
+            distance 3.7 -> 1.7 mm, 86 -> 91 % on the handle; bottle neck 75 -> 80 % valid, 84 -> 89 % on the neck;
+            48 raw mug grasps simulated: Lift 40 -> 50 %. Those objects' optimisation takes 5/3 the time.
         progress: show a progress bar.
         cuda_graph: on CUDA devices, capture ``resample_every`` steps as a CUDA graph and replay it.
     """
@@ -158,6 +163,7 @@ class OptimizeCfg:
     refine_lr_scale: float = 0.3
     refine_hand_spacing: float = 0.005
     refine_object_samples: int = 8192
+    small_part_iters_scale: float = 5.0 / 3.0
     progress: bool = False
     cuda_graph: bool = True
 
@@ -168,6 +174,8 @@ class OptimizeCfg:
             raise ValueError(f"OptimizeCfg.n_iters must be >= 0, got {self.n_iters}")
         if self.resample_every < 1:
             raise ValueError("OptimizeCfg.resample_every must be >= 1")
+        if not (np.isfinite(self.small_part_iters_scale) and self.small_part_iters_scale > 0):
+            raise ValueError(f"OptimizeCfg.small_part_iters_scale must be > 0, got {self.small_part_iters_scale}")
         if int(self.refine_iters) < 0 or not (self.refine_lr_scale > 0 and self.refine_hand_spacing > 0
                                                 and int(self.refine_object_samples) >= 1
                                                 and self.refine_min_penetration >= 0):
@@ -780,7 +788,8 @@ def _contact_scheme(e, extent) -> str:
 
 def _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg: OptimizeCfg, device, seed) -> list[GraspResult]:
     """``optimize_batch`` with one device batch per contact scheme (contact pools and weights are per batch):
-    ``cfg.energy.small_part_scheme(extent)`` for the small-part objects, ``cfg.energy`` for the others; results
+    ``cfg.energy.small_part_scheme(extent)`` and ``small_part_iters_scale`` x the steps for the small-part objects,
+    ``cfg.energy`` for the others; results
     in input order (``meta["batch_index"]`` / ``["batch_objects"]`` then refer to the scheme's batch)."""
     import dataclasses
 
@@ -789,10 +798,13 @@ def _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg: OptimizeCfg,
         ks = [k for k, s in enumerate(schemes) if s == scheme]
         if not ks:
             continue
-        e = (dataclasses.replace(cfg.energy, small_part_extent=0.0) if scheme == "default" else
-             cfg.energy.small_part_scheme(extents[ks[0]]))  # the scheme's cfg depends on the extent only via the palm
+        if scheme == "default":
+            sub_cfg = dataclasses.replace(cfg, energy=dataclasses.replace(cfg.energy, small_part_extent=0.0))
+        else:  # the scheme's cfg depends on the extent only via the palm
+            sub_cfg = dataclasses.replace(cfg, energy=cfg.energy.small_part_scheme(extents[ks[0]]),
+                                          n_iters=int(round(cfg.n_iters * cfg.small_part_iters_scale)))
         sub = optimize_batch([objs[k] for k in ks], [rfs[k] for k in ks], hand=hand, n_grasps=[counts[k] for k in ks],
-                             cfg=dataclasses.replace(cfg, energy=e), device=device, seed=seed)
+                             cfg=sub_cfg, device=device, seed=seed)
         for k, r in zip(ks, sub):
             r.grasps.meta["contact_scheme"] = scheme
             out[k] = r

@@ -397,6 +397,8 @@ def test_small_part_extent_switches_the_contact_scheme_per_object():
     rmug, rham, rscr = optimize_batch([mug, ham, scr], [rm, rh, rs], n_grasps=4, cfg=cfg, seed=0)
     assert rmug.grasps.meta["contact_scheme"] == "small_part" and rham.grasps.meta["contact_scheme"] == "default"
     assert rscr.grasps.meta["contact_scheme"] == "small_part_palm"
+    # the small-part schemes run small_part_iters_scale x the steps (their contacts close in more slowly)
+    assert rmug.grasps.meta["n_iters"] == rscr.grasps.meta["n_iters"] == 7 and rham.grasps.meta["n_iters"] == 4
     assert abs(rmug.grasps.meta["region_extent_m"] - region_extent(mug, rm)) < 1e-9
     hand = load_hand("leap")
     group = hand.contacts["power"].group
@@ -415,6 +417,8 @@ def test_small_part_extent_switches_the_contact_scheme_per_object():
     off = OptimizeCfg(n_iters=4, refine_iters=0, energy=EnergyCfg(small_part_extent=0.0))
     assert optimize(mug, rm, n_grasps=4, cfg=off).grasps.meta["contact_scheme"] == "default"
     assert optimize(mug, None, n_grasps=4, cfg=cfg).grasps.meta["contact_scheme"] == "default"  # no region: no trigger
+    with pytest.raises(ValueError, match="small_part_iters_scale"):
+        optimize(mug, rm, n_grasps=2, cfg=OptimizeCfg(n_iters=1, small_part_iters_scale=0.0))
     with pytest.raises(ValueError, match="small_part_extent"):
         optimize(mug, rm, n_grasps=2, cfg=OptimizeCfg(n_iters=1, energy=EnergyCfg(small_part_extent=-1.0)))
     with pytest.raises(ValueError, match="extra_contact_groups"):
