@@ -46,6 +46,12 @@ def main(argv=None):
     from ifg_warp.sim import SimCfg, evaluate
 
     dev = _wp.device(args.device)
+    if args.energy_preset == "quotas":
+        energy = EnergyCfg(small_part_extent=0.0)
+    else:
+        energy = getattr(EnergyCfg, args.energy_preset)() if args.energy_preset else EnergyCfg()
+    ocfg = OptimizeCfg(n_iters=args.iters, energy=energy)
+    apply_overrides(ocfg, args.set)  # one optimiser cfg for every object (fail before any work on a bad override)
     rows = []
     for name in args.objects:
         obj = load_object(builtin_object(name), name=name)
@@ -54,12 +60,6 @@ def main(argv=None):
             if tag not in args.regions:
                 continue
             t = time.perf_counter()
-            if args.energy_preset == "quotas":
-                energy = EnergyCfg(small_part_extent=0.0)
-            else:
-                energy = getattr(EnergyCfg, args.energy_preset)() if args.energy_preset else EnergyCfg()
-            ocfg = OptimizeCfg(n_iters=args.iters, energy=energy)
-            apply_overrides(ocfg, args.set)
             res = optimize(obj, region, n_grasps=args.grasps, cfg=ocfg, device=dev, seed=0)
             t_opt = time.perf_counter() - t
             t = time.perf_counter()

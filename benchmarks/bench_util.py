@@ -52,4 +52,3 @@ def apply_overrides(cfg, overrides) -> None:
             tgt = getattr(tgt, p)
         val, cur = ast.literal_eval(v), getattr(tgt, leaf)
         setattr(tgt, leaf, val if val is None or cur is None or isinstance(val, type(cur)) else type(cur)(val))
-

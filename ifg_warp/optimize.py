@@ -655,7 +655,7 @@ def optimize(mesh, region_faces=None, *, hand="leap", n_grasps: int = 64, cfg: O
 
 
 def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | list = 64, cfg: OptimizeCfg | None = None,
-                   device=None, seed: int = 0) -> list[GraspResult]:
+                   device=None, seed: int = 0, _extents=None) -> list[GraspResult]:
     """Several objects (or prompts/scales of one object) in ONE device batch: every kernel launch covers
     all of them (grasp b acts on object ``grasp_obj[b]``), which is how the dataset engine fills a GPU.
 
@@ -679,7 +679,8 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
         raise ValueError(f"n_grasps must be >= 1 per mesh, got {n_grasps}")
     t0 = time.perf_counter()
     rfs = [check_region_faces(rf, len(o.trimesh.faces)) for o, rf in zip(objs, region_faces)]
-    extents = [None if rf is None else region_extent(o, rf) for o, rf in zip(objs, rfs)]
+    # region lengths (the small-part trigger, kept in the metadata); ``_extents``: measured by the caller (_optimize_split)
+    extents = _extents if _extents is not None else [None if rf is None else region_extent(o, rf) for o, rf in zip(objs, rfs)]
     if cfg.energy.small_part_extent > 0:  # regions shorter than the finger row: the small-part contact scheme
         schemes = [_contact_scheme(cfg.energy, e) for e in extents]
         if any(sc != "default" for sc in schemes):
@@ -789,8 +790,8 @@ def _contact_scheme(e, extent) -> str:
 def _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg: OptimizeCfg, device, seed) -> list[GraspResult]:
     """``optimize_batch`` with one device batch per contact scheme (contact pools and weights are per batch):
     ``cfg.energy.small_part_scheme(extent)`` and ``small_part_iters_scale`` x the steps for the small-part objects,
-    ``cfg.energy`` for the others; results
-    in input order (``meta["batch_index"]`` / ``["batch_objects"]`` then refer to the scheme's batch)."""
+    ``cfg.energy`` for the others; results in input order (``meta["batch_index"]`` / ``["batch_objects"]`` then refer
+    to the scheme's batch)."""
     import dataclasses
 
     out = [None] * len(objs)
@@ -804,7 +805,7 @@ def _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg: OptimizeCfg,
             sub_cfg = dataclasses.replace(cfg, energy=cfg.energy.small_part_scheme(extents[ks[0]]),
                                           n_iters=int(round(cfg.n_iters * cfg.small_part_iters_scale)))
         sub = optimize_batch([objs[k] for k in ks], [rfs[k] for k in ks], hand=hand, n_grasps=[counts[k] for k in ks],
-                             cfg=sub_cfg, device=device, seed=seed)
+                             cfg=sub_cfg, device=device, seed=seed, _extents=[extents[k] for k in ks])
         for k, r in zip(ks, sub):
             r.grasps.meta["contact_scheme"] = scheme
             out[k] = r

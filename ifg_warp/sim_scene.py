@@ -179,8 +179,8 @@ class HandObjectTemplate:
         self.object_mass = density * volume
         obj = b.add_body(xform=wp.transform_identity(), label="object")
         scfg = newton.ModelBuilder.ShapeConfig(density=density, mu=cfg.object_friction)
+        hull_kw = {} if cfg.hull_max_vertices is None else {"maxhullvert": int(cfg.hull_max_vertices)}
         for p in pieces:
-            hull_kw = {} if cfg.hull_max_vertices is None else {"maxhullvert": int(cfg.hull_max_vertices)}
             b.add_shape_mesh(obj, mesh=newton.Mesh(np.asarray(p.vertices, np.float32),
                                                    np.asarray(p.faces, np.int32).reshape(-1), **hull_kw), cfg=scfg)
         self.object_body = obj
