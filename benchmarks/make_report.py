@@ -165,8 +165,8 @@ AGREEMENT_TABLES = [  # (JSON in docs/bench, title, note) of benchmarks/sim_agre
     ("sim_agreement_hullverts_cpu.json", "Fewer collision-hull vertices per piece (CPU, 48 grasps per object, session 10)",
      "`SimCfg.hull_max_vertices` (MuJoCo's maxhullvert; Newton's default 64) at 32 / 16: MuJoCo C steps as fast (its "
      "support search climbs the hull graph) and keeps 85-100 % of the verdicts, the start check is unchanged (it tests "
-     "the full pieces). The GPU question (convex collision is 66 % of the mug's sparse MuJoCo Warp step) is gpu_bench.sh's "
-     "`s10hull` stage, not run yet: the default stays None."),
+     "the full pieces). On the H100 (`s10hull`, session 11) 32 / 16 vertices cut the mug's captured step by 4 / 10 % (table "
+     "below): too little for the verdicts they change; the default stays None."),
 ]
 
 
@@ -313,6 +313,12 @@ def main():
     parts.append("## Simulation (issue #5)\n")
     simkeys = ["device", "device_name", "backend", "n_trials", "trials_per_s", "trials_per_s_wall", "copy_steps_per_s", "setup_s",
                "sim_s", "step_ms", "dt", "success_rate", "capacity_overflow_runs", "naconmax", "njmax"]
+    s11 = _load("sim_seq_s11_h100.json")  # gpu_bench.sh's s11box stage: 4 and 8 batches, one warm-up
+    if s11 is not None:
+        t = ("H100, session 11, the defaults, box cage, 8,192 and 16,384 grasps x 6 trials x 2 tasks (4 / 8 batches of 12,288 "
+             "worlds; each size one `evaluate` call with its one-off model + solver build inside sim_s)")
+        parts.append(_kv_table(s11, t, simkeys))
+        parts.append(_sim_runs_table(s11, t))
     for f, t in (("sim_seq_s9_h100.json", "H100, session 9 defaults (dt 4 ms, sparse Jacobian), box cage, 8,192 grasps x 6 trials x 2 tasks in 4 batches of 12,288 worlds, kernels warmed up"),
                  ("sim_mug_s9_h100.json", "H100, session 9 defaults, mug with optimiser grasps, 6,144 worlds per batch")):
         if _load(f) is not None:  # gpu_bench.sh's s9box / s9mug stages on an H100
@@ -359,6 +365,10 @@ def main():
                                       "`gpu_jacobian=\"sparse\"` (the session-9 default): 10.8 ms per box-cage step at 12,288 worlds "
                                       "against 16.6 ms dense in whole evaluations on the same card (`sim_seq2ms_*_h200.json`); "
                                       "smaller `njmax` saves ~4 %."))
+    parts.append(_step_profile_tables("profile_sim_hull_h100.jsonl", "Fewer collision-hull vertices on the mug's captured step (H100, session 11)",
+                                      "`SimCfg.hull_max_vertices` None (Newton's 64) / 32 / 16 at 4,096 worlds, dt 4 ms: 15.7 / 15.0 / "
+                                      "14.2 ms per step (-4 / -10 %); on CPU (MuJoCo C) the same settings keep only 85-100 % of the "
+                                      "verdicts (`sim_agreement_hullverts_cpu.json`): the default stays None."))
     parts.append(_step_profile_tables("profile_sim_kernels_h200.jsonl", "Where a sparse MuJoCo Warp step goes (H200, session 9)",
                                       "With the sparse Jacobian the cone Hessian (`_JTDACJ_sparse`) is 26 % of a box-cage step; "
                                       "on the mug (32 convex pieces) convex collision (`ccd_kernel`) is 66 %."))

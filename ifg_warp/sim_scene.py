@@ -201,8 +201,44 @@ class HandObjectTemplate:
             ca = b.custom_attributes["mujoco:condim"]
             for s in range(b.shape_count):
                 ca.values[s] = int(cfg.condim)
+        self._custom_values = self._detach_custom_values(b)
         self.builder = b
         self.joint_names = list(joint_names)
+
+    @staticmethod
+    def _detach_custom_values(b) -> dict:
+        """Move the per-shape / per-body / per-joint values of the builder's custom (MuJoCo) attributes out of
+        the builder: ``{key: (per-copy count, indices, values)}``, written into the finalized model by
+        :meth:`build` as whole arrays. ``ModelBuilder.replicate`` remaps every custom value of every copy in
+        Python (the builder's values cleared, replicate + finalize of 4,096 box-cage worlds took 4.1 instead of
+        5.9 s on the 2-core VM); attributes of other frequencies stay on the builder."""
+        import newton
+
+        F = newton.Model.AttributeFrequency
+        counts = {F.SHAPE: b.shape_count, F.BODY: b.body_count, F.JOINT: b.joint_count,
+                  F.JOINT_DOF: b.joint_dof_count, F.JOINT_COORD: b.joint_coord_count}
+        out = {}
+        for key, attr in b.custom_attributes.items():
+            if not isinstance(attr.values, dict) or not attr.values or attr.frequency not in counts:
+                continue
+            if attr.references is not None or attr.reference_value_transformer is not None:
+                continue  # values that are indices into other entities need the builder's remapping
+            idx = np.fromiter(attr.values.keys(), dtype=np.int64, count=len(attr.values))
+            out[key] = (counts[attr.frequency], idx, [attr.values[i] for i in idx])
+            attr.values = {}
+        return out
+
+    def _write_custom_values(self, model, n: int) -> None:
+        """The detached custom values of every copy into the model's arrays (copies are contiguous blocks)."""
+        for key, (per_copy, idx, vals) in self._custom_values.items():
+            ns, name = key.split(":", 1)
+            arr = getattr(getattr(model, ns), name)
+            a = arr.numpy()
+            if a.shape[0] != n * per_copy:
+                raise RuntimeError(f"custom attribute {key}: {a.shape[0]} rows for {n} copies of {per_copy}")
+            v = np.asarray([np.asarray(x, dtype=a.dtype) for x in vals]).reshape((len(idx),) + a.shape[1:])
+            a.reshape((n, per_copy) + a.shape[1:])[:, idx] = v[None]
+            arr.assign(a)
 
     def build(self, wrist_pos: np.ndarray, wrist_rot: np.ndarray, pregrasp_q: np.ndarray, *, separate_worlds: bool,
               device):
@@ -229,6 +265,7 @@ class HandObjectTemplate:
         # the trials' wrist frames and start coordinates go in after finalize, as whole arrays (:meth:`place`; a
         # Python loop over the builder's lists cost 0.6 s for 12k worlds)
         model = scene.finalize(device=device)
+        self._write_custom_values(model, n)
         layout = SceneLayout(
             n=n, bodies_per_copy=nb, coords_per_copy=nc, dofs_per_copy=nd,
             palm_body=np.arange(n) * nb + self.palm_body, object_body=np.arange(n) * nb + self.object_body,

@@ -759,3 +759,30 @@ def test_place_rejects_wrong_shapes_and_counts():
     np.testing.assert_allclose(X[1, :3] - X[0, :3], 0.01, atol=1e-6)
     np.testing.assert_allclose(Rotation.from_quat(X[1, 3:]).as_matrix(), R2, atol=1e-6)
     np.testing.assert_allclose(model.joint_q.numpy()[layout.finger_coords[1]], g.grasp_q[0], atol=1e-6)
+
+
+@pytest.mark.parametrize("separate_worlds", [True, False])
+def test_detached_custom_values_equal_newtons_per_copy_remapping(separate_worlds):
+    """The template's MuJoCo custom values (condim, solref, gravcomp, ...) are written into the finalized model as
+    whole arrays instead of being remapped per copy by ``ModelBuilder.replicate``: every ``model.mujoco`` array
+    equals Newton's own result, with a table (a static shape in every copy) and without."""
+    from ifg_warp.sim_scene import HandObjectTemplate
+
+    box, g = box_cage_grasp()
+    n = 3
+    args = (np.repeat(g.wrist_pos, n, 0), np.repeat(g.wrist_rot, n, 0), np.repeat(g.pregrasp_q, n, 0))
+    for table in (None, -0.05):
+        cfg = SimCfg(table_height=table, condim=6)
+        ours = HandObjectTemplate(object_pieces(box), cfg, g.joint_names)
+        assert {"mujoco:condim", "mujoco:solref", "mujoco:gravcomp"} <= set(ours._custom_values)
+        ref = HandObjectTemplate(object_pieces(box), cfg, g.joint_names)
+        for key, (_, idx, vals) in ref._custom_values.items():  # back on the builder: Newton remaps them per copy
+            ref.builder.custom_attributes[key].values = dict(zip(idx.tolist(), vals))
+        ref._custom_values = {}
+        m_ours, _ = ours.build(*args, separate_worlds=separate_worlds, device="cpu")
+        m_ref, _ = ref.build(*args, separate_worlds=separate_worlds, device="cpu")
+        names = [k for k, v in vars(m_ref.mujoco).items() if hasattr(v, "numpy")]
+        assert "condim" in names and "gravcomp" in names
+        for k in names:
+            np.testing.assert_array_equal(getattr(m_ours.mujoco, k).numpy(), getattr(m_ref.mujoco, k).numpy(), err_msg=k)
+        assert (m_ours.mujoco.condim.numpy() == 6).sum() == n * ours.builder.shape_count

@@ -48,7 +48,15 @@ for s in $S; do
         timeout 200 python3 bench_sim.py --device cuda:0 --object mug --grasps 2048 --perturbations 5 --batch 12288 --dt 0.004 --set '{"gpu_jacobian":"sparse"}' --out $OUT/sim_mug4ms_sparse_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
     # session 9's defaults (dt 4 ms, sparse Jacobian), one measurement per stage, most important first (STAGES="s9box s9mug s9succ",
     # ~450-560 s on a fresh machine; a short budget drops the later ones): box-cage trials/s over 4 batches, warmed up
-    s9box) (cd benchmarks && timeout 170 python3 bench_sim.py --device cuda:0 --grasps 8192 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
+    s9box) (cd benchmarks && timeout 400 python3 bench_sim.py --device cuda:0 --grasps 8192 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
+    # s11box: the box cage at the defaults, 4 and 8 batches of 12,288 worlds in one process (one warm-up; each size is one
+    # evaluate call with its own one-off model + solver build): how the build amortises
+    s11box) (cd benchmarks && timeout 420 python3 bench_sim.py --device cuda:0 --grasps 8192 16384 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s11_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -4 | cut -c1-700) ;;
+    # s11old: the s11box sizes with the previous scene builder (outputs/old_sim_scene.py, carried; custom MuJoCo values
+    # remapped per copy by Newton's replicate), same machine, for the build-time comparison
+    s11old) if [ -f outputs/old_sim_scene.py ]; then cp ifg_warp/sim_scene.py /tmp/new_sim_scene.py && cp outputs/old_sim_scene.py ifg_warp/sim_scene.py
+        (cd benchmarks && timeout 420 python3 bench_sim.py --device cuda:0 --grasps 8192 16384 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s11old_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -4 | cut -c1-700)
+        cp /tmp/new_sim_scene.py ifg_warp/sim_scene.py; fi ;;
     s9mug) (cd benchmarks && timeout 130 python3 bench_sim.py --device cuda:0 --object mug --grasps 2048 --perturbations 5 --batch 6144 --out $OUT/sim_mug_s9_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
     s9succ) (cd benchmarks && timeout 240 python3 bench_sim_success.py --device cuda:0 --grasps 128 --out $OUT/sim_success_s10_$C.json 2>&1 | grep '^{' | cut -c1-300) ;;
     # s10q: session 10's defaults (small-part contact scheme below 0.115 m) at scale, region rows of the 9 built-in objects
