@@ -349,6 +349,15 @@ def main():
             continue
         parts.append(_kv_table(_load(f), t, simkeys))
         parts.append(_sim_runs_table(_load(f), t))
+    sb = _load("scene_build_cpu.json")  # benchmarks/bench_scene_build.py
+    if sb is not None:
+        parts.append("### One-off scene build (host Python, CPU)\n\n"
+                     f"Device: **{sb.get('device_name')}**; `HandObjectTemplate.build` of the box-cage scene in separate worlds (the GPU "
+                     "layout), best of 2: the template's MuJoCo custom values written as whole arrays after finalize (default) vs "
+                     "left on the builder for Newton's per-copy remapping in `replicate`.\n\n"
+                     "| worlds | build s | build s, per-copy remapping | speed-up |\n|---|---|---|---|\n"
+                     + "".join(f"| {r['worlds']} | {r['build_s']:.2f} | {r['build_s_per_copy_remap']:.2f} | {r['speedup']:.2f}x |\n"
+                               for r in sb["rows"]))
     for name, title, note in AGREEMENT_TABLES:
         parts.append(_agreement_table(_load(name), title, note))
     parts.append("Solver-step profile (H200, `benchmarks/profile_sim_step.py`, JSON lines in `docs/bench/profile_sim_h200.jsonl`): "

@@ -1,0 +1,56 @@
+"""Host time of the evaluator's one-off scene build: ``HandObjectTemplate.build`` (Newton ``replicate`` +
+``finalize`` + the trials' wrist frames) of the box-cage scene at --worlds separate worlds (the GPU layout), with
+the template's MuJoCo custom values written as whole arrays after finalize (the default) and, as the reference,
+left on the builder for Newton's per-copy remapping. Alternates the two --repeats times. Writes JSON to --out.
+
+    python benchmarks/bench_scene_build.py --worlds 12288 --out docs/bench/scene_build_cpu.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from bench_util import box_cage_grasps, run_header, write_json
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--worlds", type=int, nargs="+", default=[4096, 12288])
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--device", default="cpu", help="where the model's arrays go (the build itself is host Python)")
+    ap.add_argument("--out", default="outputs/bench_scene_build.json")
+    a = ap.parse_args(argv)
+
+    from ifg_warp import _wp
+    from ifg_warp.sim import SimCfg
+    from ifg_warp.sim_scene import HandObjectTemplate, object_pieces
+
+    dev = _wp.device(a.device)
+    box, g = box_cage_grasps(1)
+    pieces = object_pieces(box, scale=g.object_scale)
+    ours = HandObjectTemplate(pieces, SimCfg(), g.joint_names)
+    ref = HandObjectTemplate(pieces, SimCfg(), g.joint_names)
+    for key, (_, idx, vals) in ref._custom_values.items():  # back on the builder: Newton remaps them per copy
+        ref.builder.custom_attributes[key].values = dict(zip(idx.tolist(), vals))
+    ref._custom_values = {}
+    rows = []
+    for n in a.worlds:
+        trials = (np.repeat(g.wrist_pos, n, 0), np.repeat(g.wrist_rot, n, 0), np.repeat(g.pregrasp_q, n, 0))
+        t = {"arrays": [], "per_copy": []}
+        for _ in range(a.repeats):
+            for name, tpl in (("per_copy", ref), ("arrays", ours)):
+                t0 = time.perf_counter()
+                tpl.build(*trials, separate_worlds=True, device=dev)
+                t[name].append(time.perf_counter() - t0)
+        row = {"worlds": n, "build_s": min(t["arrays"]), "build_s_per_copy_remap": min(t["per_copy"]),
+               "speedup": min(t["per_copy"]) / min(t["arrays"]), "all_s": t}
+        rows.append(row)
+        print({k: (round(v, 2) if isinstance(v, float) else v) for k, v in row.items() if k != "all_s"}, flush=True)
+        write_json(a.out, dict(run_header(dev), custom_values=sorted(ours._custom_values), rows=rows))
+
+
+if __name__ == "__main__":
+    main()
