@@ -33,9 +33,7 @@ def main(argv=None):
     pieces = object_pieces(box, scale=g.object_scale)
     ours = HandObjectTemplate(pieces, SimCfg(), g.joint_names)
     ref = HandObjectTemplate(pieces, SimCfg(), g.joint_names)
-    for key, (_, idx, vals) in ref._custom_values.items():  # back on the builder: Newton remaps them per copy
-        ref.builder.custom_attributes[key].values = dict(zip(idx.tolist(), vals))
-    ref._custom_values = {}
+    ref._attach_custom_values()  # back on the builder: Newton remaps them per copy
     rows = []
     for n in a.worlds:
         trials = (np.repeat(g.wrist_pos, n, 0), np.repeat(g.wrist_rot, n, 0), np.repeat(g.pregrasp_q, n, 0))

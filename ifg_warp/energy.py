@@ -163,21 +163,22 @@ def contact_pools(hand: HandModel, cfg: EnergyCfg) -> ContactPools:
     if cset is None:
         raise ValueError(f"unknown contact_set {cfg.contact_set!r}; hand has {sorted(hand.contacts)}")
     starts, counts, pool = [], [], []
-    quotas = cfg.contacts_per_group or {}
-    for g, k in quotas.items():
-        if g not in hand.group_names:
-            raise ValueError(f"contacts_per_group names {g!r}, not a group of {hand.name}: {hand.group_names}")
-        idx = np.where(cset.group == hand.group_names.index(g))[0]
+
+    def candidates(groups, field, k):  # the contact candidates of hand groups named by cfg.<field>
+        bad = [g for g in groups if g not in hand.group_names]
+        if bad:
+            raise ValueError(f"{field} names {bad}, not groups of {hand.name}: {hand.group_names}")
+        idx = np.where(np.isin(cset.group, [hand.group_names.index(g) for g in groups]))[0]
         if len(idx) == 0 and k > 0:
-            raise ValueError(f"group {g!r} has no {cfg.contact_set} contact candidates")
+            raise ValueError(f"{field} {list(groups)} has no {cfg.contact_set} contact candidates")
+        return idx
+
+    for g, k in (cfg.contacts_per_group or {}).items():
+        idx = candidates([g], "contacts_per_group", k)
         for _ in range(int(k)):
             starts.append(len(pool)); counts.append(len(idx)); pool += list(idx)
-    allidx = np.arange(len(cset))
-    if cfg.extra_contact_groups is not None:
-        bad = [g for g in cfg.extra_contact_groups if g not in hand.group_names]
-        if bad:
-            raise ValueError(f"extra_contact_groups names {bad}, not groups of {hand.name}: {hand.group_names}")
-        allidx = np.where(np.isin(cset.group, [hand.group_names.index(g) for g in cfg.extra_contact_groups]))[0]
+    allidx = np.arange(len(cset)) if cfg.extra_contact_groups is None else candidates(
+        cfg.extra_contact_groups, "extra_contact_groups", cfg.n_extra_contacts)
     for _ in range(int(cfg.n_extra_contacts)):
         starts.append(len(pool)); counts.append(len(allidx)); pool += list(allidx)
     if not starts:

@@ -210,8 +210,8 @@ class HandObjectTemplate:
         """Move the per-shape / per-body / per-joint values of the builder's custom (MuJoCo) attributes out of
         the builder: ``{key: (per-copy count, indices, values)}``, written into the finalized model by
         :meth:`build` as whole arrays. ``ModelBuilder.replicate`` remaps every custom value of every copy in
-        Python (the builder's values cleared, replicate + finalize of 4,096 box-cage worlds took 4.1 instead of
-        5.9 s on the 2-core VM); attributes of other frequencies stay on the builder."""
+        Python (``benchmarks/bench_scene_build.py``, 2-core VM: 4,096 box-cage worlds build in 1.8 instead of 3.1 s,
+        12,288 in 11.0 instead of 17.7 s); attributes of other frequencies stay on the builder."""
         import newton
 
         F = newton.Model.AttributeFrequency
@@ -227,6 +227,13 @@ class HandObjectTemplate:
             out[key] = (counts[attr.frequency], idx, [attr.values[i] for i in idx])
             attr.values = {}
         return out
+
+    def _attach_custom_values(self) -> None:
+        """Undo :meth:`_detach_custom_values`: the values back on the builder, for Newton's per-copy remapping
+        (the reference path of the tests and of ``bench_scene_build.py``)."""
+        for key, (_, idx, vals) in self._custom_values.items():
+            self.builder.custom_attributes[key].values = dict(zip(idx.tolist(), vals))
+        self._custom_values = {}
 
     def _write_custom_values(self, model, n: int) -> None:
         """The detached custom values of every copy into the model's arrays (copies are contiguous blocks)."""

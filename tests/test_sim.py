@@ -776,9 +776,7 @@ def test_detached_custom_values_equal_newtons_per_copy_remapping(separate_worlds
         ours = HandObjectTemplate(object_pieces(box), cfg, g.joint_names)
         assert {"mujoco:condim", "mujoco:solref", "mujoco:gravcomp"} <= set(ours._custom_values)
         ref = HandObjectTemplate(object_pieces(box), cfg, g.joint_names)
-        for key, (_, idx, vals) in ref._custom_values.items():  # back on the builder: Newton remaps them per copy
-            ref.builder.custom_attributes[key].values = dict(zip(idx.tolist(), vals))
-        ref._custom_values = {}
+        ref._attach_custom_values()  # back on the builder: Newton remaps them per copy
         m_ours, _ = ours.build(*args, separate_worlds=separate_worlds, device="cpu")
         m_ref, _ = ref.build(*args, separate_worlds=separate_worlds, device="cpu")
         names = [k for k, v in vars(m_ref.mujoco).items() if hasattr(v, "numpy")]
