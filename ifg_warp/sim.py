@@ -39,6 +39,7 @@ set MuJoCo Warp's solver effort independently of the CPU defaults.
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from enum import Enum
 
@@ -410,6 +411,49 @@ def _quiet_iteration_warnings(solver) -> None:
         pass
 
 
+@contextmanager
+def _lean_put_data():
+    """While active, ``mujoco_warp.put_data`` (which ``SolverMuJoCo`` calls once, for all worlds) allocates the
+    sparse constraint Jacobian (``efc.J`` / ``efc.J_colind``, ``nworld x njmax_nnz``: 2 x 0.4 GB at 12,288 worlds)
+    on the device instead of tiling a float64 host copy per world and converting it: ``put_data`` runs with the
+    capacity the start state needs, and the two arrays are then regrown to the requested capacity, the start
+    rows copied into every world (``benchmarks/bench_scene_build.py --solver``). The result is the same Data,
+    array for array (``tests/test_sim.py``); dense Jacobians and single worlds go through unchanged."""
+    import mujoco
+    import mujoco_warp
+    import warp as wp
+    from mujoco_warp._src.io import is_sparse
+
+    orig = mujoco_warp.put_data
+
+    def put_data(mjm, mjd, nworld=1, nconmax=None, nccdmax=None, njmax=None, njmax_nnz=None, naconmax=None,
+                 naccdmax=None, nvmax=None):
+        kw = dict(nconmax=nconmax, nccdmax=nccdmax, njmax=njmax, naconmax=naconmax, naccdmax=naccdmax, nvmax=nvmax)
+        if nworld <= 1 or njmax_nnz is None or not is_sparse(mjm):
+            return orig(mjm, mjd, nworld, njmax_nnz=njmax_nnz, **kw)
+        nefc = int(mjd.nefc)
+        # put_data's own fill of the start rows: sparse rows as they are, dense rows through mju_dense2sparse
+        start_nnz = int(mjd.efc_J_rownnz[:nefc].sum()) if mujoco.mj_isSparse(mjm) else nefc * mjm.nv
+        small = max(1, start_nnz)
+        d = orig(mjm, mjd, nworld, njmax_nnz=min(small, int(njmax_nnz)), **kw)
+        if small >= int(njmax_nnz):
+            return d
+        for name in ("J", "J_colind"):
+            a = getattr(d.efc, name)
+            full = wp.zeros((nworld, 1, int(njmax_nnz)), dtype=a.dtype, device=a.device)
+            if start_nnz:
+                full[:, :, :small].assign(a)
+            setattr(d.efc, name, full)
+        d.njmax_nnz = int(njmax_nnz)
+        return d
+
+    mujoco_warp.put_data = put_data
+    try:
+        yield
+    finally:
+        mujoco_warp.put_data = orig
+
+
 def _capacity_overflow_mask() -> int:
     """MuJoCo Warp overflow bits that mean dropped contacts / constraint rows: every bit but the iteration limits
     (every bit when the layout is unknown)."""
@@ -475,9 +519,10 @@ class _Batch:
             iters = cfg.iterations if cfg.gpu_iterations is None else cfg.gpu_iterations
             ls_iters = cfg.ls_iterations if cfg.gpu_ls_iterations is None else cfg.gpu_ls_iterations
         self.iterations, self.ls_iterations = int(iters), int(ls_iters)
-        self.solver = newton.solvers.SolverMuJoCo(
-            m, iterations=self.iterations, ls_iterations=self.ls_iterations,
-            **solver_options(cfg, len(template.pieces), use_cpu=use_cpu))
+        with _lean_put_data():
+            self.solver = newton.solvers.SolverMuJoCo(
+                m, iterations=self.iterations, ls_iterations=self.ls_iterations,
+                **solver_options(cfg, len(template.pieces), use_cpu=use_cpu))
         if not use_cpu and not cfg.gpu_iteration_warnings:
             _quiet_iteration_warnings(self.solver)
         self.ctl = m.control()

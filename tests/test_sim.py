@@ -784,3 +784,60 @@ def test_detached_custom_values_equal_newtons_per_copy_remapping(separate_worlds
         for k in names:
             np.testing.assert_array_equal(getattr(m_ours.mujoco, k).numpy(), getattr(m_ref.mujoco, k).numpy(), err_msg=k)
         assert (m_ours.mujoco.condim.numpy() == 6).sum() == n * ours.builder.shape_count
+
+
+@pytest.mark.parametrize("limits_active", [False, True])
+def test_lean_put_data_gives_mujoco_warps_own_data(limits_active):
+    """``_lean_put_data`` (the sparse constraint Jacobian allocated on the device, not tiled on the host per world)
+    gives the same MuJoCo Warp Data as ``put_data`` itself, array for array: from a start without constraint rows
+    and from one with active joint limits (its start rows copied into every world)."""
+    import dataclasses
+
+    import newton
+    import warp as wp
+
+    from ifg_warp.sim import _lean_put_data, solver_options
+    from ifg_warp.sim_scene import HandObjectTemplate
+
+    box, g = box_cage_grasp()
+    n = 3
+    cfg = SimCfg()
+    tpl = HandObjectTemplate(object_pieces(box), cfg, g.joint_names)
+    model, layout = tpl.build(np.repeat(g.wrist_pos, n, 0), np.repeat(g.wrist_rot, n, 0),
+                              np.repeat(g.pregrasp_q, n, 0), separate_worlds=True, device="cpu")
+    if limits_active:  # every finger past its lower limit: limit rows in the start state
+        q = model.joint_q.numpy()
+        q[layout.finger_coords.reshape(-1)] = tpl.lower.min() - 0.5
+        model.joint_q.assign(q)
+    opts = solver_options(cfg, 1, use_cpu=False)
+    assert opts["jacobian"] == "sparse"
+    ref = newton.solvers.SolverMuJoCo(model, iterations=5, ls_iterations=5, **opts)
+    with _lean_put_data():
+        ours = newton.solvers.SolverMuJoCo(model, iterations=5, ls_iterations=5, **opts)
+    import mujoco_warp
+
+    assert mujoco_warp.put_data.__module__.startswith("mujoco_warp")  # restored on exit
+    assert (ref.mj_data.nefc > 0) == limits_active
+    assert ours.mjw_data.njmax_nnz == ref.mjw_data.njmax_nnz > ref.mj_data.nefc * 16
+    compared = []
+
+    def walk(a, b, prefix):
+        for f in dataclasses.fields(a):
+            u, v = getattr(a, f.name), getattr(b, f.name)
+            name = prefix + f.name
+            if isinstance(u, wp.array):
+                if name == "contact.geomcollisionid":  # wp.empty in put_data itself: no defined values
+                    assert u.shape == v.shape
+                    continue
+                assert (u.shape, u.dtype) == (v.shape, v.dtype), name
+                np.testing.assert_array_equal(u.numpy(), v.numpy(), err_msg=name)
+                compared.append(name)
+            elif dataclasses.is_dataclass(u):
+                walk(u, v, name + ".")
+            elif isinstance(u, (int, float, bool, np.integer, np.floating)):
+                assert u == v, name
+
+    walk(ref.mjw_data, ours.mjw_data, "")
+    assert {"efc.J", "efc.J_colind", "qpos", "contact.dist"} <= set(compared)
+    if limits_active:
+        assert np.count_nonzero(ours.mjw_data.efc.J.numpy()) >= n * ref.mj_data.nefc
