@@ -313,12 +313,20 @@ def main():
     parts.append("## Simulation (issue #5)\n")
     simkeys = ["device", "device_name", "backend", "n_trials", "trials_per_s", "trials_per_s_wall", "copy_steps_per_s", "setup_s",
                "sim_s", "step_ms", "dt", "success_rate", "capacity_overflow_runs", "naconmax", "njmax"]
-    s11 = _load("sim_seq_s11_h100.json")  # gpu_bench.sh's s11box stage: 4 and 8 batches, one warm-up
-    if s11 is not None:
-        t = ("H100, session 11, the defaults, box cage, 8,192 and 16,384 grasps x 6 trials x 2 tasks (4 / 8 batches of 12,288 "
-             "worlds; each size one `evaluate` call with its one-off model + solver build inside sim_s)")
-        parts.append(_kv_table(s11, t, simkeys))
-        parts.append(_sim_runs_table(s11, t))
+    # gpu_bench.sh's s11box / s11old / s12* stages: whole `evaluate` calls at the defaults, one warm-up, each size with its
+    # one-off model + solver build inside sim_s
+    for f, t in (("sim_seq_s12_h100.json", "H100, session 12, the defaults (sparse Jacobian allocated on the device), box cage, 8,192 grasps x 6 trials x 2 tasks (4 batches of 12,288 worlds)"),
+                 ("sim_seq_s12big_h100.json", "H100, session 12, the defaults, box cage, 16,384 grasps (8 batches of 12,288 worlds)"),
+                 ("sim_seq_s12ref_h100.json", "H100, session 12, same machine, MuJoCo Warp's own `put_data` (`bench_sim.py --put-data`), 8,192 grasps"),
+                 ("sim_seq_s12_h200.json", "H200, session 12, the defaults (sparse Jacobian allocated on the device), box cage, 8,192 grasps (4 batches of 12,288 worlds)"),
+                 ("sim_seq_s12big_h200.json", "H200, session 12, the defaults, box cage, 16,384 grasps (8 batches of 12,288 worlds)"),
+                 ("sim_seq_s12ref_h200.json", "H200, session 12, same machine, MuJoCo Warp's own `put_data` (`bench_sim.py --put-data`), 8,192 grasps"),
+                 ("sim_seq_s11_h100.json", "H100, session 11 code, box cage, 8,192 and 16,384 grasps (4 / 8 batches of 12,288 worlds)"),
+                 ("sim_seq_s11_h200.json", "H200, session 12 run of the session-11 code (custom values as whole arrays, `put_data` tiling), box cage, 8,192 and 16,384 grasps (4 / 8 batches of 12,288 worlds)"),
+                 ("sim_seq_s11old_h200.json", "H200, same machine, the previous scene builder (custom values remapped per copy by `replicate`)")):
+        if _load(f) is not None:
+            parts.append(_kv_table(_load(f), t, simkeys))
+            parts.append(_sim_runs_table(_load(f), t))
     for f, t in (("sim_seq_s9_h100.json", "H100, session 9 defaults (dt 4 ms, sparse Jacobian), box cage, 8,192 grasps x 6 trials x 2 tasks in 4 batches of 12,288 worlds, kernels warmed up"),
                  ("sim_mug_s9_h100.json", "H100, session 9 defaults, mug with optimiser grasps, 6,144 worlds per batch")):
         if _load(f) is not None:  # gpu_bench.sh's s9box / s9mug stages on an H100
@@ -349,15 +357,23 @@ def main():
             continue
         parts.append(_kv_table(_load(f), t, simkeys))
         parts.append(_sim_runs_table(_load(f), t))
-    sb = _load("scene_build_cpu.json")  # benchmarks/bench_scene_build.py
-    if sb is not None:
-        parts.append("### One-off scene build (host Python, CPU)\n\n"
-                     f"Device: **{sb.get('device_name')}**; `HandObjectTemplate.build` of the box-cage scene in separate worlds (the GPU "
-                     "layout), best of 2: the template's MuJoCo custom values written as whole arrays after finalize (default) vs "
-                     "left on the builder for Newton's per-copy remapping in `replicate`.\n\n"
-                     "| worlds | build s | build s, per-copy remapping | speed-up |\n|---|---|---|---|\n"
-                     + "".join(f"| {r['worlds']} | {r['build_s']:.2f} | {r['build_s_per_copy_remap']:.2f} | {r['speedup']:.2f}x |\n"
-                               for r in sb["rows"]))
+    for f in ("scene_build_h100.json", "scene_build_h200.json", "scene_build_cpu.json"):  # benchmarks/bench_scene_build.py
+        sb = _load(f)
+        if sb is None:
+            continue
+        solver = all("solver_s" in r for r in sb["rows"])
+        head = "| worlds | build s | build s, per-copy remapping | speed-up |"
+        head += " solver s | solver s, put_data tiling | speed-up |" if solver else ""
+        rows = "".join(f"| {r['worlds']} | {r['build_s']:.2f} | {r['build_s_per_copy_remap']:.2f} | {r['speedup']:.2f}x |"
+                       + (f" {r['solver_s']:.2f} | {r['solver_s_put_data']:.2f} | {r['solver_speedup']:.2f}x |" if solver else "")
+                       + "\n" for r in sb["rows"])
+        parts.append(f"### One-off scene build (host Python), {sb.get('device_name')}, {sb.get('date')}\n\n"
+                     f"Device: **{sb.get('device_name')}** (`{sb.get('device')}`); `HandObjectTemplate.build` of the box-cage scene in "
+                     "separate worlds (the GPU layout), best of 2: the template's MuJoCo custom values written as whole arrays after "
+                     "finalize (default) vs left on the builder for Newton's per-copy remapping in `replicate`"
+                     + ("; then the MuJoCo Warp solver construction on that model (`SolverMuJoCo`) with the sparse Jacobian "
+                        "allocated on the device (`_lean_put_data`, default) vs `put_data`'s host tiling" if solver else "")
+                     + ".\n\n" + head + "\n|" + "---|" * (head.count("|") - 1) + "\n" + rows)
     for name, title, note in AGREEMENT_TABLES:
         parts.append(_agreement_table(_load(name), title, note))
     parts.append("Solver-step profile (H200, `benchmarks/profile_sim_step.py`, JSON lines in `docs/bench/profile_sim_h200.jsonl`): "
