@@ -210,8 +210,8 @@ class HandObjectTemplate:
         """Move the per-shape / per-body / per-joint values of the builder's custom (MuJoCo) attributes out of
         the builder: ``{key: (per-copy count, indices, values)}``, written into the finalized model by
         :meth:`build` as whole arrays. ``ModelBuilder.replicate`` remaps every custom value of every copy in
-        Python (``benchmarks/bench_scene_build.py``, 2-core VM: 4,096 box-cage worlds build in 1.8 instead of 3.1 s,
-        12,288 in 11.0 instead of 17.7 s); attributes of other frequencies stay on the builder."""
+        Python (``benchmarks/bench_scene_build.py``, 2-core VM: 12,288 box-cage worlds build in 5.2 instead
+        of 6.5 s; on the H200 host no measurable change); attributes of other frequencies stay on the builder."""
         import newton
 
         F = newton.Model.AttributeFrequency
