@@ -428,7 +428,9 @@ def _lean_put_data():
 
     def put_data(mjm, mjd, nworld=1, *args, njmax_nnz=None, **kw):
         if args:  # positional buffer sizes (not Newton's call): put_data's own path
-            return orig(mjm, mjd, nworld, *args, njmax_nnz=njmax_nnz, **kw)
+            if njmax_nnz is not None:
+                kw["njmax_nnz"] = njmax_nnz
+            return orig(mjm, mjd, nworld, *args, **kw)
         if nworld <= 1 or njmax_nnz is None or not is_sparse(mjm):
             return orig(mjm, mjd, nworld, njmax_nnz=njmax_nnz, **kw)
         nefc = int(mjd.nefc)
