@@ -58,7 +58,6 @@ def main(argv=None):
                 wp.synchronize_device(dev)
                 t[name].append(time.perf_counter() - t0)
             for name in ("solver_put_data", "solver_lean") if a.solver else ():
-                solver = None
                 t0 = time.perf_counter()
                 with _lean_put_data() if name == "solver_lean" else contextlib.nullcontext():
                     solver = newton.solvers.SolverMuJoCo(model, iterations=cfg.iterations,

@@ -426,27 +426,25 @@ def _lean_put_data():
 
     orig = mujoco_warp.put_data
 
-    def put_data(mjm, mjd, nworld=1, *args, njmax_nnz=None, **kw):
-        if args:  # positional buffer sizes (not Newton's call): put_data's own path
-            if njmax_nnz is not None:
-                kw["njmax_nnz"] = njmax_nnz
+    def put_data(mjm, mjd, nworld=1, *args, **kw):
+        cap = kw.get("njmax_nnz")
+        if args or nworld <= 1 or cap is None or not is_sparse(mjm):  # positional sizes are not Newton's call
             return orig(mjm, mjd, nworld, *args, **kw)
-        if nworld <= 1 or njmax_nnz is None or not is_sparse(mjm):
-            return orig(mjm, mjd, nworld, njmax_nnz=njmax_nnz, **kw)
+        cap = int(cap)
         nefc = int(mjd.nefc)
         # put_data's own fill of the start rows: sparse rows as they are, dense rows through mju_dense2sparse
         start_nnz = int(mjd.efc_J_rownnz[:nefc].sum()) if mujoco.mj_isSparse(mjm) else nefc * mjm.nv
         small = max(1, start_nnz)
-        d = orig(mjm, mjd, nworld, njmax_nnz=min(small, int(njmax_nnz)), **kw)
-        if small >= int(njmax_nnz):
+        d = orig(mjm, mjd, nworld, *args, **dict(kw, njmax_nnz=min(small, cap)))
+        if small >= cap:
             return d
         for name in ("J", "J_colind"):
             a = getattr(d.efc, name)
-            full = wp.zeros((nworld, 1, int(njmax_nnz)), dtype=a.dtype, device=a.device)
+            full = wp.zeros((nworld, 1, cap), dtype=a.dtype, device=a.device)
             if start_nnz:
                 full[:, :, :small].assign(a)
             setattr(d.efc, name, full)
-        d.njmax_nnz = int(njmax_nnz)
+        d.njmax_nnz = cap
         return d
 
     mujoco_warp.put_data = put_data
