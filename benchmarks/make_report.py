@@ -324,9 +324,10 @@ def main():
                  ("sim_seq_s11_h100.json", "H100, session 11 code, box cage, 8,192 and 16,384 grasps (4 / 8 batches of 12,288 worlds)"),
                  ("sim_seq_s11_h200.json", "H200, session 12 run of the session-11 code (custom values as whole arrays, `put_data` tiling), box cage, 8,192 and 16,384 grasps (4 / 8 batches of 12,288 worlds)"),
                  ("sim_seq_s11old_h200.json", "H200, same machine, the previous scene builder (custom values remapped per copy by `replicate`)")):
-        if _load(f) is not None:
-            parts.append(_kv_table(_load(f), t, simkeys))
-            parts.append(_sim_runs_table(_load(f), t))
+        d = _load(f)
+        if d is not None:
+            parts.append(_kv_table(d, t, simkeys))
+            parts.append(_sim_runs_table(d, t))
     for f, t in (("sim_seq_s9_h100.json", "H100, session 9 defaults (dt 4 ms, sparse Jacobian), box cage, 8,192 grasps x 6 trials x 2 tasks in 4 batches of 12,288 worlds, kernels warmed up"),
                  ("sim_mug_s9_h100.json", "H100, session 9 defaults, mug with optimiser grasps, 6,144 worlds per batch")):
         if _load(f) is not None:  # gpu_bench.sh's s9box / s9mug stages on an H100
