@@ -3,11 +3,11 @@
 the template's MuJoCo custom values written as whole arrays after finalize (the default) and, as the reference,
 left on the builder for Newton's per-copy remapping. Alternates the two --repeats times. With --solver, also the
 MuJoCo Warp solver construction on the built model (``SolverMuJoCo``: MjSpec, ``put_model``, ``put_data``) with
-``ifg_warp.sim._lean_put_data`` (the evaluator's path: the sparse Jacobian allocated on the device) and without it
-(``put_data`` tiles a host copy per world). Writes JSON to --out.
+``ifg_warp.sim._lean_put_data`` (the evaluator's path: the Data of one world grown to every world on the device) and
+without it (``put_data`` tiles a host copy of every per-world array). Writes JSON to --out.
 
     python benchmarks/bench_scene_build.py --worlds 12288 --out docs/bench/scene_build_cpu.json
-    python benchmarks/bench_scene_build.py --device cuda:0 --solver --out docs/bench/scene_build_h100.json
+    python benchmarks/bench_scene_build.py --device cuda:0 --solver --out docs/bench/scene_build_s14_h100.json
 """
 
 from __future__ import annotations

@@ -137,7 +137,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--no-warmup", dest="warmup", action="store_false",
                     help="time the first run cold (kernel compilation and module loads included)")
     ap.add_argument("--put-data", action="store_true",
-                    help="the reference solver construction: MuJoCo Warp's put_data tiles the sparse Jacobian on the "
+                    help="the reference solver construction: MuJoCo Warp's put_data tiles every per-world array on the "
                          "host (ifg_warp.sim._lean_put_data off)")
     ap.add_argument("--out", default="bench_sim.json")
     a = ap.parse_args(argv)

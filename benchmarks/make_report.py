@@ -315,7 +315,13 @@ def main():
                "sim_s", "step_ms", "dt", "success_rate", "capacity_overflow_runs", "naconmax", "njmax"]
     # gpu_bench.sh's s11box / s11old / s12* stages: whole `evaluate` calls at the defaults, one warm-up, each size with its
     # one-off model + solver build inside sim_s
-    for f, t in (("sim_seq_s12_h100.json", "H100, session 12, the defaults (sparse Jacobian allocated on the device), box cage, 8,192 grasps x 6 trials x 2 tasks (4 batches of 12,288 worlds)"),
+    for f, t in (("sim_seq_s14_h100.json", "H100, session 14, the defaults (put_data's one-world Data grown to every world on the device), box cage, 8,192 grasps x 6 trials x 2 tasks (4 batches of 12,288 worlds)"),
+                 ("sim_seq_s14big_h100.json", "H100, session 14, the defaults, box cage, 16,384 grasps (8 batches of 12,288 worlds)"),
+                 ("sim_seq_s14ref_h100.json", "H100, session 14, same machine, MuJoCo Warp's own `put_data` (`bench_sim.py --put-data`), 8,192 grasps"),
+                 ("sim_seq_s14_h200.json", "H200, session 14, the defaults (put_data's one-world Data grown to every world on the device), box cage, 8,192 grasps (4 batches of 12,288 worlds)"),
+                 ("sim_seq_s14big_h200.json", "H200, session 14, the defaults, box cage, 16,384 grasps (8 batches of 12,288 worlds)"),
+                 ("sim_seq_s14ref_h200.json", "H200, session 14, same machine, MuJoCo Warp's own `put_data` (`bench_sim.py --put-data`), 8,192 grasps"),
+                 ("sim_seq_s12_h100.json", "H100, session 12, the defaults (sparse Jacobian allocated on the device), box cage, 8,192 grasps x 6 trials x 2 tasks (4 batches of 12,288 worlds)"),
                  ("sim_seq_s12big_h100.json", "H100, session 12, the defaults, box cage, 16,384 grasps (8 batches of 12,288 worlds)"),
                  ("sim_seq_s12ref_h100.json", "H100, session 12, same machine, MuJoCo Warp's own `put_data` (`bench_sim.py --put-data`), 8,192 grasps"),
                  ("sim_seq_s12_h200.json", "H200, session 12, the defaults (sparse Jacobian allocated on the device), box cage, 8,192 grasps (4 batches of 12,288 worlds)"),
@@ -358,7 +364,8 @@ def main():
             continue
         parts.append(_kv_table(_load(f), t, simkeys))
         parts.append(_sim_runs_table(_load(f), t))
-    for f in ("scene_build_h100.json", "scene_build_h200.json", "scene_build_cpu.json"):  # benchmarks/bench_scene_build.py
+    for f in ("scene_build_s14_h100.json", "scene_build_s14_h200.json", "scene_build_s14_cpu.json", "scene_build_h100.json",
+              "scene_build_h200.json", "scene_build_cpu.json"):  # benchmarks/bench_scene_build.py
         sb = _load(f)
         if sb is None:
             continue
@@ -372,8 +379,10 @@ def main():
                      f"Device: **{sb.get('device_name')}** (`{sb.get('device')}`); `HandObjectTemplate.build` of the box-cage scene in "
                      "separate worlds (the GPU layout), best of 2: the template's MuJoCo custom values written as whole arrays after "
                      "finalize (default) vs left on the builder for Newton's per-copy remapping in `replicate`"
-                     + ("; then the MuJoCo Warp solver construction on that model (`SolverMuJoCo`) with the sparse Jacobian "
-                        "allocated on the device (`_lean_put_data`, default) vs `put_data`'s host tiling" if solver else "")
+                     + ("; then the MuJoCo Warp solver construction on that model (`SolverMuJoCo`) with `_lean_put_data` "
+                        + ("(the one-world Data grown to every world on the device, session 14)" if "s14" in f else
+                           "(session 12's version: the sparse Jacobian allocated on the device)")
+                        + " vs `put_data`'s host tiling" if solver else "")
                      + ".\n\n" + head + "\n|" + "---|" * (head.count("|") - 1) + "\n" + rows)
     for name, title, note in AGREEMENT_TABLES:
         parts.append(_agreement_table(_load(name), title, note))

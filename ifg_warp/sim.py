@@ -411,45 +411,132 @@ def _quiet_iteration_warnings(solver) -> None:
         pass
 
 
+# Fields that put_data allocates with wp.empty (no defined values): their shapes are grown, their values not compared.
+_PUT_DATA_UNDEFINED = frozenset({"contact.geomcollisionid"})
+# Fields whose values count worlds: put_data's formula for n worlds with k start contacts and `size` rows, checked
+# against the one- and two-world Data before it is used for nworld.
+_PUT_DATA_WORLD_INDEXED = {
+    "contact.worldid": lambda n, k, size: np.pad(np.repeat(np.arange(n), k), (0, size - n * k)),
+    "nacon": lambda n, k, size: np.full(size, n * k),
+}
+
+
+class _NotTiled(Exception):
+    """put_data's layout for two worlds is not the one-world layout repeated: this Data is not grown."""
+
+
+def _grow_worlds(one, two, nworld: int, ncon: int, grown: dict, prefix: str = "") -> None:
+    """Grow ``one`` (a MuJoCo Warp dataclass from ``put_data(nworld=1)``) in place to ``nworld`` worlds, using ``two``
+    (the same call with ``nworld=2``) to tell per-world content from shared: an array that is the same in both is
+    kept; one whose leading size doubles is repeated ``nworld`` times on its device, as a whole (per-world arrays) or
+    as its first ``ncon`` rows then the rest (the contact arrays: the start state's contacts of every world, then
+    the free rows); an int that doubles is scaled (``nworld``, ``naconmax``...). The two-world Data must be exactly
+    that repetition of the one-world Data, else :class:`_NotTiled`. ``grown`` maps ids of grown arrays (aliases
+    stay aliases)."""
+    import dataclasses
+
+    import warp as wp
+
+    for f in dataclasses.fields(one):
+        u, v = getattr(one, f.name), getattr(two, f.name)
+        name = prefix + f.name
+        if isinstance(u, wp.array):
+            if not isinstance(v, wp.array):
+                raise _NotTiled(name)
+            if id(u) not in grown:
+                grown[id(u)] = _grow_array(u, v, nworld, ncon, name)
+            setattr(one, f.name, grown[id(u)])
+        elif dataclasses.is_dataclass(u) and not isinstance(u, type):
+            _grow_worlds(u, v, nworld, ncon, grown, name + ".")
+        elif isinstance(u, (int, np.integer)) and not isinstance(u, (bool, np.bool_)):
+            if v == 2 * u != 0:
+                setattr(one, f.name, type(u)(u * nworld))
+            elif v != u:
+                raise _NotTiled(name)
+        elif u is None or v is None or isinstance(u, (bool, float, str, tuple, np.generic)):
+            if type(u) is not type(v) or u != v:
+                raise _NotTiled(name)
+        else:  # no other kind of field in MuJoCo Warp 3.17's Data: unknown layout
+            raise _NotTiled(name)
+
+
+def _grow_array(u, v, nworld: int, ncon: int, name: str):
+    """``u`` (one world) grown to ``nworld`` worlds on its device, or ``u`` itself when it is shared (see
+    :func:`_grow_worlds`)."""
+    import warp as wp
+
+    same = u.shape == v.shape
+    doubled = len(u.shape) >= 1 and u.shape[1:] == v.shape[1:] and v.shape[0] == 2 * u.shape[0] > 0
+    if u.dtype != v.dtype or not (same or doubled) or not (u.is_contiguous and v.is_contiguous):
+        raise _NotTiled(name)
+    rows = u.shape[0] * (1 if same else nworld)
+    if name in _PUT_DATA_WORLD_INDEXED:
+        rule = _PUT_DATA_WORLD_INDEXED[name]
+        for n, w in ((1, u), (2, v)):
+            if not np.array_equal(rule(n, ncon, w.shape[0]), w.numpy()):
+                raise _NotTiled(name)
+        return wp.array(rule(nworld, ncon, rows), dtype=u.dtype, device=u.device)
+    a = u.numpy()
+    k = ncon if name.startswith("contact.") and not same else 0  # rows repeated per world before the rest
+    if name not in _PUT_DATA_UNDEFINED:
+        ref = a if same else np.concatenate([a[:k], a[:k], a[k:], a[k:]])
+        if ref.tobytes() != np.ascontiguousarray(v.numpy()).tobytes():
+            raise _NotTiled(name)
+    if same:
+        return u
+    out = wp.empty((rows,) + tuple(u.shape[1:]), dtype=u.dtype, device=u.device)
+    row = u.size // u.shape[0]
+    _repeat_into(out, u, 0, 0, k * row, nworld)
+    _repeat_into(out, u, nworld * k * row, k * row, u.size - k * row, nworld)
+    if hasattr(u, "_is_batched"):
+        out._is_batched = u._is_batched
+    return out
+
+
+def _repeat_into(out, src, dst_off: int, src_off: int, count: int, reps: int) -> None:
+    """``out[dst_off : dst_off + reps * count] = src[src_off : src_off + count]`` repeated, flat elements, on the
+    device: one copy, then log2(reps) doubling copies within ``out``."""
+    import warp as wp
+
+    if count <= 0:
+        return
+    wp.copy(out, src, dest_offset=dst_off, src_offset=src_off, count=count)
+    done, total = count, count * reps
+    while done < total:
+        k = min(done, total - done)
+        wp.copy(out, out, dest_offset=dst_off + done, src_offset=dst_off, count=k)
+        done += k
+
+
 @contextmanager
 def _lean_put_data():
-    """While active, ``mujoco_warp.put_data`` (which ``SolverMuJoCo`` calls once, for all worlds) allocates the
-    sparse constraint Jacobian (``efc.J`` / ``efc.J_colind``, ``nworld x njmax_nnz``: 2 x 0.4 GB at 12,288 worlds)
-    on the device instead of tiling a float64 host copy per world and converting it: ``put_data`` runs with the
-    capacity the start state needs, and the two arrays are then regrown to the requested capacity, the start
-    rows copied into every world (``benchmarks/bench_scene_build.py --solver``). The result is the same Data,
-    array for array (``tests/test_sim.py``); dense Jacobians and single worlds go through unchanged."""
-    import mujoco
+    """While active, ``mujoco_warp.put_data`` (which ``SolverMuJoCo`` calls once, for all worlds) builds the Data
+    of one world and of two on the host and grows the one-world Data to ``nworld`` worlds on the device, instead of
+    tiling every per-world array on the host and copying it over (1.6 GB at 12,288 box-cage worlds: the sparse
+    Jacobian alone 2 x 0.4 GB; ``benchmarks/bench_scene_build.py --solver``). The two-world Data decides what is
+    per world; where it is not the one-world Data repeated (contacts in the start state) ``put_data`` runs as it is.
+    The result is the same Data, array for array (``tests/test_sim.py``). Yields a dict counting the calls grown
+    (``"grown"``) and run as they are (``"as_is"``)."""
     import mujoco_warp
-    import warp as wp
-    from mujoco_warp._src.io import is_sparse
 
     orig = mujoco_warp.put_data
+    info = {"grown": 0, "as_is": 0}
 
     def put_data(mjm, mjd, nworld=1, *args, **kw):
-        cap = kw.get("njmax_nnz")
-        if args or nworld <= 1 or cap is None or not is_sparse(mjm):  # positional sizes are not Newton's call
-            return orig(mjm, mjd, nworld, *args, **kw)
-        cap = int(cap)
-        nefc = int(mjd.nefc)
-        # put_data's own fill of the start rows: sparse rows as they are, dense rows through mju_dense2sparse
-        start_nnz = int(mjd.efc_J_rownnz[:nefc].sum()) if mujoco.mj_isSparse(mjm) else nefc * mjm.nv
-        small = max(1, start_nnz)
-        d = orig(mjm, mjd, nworld, *args, **dict(kw, njmax_nnz=min(small, cap)))
-        if small >= cap:
-            return d
-        for name in ("J", "J_colind"):
-            a = getattr(d.efc, name)
-            full = wp.zeros((nworld, 1, cap), dtype=a.dtype, device=a.device)
-            if start_nnz:
-                full[:, :, :small].assign(a)
-            setattr(d.efc, name, full)
-        d.njmax_nnz = cap
-        return d
+        if not args and nworld > 2:  # positional sizes are not Newton's call
+            one = orig(mjm, mjd, 1, **kw)
+            try:
+                _grow_worlds(one, orig(mjm, mjd, 2, **kw), int(nworld), int(mjd.ncon), {})
+                info["grown"] += 1
+                return one
+            except _NotTiled:
+                pass
+        info["as_is"] += 1
+        return orig(mjm, mjd, nworld, *args, **kw)
 
     mujoco_warp.put_data = put_data
     try:
-        yield
+        yield info
     finally:
         mujoco_warp.put_data = orig
 

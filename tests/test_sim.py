@@ -786,11 +786,55 @@ def test_detached_custom_values_equal_newtons_per_copy_remapping(separate_worlds
         assert (m_ours.mujoco.condim.numpy() == 6).sum() == n * ours.builder.shape_count
 
 
+def test_grow_worlds_repeats_per_world_content_and_refuses_other_layouts():
+    """``_grow_worlds`` on a small dataclass against the layout written out by hand (5 worlds): per-world arrays
+    repeated, shared arrays kept (the same object), contact rows (2 start contacts) per world then the free rows,
+    world counts scaled, the world index rule; a two-world Data that is not the repetition is refused."""
+    import dataclasses
+
+    import warp as wp
+
+    from ifg_warp.sim import _grow_worlds, _NotTiled
+
+    @dataclasses.dataclass
+    class Contact:
+        dist: wp.array
+        worldid: wp.array
+
+    @dataclasses.dataclass
+    class Data:
+        nworld: int
+        njmax: int
+        qpos: wp.array
+        body_mass: wp.array
+        contact: Contact
+
+    rng = np.random.default_rng(0)
+    q, mass, c, free = rng.normal(size=(1, 3)), rng.normal(size=4), rng.normal(size=2), rng.normal(size=(1,))
+    rows = lambda n: np.concatenate([np.tile(c, n), np.repeat(free, 2 * n)])  # noqa: E731  3 rows per world (2 start contacts)
+
+    def data(n, qn=None):
+        w = np.pad(np.repeat(np.arange(n), 2), (0, n))
+        return Data(n, 7, wp.array(np.tile(q, (n, 1)) if qn is None else qn, dtype=float, device="cpu"),
+                    wp.array(mass, dtype=float, device="cpu"),
+                    Contact(wp.array(rows(n), dtype=float, device="cpu"), wp.array(w, dtype=int, device="cpu")))
+
+    one, two = data(1), data(2)
+    shared = one.body_mass
+    _grow_worlds(one, two, 5, 2, {})
+    assert (one.nworld, one.njmax) == (5, 7) and one.body_mass is shared
+    np.testing.assert_array_equal(one.qpos.numpy(), np.tile(q, (5, 1)).astype(np.float32))
+    np.testing.assert_array_equal(one.contact.dist.numpy(), rows(5).astype(np.float32))
+    np.testing.assert_array_equal(one.contact.worldid.numpy(), np.pad(np.repeat(np.arange(5), 2), (0, 5)))
+    with pytest.raises(_NotTiled, match="qpos"):  # world 2 differs from world 1: not put_data's repetition
+        _grow_worlds(data(1), data(2, qn=rng.normal(size=(2, 3))), 5, 2, {})
+
+
 @pytest.mark.parametrize("limits_active", [False, True])
 def test_lean_put_data_gives_mujoco_warps_own_data(limits_active):
-    """``_lean_put_data`` (the sparse constraint Jacobian allocated on the device, not tiled on the host per world)
-    gives the same MuJoCo Warp Data as ``put_data`` itself, array for array: from a start without constraint rows
-    and from one with active joint limits (its start rows copied into every world)."""
+    """``_lean_put_data`` (put_data for one world and two on the host, the one-world Data grown to every world on the
+    device) gives the same MuJoCo Warp Data as ``put_data`` itself, array for array and batch flag for batch flag:
+    from a start with contacts but no constraint rows and from one with active joint limits (rows in every world)."""
     import dataclasses
 
     import newton
@@ -812,12 +856,14 @@ def test_lean_put_data_gives_mujoco_warps_own_data(limits_active):
     opts = solver_options(cfg, 1, use_cpu=False)
     assert opts["jacobian"] == "sparse"
     ref = newton.solvers.SolverMuJoCo(model, iterations=5, ls_iterations=5, **opts)
-    with _lean_put_data():
+    with _lean_put_data() as info:
         ours = newton.solvers.SolverMuJoCo(model, iterations=5, ls_iterations=5, **opts)
+    assert info == {"grown": 1, "as_is": 0}  # grown on the device, not put_data's own host tiling
     import mujoco_warp
 
     assert mujoco_warp.put_data.__module__.startswith("mujoco_warp")  # restored on exit
     assert (ref.mj_data.nefc > 0) == limits_active
+    assert ref.mj_data.ncon > 0  # the contact arrays' layout: every world's start contacts, then the free rows
     assert ours.mjw_data.njmax_nnz == ref.mjw_data.njmax_nnz > ref.mj_data.nefc * 16
     compared = []
 
@@ -830,6 +876,7 @@ def test_lean_put_data_gives_mujoco_warps_own_data(limits_active):
                     assert u.shape == v.shape
                     continue
                 assert (u.shape, u.dtype) == (v.shape, v.dtype), name
+                assert getattr(u, "_is_batched", False) == getattr(v, "_is_batched", False), name
                 np.testing.assert_array_equal(u.numpy(), v.numpy(), err_msg=name)
                 compared.append(name)
             elif dataclasses.is_dataclass(u):
