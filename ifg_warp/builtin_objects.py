@@ -152,7 +152,7 @@ def _ccw(polygon) -> np.ndarray:
 def _revolve(profile, seg: int = _SEG):
     """Solid of revolution about z from an (r, z) polygon (r >= 0)."""
     m3d = _m3d()
-    return m3d.CrossSection([_ccw(profile)]).revolve(circular_segments=seg)
+    return m3d.CrossSection([_ccw(profile)]).revolve(seg)
 
 
 def _extrude(polygon, height: float, *, center: bool = True, **kw):
@@ -197,9 +197,9 @@ def _mug():
     body = _revolve(prof, 72)
     # handle: a torus with an elliptical tube, standing in the xz plane on the +x side
     tube = m3d.CrossSection([_ellipse(4.5, 6.5, 24) + np.array([28.0, 0.0])])
-    ring = tube.revolve(circular_segments=48).rotate((90.0, 0.0, 0.0)).scale((1.0, 1.0, 1.1))
+    ring = tube.revolve(48).rotate((90.0, 0.0, 0.0)).scale((1.0, 1.0, 1.1))
     ring = ring.translate((r_out + 4.0, 0.0, 50.0))
-    cavity = m3d.Manifold.cylinder(200.0, r_in + 0.5, circular_segments=72).translate((0, 0, -50.0))
+    cavity = m3d.Manifold.cylinder(200.0, r_in + 0.5, -1.0, 72).translate((0, 0, -50.0))
     handle = ring - cavity
     return [body, handle]
 
@@ -238,8 +238,8 @@ def _hammer():
     handle = handle + butt.translate((8.0, 0.0, 0.0))
     xh = length - 13.0  # head centre along the handle
     eye = m3d.Manifold.cube((28.0, 34.0, 30.0), center=True)
-    face_side = m3d.Manifold.cylinder(44.0, 14.0, circular_segments=40).rotate((-90.0, 0.0, 0.0))
-    face_cap = m3d.Manifold.cylinder(3.0, 14.0, 12.5, circular_segments=40).rotate((-90.0, 0.0, 0.0))
+    face_side = m3d.Manifold.cylinder(44.0, 14.0, -1.0, 40).rotate((-90.0, 0.0, 0.0))
+    face_cap = m3d.Manifold.cylinder(3.0, 14.0, 12.5, 40).rotate((-90.0, 0.0, 0.0))
     striker = face_side + face_cap.translate((0.0, 44.0, 0.0))
     claw = m3d.Manifold.batch_hull([
         m3d.Manifold.cube((28.0, 2.0, 30.0), center=True).translate((0.0, -16.0, 0.0)),
@@ -279,9 +279,9 @@ def _pan():
     interior = _revolve([(0.0, 4.5), (97.0, 4.5), (117.2, 45.0), (117.2, 90.0), (0.0, 90.0)], 96)
     cs = m3d.CrossSection([_rounded_rect(14.0, 24.0, 5.0)])  # (z, y) after the turn below
     bar = cs.extrude(195.0, scale_top=(0.85, 1.0)).rotate((0.0, 90.0, 0.0))
-    tip = m3d.Manifold.cylinder(14.0 * 0.85, 12.0, circular_segments=32).translate((0, 0, -6.0))
+    tip = m3d.Manifold.cylinder(14.0 * 0.85, 12.0, -1.0, 32).translate((0, 0, -6.0))
     bar = bar + tip.translate((195.0, 0.0, 0.0))
-    hole = m3d.Manifold.cylinder(40.0, 5.0, circular_segments=24).translate((183.0, 0.0, -20.0))
+    hole = m3d.Manifold.cylinder(40.0, 5.0, -1.0, 24).translate((183.0, 0.0, -20.0))
     bar = (bar - hole).rotate((0.0, -10.0, 0.0)).translate((104.0, 0.0, 33.0))
     handle = bar - interior
     return [body, handle]
@@ -301,7 +301,7 @@ def _spray_bottle():
         m3d.Manifold.cube((32.0, 28.0, 36.0)).translate((-22.0, -14.0, 194.0 + z0)),
         m3d.Manifold.cube((48.0, 22.0, 22.0)).translate((10.0, -11.0, 209.0 + z0)),
     ])
-    nozzle = m3d.Manifold.cylinder(10.0, 5.0, circular_segments=24).rotate((0.0, 90.0, 0.0))
+    nozzle = m3d.Manifold.cylinder(10.0, 5.0, -1.0, 24).rotate((0.0, 90.0, 0.0))
     nozzle = nozzle.translate((56.0, 0.0, 221.0 + z0))
     neck = m3d.Manifold.batch_boolean([collar, head, nozzle], m3d.OpType.Add)
     lever = np.array([(20.0, 213.0), (32.0, 213.0), (35.0, 198.0), (40.0, 186.0), (48.0, 175.0),
@@ -315,10 +315,10 @@ def _drill():
     m3d = _m3d()
     # housing (motor + gearbox) along +x, chuck in front, battery pack at the bottom
     zc = 172.0
-    housing = m3d.Manifold.cylinder(150.0, 31.0, circular_segments=48).rotate((0.0, 90.0, 0.0))
+    housing = m3d.Manifold.cylinder(150.0, 31.0, -1.0, 48).rotate((0.0, 90.0, 0.0))
     housing = housing.translate((-68.0, 0.0, zc))
     rear = _ellipsoid(12.0, 31.0, 31.0, 48).translate((-68.0, 0.0, zc))
-    nose = m3d.Manifold.cylinder(10.0, 27.0, 22.0, circular_segments=48).rotate((0.0, 90.0, 0.0))
+    nose = m3d.Manifold.cylinder(10.0, 27.0, 22.0, 48).rotate((0.0, 90.0, 0.0))
     chuck = _revolve([(0.0, 0.0), (20.0, 0.0), (20.0, 28.0), (15.0, 38.0), (4.0, 40.0),
                       (4.0, 50.0), (0.0, 50.0)], 40).rotate((0.0, 90.0, 0.0))
     front = (nose.translate((82.0, 0.0, zc)) + chuck.translate((90.0, 0.0, zc)))
@@ -341,12 +341,12 @@ def _screwdriver():
             (13.0, 92.0), (8.0, 100.0), (6.0, 106.0), (0.0, 106.0)]
     handle = _revolve(prof, 48)
     # six shallow flutes so it does not roll
-    flutes = [m3d.Manifold.cylinder(60.0, 4.0, circular_segments=20).translate((18.5, 0.0, 22.0))
+    flutes = [m3d.Manifold.cylinder(60.0, 4.0, -1.0, 20).translate((18.5, 0.0, 22.0))
               .rotate((0.0, 0.0, float(a))) for a in np.arange(0.0, 360.0, 60.0)]
     handle = handle - m3d.Manifold.batch_boolean(flutes, m3d.OpType.Add)
-    rod = m3d.Manifold.cylinder(88.0, 3.5, circular_segments=24).translate((0.0, 0.0, 100.0))
+    rod = m3d.Manifold.cylinder(88.0, 3.5, -1.0, 24).translate((0.0, 0.0, 100.0))
     tip = m3d.Manifold.batch_hull([
-        m3d.Manifold.cylinder(2.0, 3.5, circular_segments=24).translate((0.0, 0.0, 186.0)),
+        m3d.Manifold.cylinder(2.0, 3.5, -1.0, 24).translate((0.0, 0.0, 186.0)),
         m3d.Manifold.cube((6.5, 0.9, 1.0), center=True).translate((0.0, 0.0, 199.5)),
     ])
     shaft = rod + tip
