@@ -313,9 +313,26 @@ def main():
     parts.append("## Simulation (issue #5)\n")
     simkeys = ["device", "device_name", "backend", "n_trials", "trials_per_s", "trials_per_s_wall", "copy_steps_per_s", "setup_s",
                "sim_s", "step_ms", "dt", "success_rate", "capacity_overflow_runs", "naconmax", "njmax"]
+    # session 14: the same 4-batch evaluation five times on one H100 (s14box; run 1 right after the fresh machine's warm-up)
+    # and twice with put_data's own host tiling (s14ref), in the order they ran
+    reps = [(f, lab) for f, lab in (("sim_seq_s14_h100.json", "1 (first after the warm-up)"), ("sim_seq_s14ref_h100.json", "ref 1"),
+                                    ("sim_seq_s14_run2_h100.json", "2"), ("sim_seq_s14_run3_h100.json", "3"),
+                                    ("sim_seq_s14ref_run2_h100.json", "ref 2"), ("sim_seq_s14_run4_h100.json", "4"),
+                                    ("sim_seq_s14_run5_h100.json", "5")) if _load(f) is not None]
+    if reps:
+        rows = [(lab, _load(f)) for f, lab in reps]
+        ours = sorted(d["trials_per_s"] for lab, d in rows if not lab.startswith("ref"))
+        parts.append("### H100, session 14: repeated 4-batch evaluations at the defaults (one machine)\n\n"
+                     f"Device: **{rows[0][1].get('device_name')}**; box cage, 8,192 grasps x 6 trials x 2 tasks = 98,304 trials in 4 "
+                     "batches of 12,288 worlds, each run one `evaluate` call with its own one-off model + solver build, kernels "
+                     "warmed up. `ref`: the solver built by MuJoCo Warp's own `put_data` (`bench_sim.py --put-data`). "
+                     f"Median of the default runs: **{ours[len(ours) // 2]:.0f} trials/s**.\n\n"
+                     "| run | trials/s | trials/s (wall) | ms per step | build s | sim s | overflow runs |\n|---|---|---|---|---|---|---|\n"
+                     + "".join(f"| {lab} | {d['trials_per_s']:.0f} | {d['trials_per_s_wall']:.0f} | {d['step_ms']:.2f} | "
+                               f"{d['build_s']:.2f} | {d['sim_s']:.1f} | {d['capacity_overflow_runs']} |\n" for lab, d in rows) + "\n")
     # gpu_bench.sh's s11box / s11old / s12* stages: whole `evaluate` calls at the defaults, one warm-up, each size with its
     # one-off model + solver build inside sim_s
-    for f, t in (("sim_seq_s14_h100.json", "H100, session 14, the defaults (put_data's one-world Data grown to every world on the device), box cage, 8,192 grasps x 6 trials x 2 tasks (4 batches of 12,288 worlds)"),
+    for f, t in (("sim_seq_s14_h100.json", "H100, session 14, the defaults (put_data's one-world Data grown to every world on the device), box cage, 8,192 grasps x 6 trials x 2 tasks (4 batches of 12,288 worlds), run 1 of the table above"),
                  ("sim_seq_s14big_h100.json", "H100, session 14, the defaults, box cage, 16,384 grasps (8 batches of 12,288 worlds)"),
                  ("sim_seq_s14ref_h100.json", "H100, session 14, same machine, MuJoCo Warp's own `put_data` (`bench_sim.py --put-data`), 8,192 grasps"),
                  ("sim_seq_s14_h200.json", "H200, session 14, the defaults (put_data's one-world Data grown to every world on the device), box cage, 8,192 grasps (4 batches of 12,288 worlds)"),

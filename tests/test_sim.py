@@ -835,6 +835,20 @@ def test_lean_put_data_gives_mujoco_warps_own_data(limits_active):
     """``_lean_put_data`` (put_data for one world and two on the host, the one-world Data grown to every world on the
     device) gives the same MuJoCo Warp Data as ``put_data`` itself, array for array and batch flag for batch flag:
     from a start with contacts but no constraint rows and from one with active joint limits (rows in every world)."""
+    _check_lean_put_data("cpu", 3, limits_active)
+
+
+@pytest.mark.cuda
+def test_cuda_lean_put_data_gives_mujoco_warps_own_data():
+    """The same on CUDA at 64 worlds. There MuJoCo Warp recomputes the sparse actuator-moment layout
+    (``moment_rowadr`` / ``moment_colind``) on the device while the solver is constructed, in an order that varies
+    from one construction to the next (H100, session 14: after either construction the device layout differs from
+    put_data's host values, and 20 of 64 worlds differed between the two); those two are compared as what they
+    encode, the columns of every actuator."""
+    _check_lean_put_data("cuda:0", 64, False)
+
+
+def _check_lean_put_data(device: str, n: int, limits_active: bool) -> None:
     import dataclasses
 
     import newton
@@ -844,11 +858,10 @@ def test_lean_put_data_gives_mujoco_warps_own_data(limits_active):
     from ifg_warp.sim_scene import HandObjectTemplate
 
     box, g = box_cage_grasp()
-    n = 3
     cfg = SimCfg()
     tpl = HandObjectTemplate(object_pieces(box), cfg, g.joint_names)
     model, layout = tpl.build(np.repeat(g.wrist_pos, n, 0), np.repeat(g.wrist_rot, n, 0),
-                              np.repeat(g.pregrasp_q, n, 0), separate_worlds=True, device="cpu")
+                              np.repeat(g.pregrasp_q, n, 0), separate_worlds=True, device=device)
     if limits_active:  # every finger past its lower limit: limit rows in the start state
         q = model.joint_q.numpy()
         q[layout.finger_coords.reshape(-1)] = tpl.lower.min() - 0.5
@@ -877,6 +890,8 @@ def test_lean_put_data_gives_mujoco_warps_own_data(limits_active):
                     continue
                 assert (u.shape, u.dtype) == (v.shape, v.dtype), name
                 assert getattr(u, "_is_batched", False) == getattr(v, "_is_batched", False), name
+                if name in moment_layout and device != "cpu":
+                    continue  # compared below, as the columns of every actuator
                 np.testing.assert_array_equal(u.numpy(), v.numpy(), err_msg=name)
                 compared.append(name)
             elif dataclasses.is_dataclass(u):
@@ -884,7 +899,14 @@ def test_lean_put_data_gives_mujoco_warps_own_data(limits_active):
             elif isinstance(u, (int, float, bool, np.integer, np.floating)):
                 assert u == v, name
 
+    moment_layout = ("moment_rowadr", "moment_colind")
     walk(ref.mjw_data, ours.mjw_data, "")
     assert {"efc.J", "efc.J_colind", "qpos", "contact.dist"} <= set(compared)
+
+    def actuator_columns(d):
+        adr, col, nnz = d.moment_rowadr.numpy(), d.moment_colind.numpy(), d.moment_rownnz.numpy()
+        return [[col[w, adr[w, a]:adr[w, a] + nnz[w, a]].tolist() for a in range(adr.shape[1])] for w in range(n)]
+
+    assert actuator_columns(ours.mjw_data) == actuator_columns(ref.mjw_data)
     if limits_active:
         assert np.count_nonzero(ours.mjw_data.efc.J.numpy()) >= n * ref.mj_data.nefc
