@@ -315,12 +315,11 @@ def main():
                "sim_s", "step_ms", "dt", "success_rate", "capacity_overflow_runs", "naconmax", "njmax"]
     # session 14: the same 4-batch evaluation five times on one H100 (s14box; run 1 right after the fresh machine's warm-up)
     # and twice with put_data's own host tiling (s14ref), in the order they ran
-    reps = [(f, lab) for f, lab in (("sim_seq_s14_h100.json", "1 (first after the warm-up)"), ("sim_seq_s14ref_h100.json", "ref 1"),
+    rows = [(lab, d) for f, lab in (("sim_seq_s14_h100.json", "1 (first after the warm-up)"), ("sim_seq_s14ref_h100.json", "ref 1"),
                                     ("sim_seq_s14_run2_h100.json", "2"), ("sim_seq_s14_run3_h100.json", "3"),
                                     ("sim_seq_s14ref_run2_h100.json", "ref 2"), ("sim_seq_s14_run4_h100.json", "4"),
-                                    ("sim_seq_s14_run5_h100.json", "5")) if _load(f) is not None]
-    if reps:
-        rows = [(lab, _load(f)) for f, lab in reps]
+                                    ("sim_seq_s14_run5_h100.json", "5")) if (d := _load(f)) is not None]
+    if rows:
         ours = sorted(d["trials_per_s"] for lab, d in rows if not lab.startswith("ref"))
         parts.append("### H100, session 14: repeated 4-batch evaluations at the defaults (one machine)\n\n"
                      f"Device: **{rows[0][1].get('device_name')}**; box cage, 8,192 grasps x 6 trials x 2 tasks = 98,304 trials in 4 "
@@ -330,7 +329,7 @@ def main():
                      "| run | trials/s | trials/s (wall) | ms per step | build s | sim s | overflow runs |\n|---|---|---|---|---|---|---|\n"
                      + "".join(f"| {lab} | {d['trials_per_s']:.0f} | {d['trials_per_s_wall']:.0f} | {d['step_ms']:.2f} | "
                                f"{d['build_s']:.2f} | {d['sim_s']:.1f} | {d['capacity_overflow_runs']} |\n" for lab, d in rows) + "\n")
-    # gpu_bench.sh's s11box / s11old / s12* stages: whole `evaluate` calls at the defaults, one warm-up, each size with its
+    # gpu_bench.sh's s11box / s11old / s14* stages: whole `evaluate` calls at the defaults, one warm-up, each size with its
     # one-off model + solver build inside sim_s
     for f, t in (("sim_seq_s14_h100.json", "H100, session 14, the defaults (put_data's one-world Data grown to every world on the device), box cage, 8,192 grasps x 6 trials x 2 tasks (4 batches of 12,288 worlds), run 1 of the table above"),
                  ("sim_seq_s14big_h100.json", "H100, session 14, the defaults, box cage, 16,384 grasps (8 batches of 12,288 worlds)"),
@@ -338,12 +337,6 @@ def main():
                  ("sim_seq_s14_h200.json", "H200, session 14, the defaults (put_data's one-world Data grown to every world on the device), box cage, 8,192 grasps (4 batches of 12,288 worlds)"),
                  ("sim_seq_s14big_h200.json", "H200, session 14, the defaults, box cage, 16,384 grasps (8 batches of 12,288 worlds)"),
                  ("sim_seq_s14ref_h200.json", "H200, session 14, same machine, MuJoCo Warp's own `put_data` (`bench_sim.py --put-data`), 8,192 grasps"),
-                 ("sim_seq_s12_h100.json", "H100, session 12, the defaults (sparse Jacobian allocated on the device), box cage, 8,192 grasps x 6 trials x 2 tasks (4 batches of 12,288 worlds)"),
-                 ("sim_seq_s12big_h100.json", "H100, session 12, the defaults, box cage, 16,384 grasps (8 batches of 12,288 worlds)"),
-                 ("sim_seq_s12ref_h100.json", "H100, session 12, same machine, MuJoCo Warp's own `put_data` (`bench_sim.py --put-data`), 8,192 grasps"),
-                 ("sim_seq_s12_h200.json", "H200, session 12, the defaults (sparse Jacobian allocated on the device), box cage, 8,192 grasps (4 batches of 12,288 worlds)"),
-                 ("sim_seq_s12big_h200.json", "H200, session 12, the defaults, box cage, 16,384 grasps (8 batches of 12,288 worlds)"),
-                 ("sim_seq_s12ref_h200.json", "H200, session 12, same machine, MuJoCo Warp's own `put_data` (`bench_sim.py --put-data`), 8,192 grasps"),
                  ("sim_seq_s11_h100.json", "H100, session 11 code, box cage, 8,192 and 16,384 grasps (4 / 8 batches of 12,288 worlds)"),
                  ("sim_seq_s11_h200.json", "H200, session 12 run of the session-11 code (custom values as whole arrays, `put_data` tiling), box cage, 8,192 and 16,384 grasps (4 / 8 batches of 12,288 worlds)"),
                  ("sim_seq_s11old_h200.json", "H200, same machine, the previous scene builder (custom values remapped per copy by `replicate`)")):
@@ -381,8 +374,7 @@ def main():
             continue
         parts.append(_kv_table(_load(f), t, simkeys))
         parts.append(_sim_runs_table(_load(f), t))
-    for f in ("scene_build_s14_h100.json", "scene_build_s14_h200.json", "scene_build_s14_cpu.json", "scene_build_h100.json",
-              "scene_build_h200.json", "scene_build_cpu.json"):  # benchmarks/bench_scene_build.py
+    for f in ("scene_build_s14_h100.json", "scene_build_s14_h200.json", "scene_build_cpu.json"):  # benchmarks/bench_scene_build.py
         sb = _load(f)
         if sb is None:
             continue

@@ -57,13 +57,6 @@ for s in $S; do
     s11old) if [ -f outputs/old_sim_scene.py ]; then cp ifg_warp/sim_scene.py /tmp/new_sim_scene.py && cp outputs/old_sim_scene.py ifg_warp/sim_scene.py
         (cd benchmarks && timeout 420 python3 bench_sim.py --device cuda:0 --grasps 8192 16384 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s11old_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -4 | cut -c1-700)
         cp /tmp/new_sim_scene.py ifg_warp/sim_scene.py; fi ;;
-    # s12box: the box cage at the defaults (session 12: the sparse Jacobian allocated on the device; session 14 replaced it),
-    # 4 batches of 12,288 worlds (s12big: 8 batches); s12ref: 4 batches with MuJoCo Warp's own put_data (same machine); s12build: the
-    # one-off build's parts (Newton scene build, solver construction with and without the lean put_data)
-    s12box) (cd benchmarks && timeout 260 python3 bench_sim.py --device cuda:0 --grasps 8192 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s12_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
-    s12big) (cd benchmarks && timeout 150 python3 bench_sim.py --device cuda:0 --grasps 16384 --perturbations 5 --batch 12288 --out $OUT/sim_seq_s12big_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
-    s12ref) (cd benchmarks && timeout 150 python3 bench_sim.py --device cuda:0 --grasps 8192 --perturbations 5 --batch 12288 --put-data --out $OUT/sim_seq_s12ref_$C.json 2>&1 | tr '\r' '\n' | grep '^{\|warm-up\|Warning\|overflow' | uniq | tail -3 | cut -c1-700) ;;
-    s12build) timeout 150 python3 benchmarks/bench_scene_build.py --device cuda:0 --solver --worlds 4096 12288 --repeats 2 --out $OUT/scene_build_$C.json 2>&1 | grep '^{' ;;
     # s14box: the box cage at the defaults (session 14: put_data builds one world and two on the host and the Data is grown to
     # every world on the device, ifg_warp.sim._lean_put_data), 4 batches of 12,288 worlds (s14big: 8 batches); s14ref: 4 batches
     # with MuJoCo Warp's own put_data (same machine); s14build: the one-off build's parts (Newton scene build, solver
