@@ -149,10 +149,16 @@ def _ccw(polygon) -> np.ndarray:
     return p[::-1].copy() if area2 < 0 else p
 
 
+# Segment counts go to manifold3d positionally: 3.x names them ``circular_segments``, 4.x ``quality``.
 def _revolve(profile, seg: int = _SEG):
     """Solid of revolution about z from an (r, z) polygon (r >= 0)."""
     m3d = _m3d()
     return m3d.CrossSection([_ccw(profile)]).revolve(seg)
+
+
+def _cylinder(height: float, r_low: float, seg: int, r_high: float = -1.0):
+    """Cylinder (cone with ``r_high``) along +z from z = 0, ``seg`` segments around."""
+    return _m3d().Manifold.cylinder(height, r_low, r_high, seg)
 
 
 def _extrude(polygon, height: float, *, center: bool = True, **kw):
@@ -199,7 +205,7 @@ def _mug():
     tube = m3d.CrossSection([_ellipse(4.5, 6.5, 24) + np.array([28.0, 0.0])])
     ring = tube.revolve(48).rotate((90.0, 0.0, 0.0)).scale((1.0, 1.0, 1.1))
     ring = ring.translate((r_out + 4.0, 0.0, 50.0))
-    cavity = m3d.Manifold.cylinder(200.0, r_in + 0.5, -1.0, 72).translate((0, 0, -50.0))
+    cavity = _cylinder(200.0, r_in + 0.5, 72).translate((0, 0, -50.0))
     handle = ring - cavity
     return [body, handle]
 
@@ -238,8 +244,8 @@ def _hammer():
     handle = handle + butt.translate((8.0, 0.0, 0.0))
     xh = length - 13.0  # head centre along the handle
     eye = m3d.Manifold.cube((28.0, 34.0, 30.0), center=True)
-    face_side = m3d.Manifold.cylinder(44.0, 14.0, -1.0, 40).rotate((-90.0, 0.0, 0.0))
-    face_cap = m3d.Manifold.cylinder(3.0, 14.0, 12.5, 40).rotate((-90.0, 0.0, 0.0))
+    face_side = _cylinder(44.0, 14.0, 40).rotate((-90.0, 0.0, 0.0))
+    face_cap = _cylinder(3.0, 14.0, 40, 12.5).rotate((-90.0, 0.0, 0.0))
     striker = face_side + face_cap.translate((0.0, 44.0, 0.0))
     claw = m3d.Manifold.batch_hull([
         m3d.Manifold.cube((28.0, 2.0, 30.0), center=True).translate((0.0, -16.0, 0.0)),
@@ -279,9 +285,9 @@ def _pan():
     interior = _revolve([(0.0, 4.5), (97.0, 4.5), (117.2, 45.0), (117.2, 90.0), (0.0, 90.0)], 96)
     cs = m3d.CrossSection([_rounded_rect(14.0, 24.0, 5.0)])  # (z, y) after the turn below
     bar = cs.extrude(195.0, scale_top=(0.85, 1.0)).rotate((0.0, 90.0, 0.0))
-    tip = m3d.Manifold.cylinder(14.0 * 0.85, 12.0, -1.0, 32).translate((0, 0, -6.0))
+    tip = _cylinder(14.0 * 0.85, 12.0, 32).translate((0, 0, -6.0))
     bar = bar + tip.translate((195.0, 0.0, 0.0))
-    hole = m3d.Manifold.cylinder(40.0, 5.0, -1.0, 24).translate((183.0, 0.0, -20.0))
+    hole = _cylinder(40.0, 5.0, 24).translate((183.0, 0.0, -20.0))
     bar = (bar - hole).rotate((0.0, -10.0, 0.0)).translate((104.0, 0.0, 33.0))
     handle = bar - interior
     return [body, handle]
@@ -301,7 +307,7 @@ def _spray_bottle():
         m3d.Manifold.cube((32.0, 28.0, 36.0)).translate((-22.0, -14.0, 194.0 + z0)),
         m3d.Manifold.cube((48.0, 22.0, 22.0)).translate((10.0, -11.0, 209.0 + z0)),
     ])
-    nozzle = m3d.Manifold.cylinder(10.0, 5.0, -1.0, 24).rotate((0.0, 90.0, 0.0))
+    nozzle = _cylinder(10.0, 5.0, 24).rotate((0.0, 90.0, 0.0))
     nozzle = nozzle.translate((56.0, 0.0, 221.0 + z0))
     neck = m3d.Manifold.batch_boolean([collar, head, nozzle], m3d.OpType.Add)
     lever = np.array([(20.0, 213.0), (32.0, 213.0), (35.0, 198.0), (40.0, 186.0), (48.0, 175.0),
@@ -315,10 +321,10 @@ def _drill():
     m3d = _m3d()
     # housing (motor + gearbox) along +x, chuck in front, battery pack at the bottom
     zc = 172.0
-    housing = m3d.Manifold.cylinder(150.0, 31.0, -1.0, 48).rotate((0.0, 90.0, 0.0))
+    housing = _cylinder(150.0, 31.0, 48).rotate((0.0, 90.0, 0.0))
     housing = housing.translate((-68.0, 0.0, zc))
     rear = _ellipsoid(12.0, 31.0, 31.0, 48).translate((-68.0, 0.0, zc))
-    nose = m3d.Manifold.cylinder(10.0, 27.0, 22.0, 48).rotate((0.0, 90.0, 0.0))
+    nose = _cylinder(10.0, 27.0, 48, 22.0).rotate((0.0, 90.0, 0.0))
     chuck = _revolve([(0.0, 0.0), (20.0, 0.0), (20.0, 28.0), (15.0, 38.0), (4.0, 40.0),
                       (4.0, 50.0), (0.0, 50.0)], 40).rotate((0.0, 90.0, 0.0))
     front = (nose.translate((82.0, 0.0, zc)) + chuck.translate((90.0, 0.0, zc)))
@@ -341,12 +347,12 @@ def _screwdriver():
             (13.0, 92.0), (8.0, 100.0), (6.0, 106.0), (0.0, 106.0)]
     handle = _revolve(prof, 48)
     # six shallow flutes so it does not roll
-    flutes = [m3d.Manifold.cylinder(60.0, 4.0, -1.0, 20).translate((18.5, 0.0, 22.0))
+    flutes = [_cylinder(60.0, 4.0, 20).translate((18.5, 0.0, 22.0))
               .rotate((0.0, 0.0, float(a))) for a in np.arange(0.0, 360.0, 60.0)]
     handle = handle - m3d.Manifold.batch_boolean(flutes, m3d.OpType.Add)
-    rod = m3d.Manifold.cylinder(88.0, 3.5, -1.0, 24).translate((0.0, 0.0, 100.0))
+    rod = _cylinder(88.0, 3.5, 24).translate((0.0, 0.0, 100.0))
     tip = m3d.Manifold.batch_hull([
-        m3d.Manifold.cylinder(2.0, 3.5, -1.0, 24).translate((0.0, 0.0, 186.0)),
+        _cylinder(2.0, 3.5, 24).translate((0.0, 0.0, 186.0)),
         m3d.Manifold.cube((6.5, 0.9, 1.0), center=True).translate((0.0, 0.0, 199.5)),
     ])
     shaft = rod + tip
