@@ -41,6 +41,7 @@ class SignMode(OptionEnum):
 
     NORMAL = "normal"  #: angle-weighted pseudo-normal of the closest feature (watertight meshes)
     WINDING = "winding"  #: generalised winding number (open or non-manifold meshes)
+    SHELL = "shell"  #: a wall of ``ObjectMesh.shell_thickness`` around the surface (open or zero-volume shells)
 
 
 class SampleMethod(OptionEnum):

@@ -39,6 +39,7 @@ class ObjectBatch:
 
     mesh: wp.array(dtype=wp.uint64)  # (O,) wp.Mesh ids
     winding: wp.array(dtype=int)  # (O,) 1: sign by winding number (open meshes), 0: by normals
+    shell: wp.array(dtype=float)  # (O,) half wall thickness of a shell mesh [m], 0 = a solid (kernels.sdf)
     com: wp.array(dtype=wp.vec3)  # (O,) centre of mass [m]
     inv_size: wp.array(dtype=float)  # (O,) 1 / characteristic size [1/m]
     max_dist: wp.array(dtype=float)  # (O,) BVH query radius for inside tests [m]

@@ -50,7 +50,7 @@ def _contacts_kernel(
     x = link_pos_in[b, l] + R * a
     nh = R * m
     o = obj.grasp_obj[b]
-    q = signed_distance(obj.mesh[o], obj.winding[o], x, max_query)
+    q = signed_distance(obj.mesh[o], obj.winding[o], obj.shell[o], x, max_query)
     n = q.n
     contact_pos_out[b, i] = x
     contact_dist_out[b, i] = q.d
@@ -79,8 +79,12 @@ def _contacts_kernel(
                 cr = wp.mesh_eval_position(rm, rq.face, rq.u, rq.v)
                 r = wp.length(x - cr)
                 dr = r
+                sr = float(1.0)
+                if obj.shell[o] > 0.0:  # a shell's region: distance to its wall, as q.d
+                    dr = wp.abs(r - obj.shell[o])
+                    sr = wp.where(r < obj.shell[o], -1.0, 1.0)
                 if r > 1.0e-9:
-                    g += weights_in[TERM_REGION] * (x - cr) / r
+                    g += weights_in[TERM_REGION] * sr * (x - cr) / r
         wp.atomic_add(terms_out, b, TERM_REGION, dr)
     if grad == 1:
         add_point_grad(link_gpos_out, link_grot_out, b, l, g, a)

@@ -82,7 +82,7 @@ def _hand_points_kernel(
     active = int(0)
     # outside the AABB, or proven outside by the coarse grid, nothing penetrates: skip the BVH
     if in_box(h, obj.lower[o], obj.upper[o]) and not surely_outside(obj, o, h):
-        q = inside_query(obj.mesh[o], obj.winding[o], h, NEAR_QUERY, obj.max_dist[o])
+        q = inside_query(obj.mesh[o], obj.winding[o], obj.shell[o], h, NEAR_QUERY, obj.max_dist[o])
         if q.hit == 1 and q.d < 0.0:
             wp.atomic_add(terms_out, b, TERM_PEN, -q.d)
             wp.atomic_max(max_pen_out, b, -q.d)
@@ -106,6 +106,7 @@ def _scene_kernel(
     pt_pos_in: wp.array(dtype=wp.vec3),
     scene_mesh_in: wp.array(dtype=wp.uint64),
     scene_winding_in: wp.array(dtype=int),
+    scene_shell_in: wp.array(dtype=float),
     scene_max_dist_in: wp.array(dtype=float),
     weights_in: wp.array(dtype=float),
     grad: int,
@@ -118,7 +119,7 @@ def _scene_kernel(
     l = pt_link_in[k]
     a = pt_pos_in[k]
     h = link_pos_in[b, l] + link_rot_in[b, l] * a
-    q = inside_query(scene_mesh_in[m], scene_winding_in[m], h, NEAR_QUERY, scene_max_dist_in[m])
+    q = inside_query(scene_mesh_in[m], scene_winding_in[m], scene_shell_in[m], h, NEAR_QUERY, scene_max_dist_in[m])
     if q.hit == 1 and q.d < 0.0:
         wp.atomic_add(terms_out, b, TERM_SCENE, -q.d)
         if grad == 1:
@@ -199,14 +200,15 @@ def launch_hand_points(link_pos_in, link_rot_in, pt_link_in, pt_pos_in, obj: Obj
               outputs=[terms_out, link_gpos_out, link_grot_out, max_pen_out])
 
 
-def launch_scene(link_pos_in, link_rot_in, pt_link_in, pt_pos_in, scene_mesh_in, scene_winding_in, scene_max_dist_in,
-                 weights_in, grad: bool, terms_out, link_gpos_out, link_grot_out, device=None):
+def launch_scene(link_pos_in, link_rot_in, pt_link_in, pt_pos_in, scene_mesh_in, scene_winding_in, scene_shell_in,
+                 scene_max_dist_in, weights_in, grad: bool, terms_out, link_gpos_out, link_grot_out, device=None):
     """Hand surface samples in the scene meshes (E_scene), one thread per (grasp, sample, mesh).
 
     Args:
         link_pos_in, link_rot_in: (B, L) link poses [m]; pt_link_in, pt_pos_in: (K,) hand samples as
             :func:`launch_hand_points`.
         scene_mesh_in: (M,) ``wp.uint64`` mesh ids; scene_winding_in: (M,) int 1 to sign by winding number;
+            scene_shell_in: (M,) float half wall thickness of shell meshes [m] (0: solids);
             scene_max_dist_in: (M,) inside-query radius [m].
         weights_in: (N_TERMS,) term weights; grad: also accumulate the link pose gradients.
         terms_out: (B, N_TERMS), added into (E_scene).
@@ -215,7 +217,7 @@ def launch_scene(link_pos_in, link_rot_in, pt_link_in, pt_pos_in, scene_mesh_in,
     """
     wp.launch(_scene_kernel, dim=(link_pos_in.shape[0], pt_link_in.shape[0], scene_mesh_in.shape[0]), device=device,
               inputs=[link_pos_in, link_rot_in, pt_link_in, pt_pos_in, scene_mesh_in, scene_winding_in,
-                      scene_max_dist_in, weights_in, int(grad)],
+                      scene_shell_in, scene_max_dist_in, weights_in, int(grad)],
               outputs=[terms_out, link_gpos_out, link_grot_out])
 
 

@@ -192,6 +192,42 @@ def test_gradients_match_warp(setup):
         assert (cos > 0.9999).all() and (rel < 2e-3).all(), f"{name}: cos {cos}, rel {rel}"
 
 
+def test_shell_object_terms_and_gradients_match_warp(setup):
+    """An open bowl is a shell (a 3 mm wall): the energy kernels' shell distance (contacts, penetration on both
+    sides of the wall, the region term) equals the torch oracle's, terms and gradients."""
+    rng = np.random.default_rng(11)
+    hand = setup["hand"]
+    sph = trimesh.creation.icosphere(2, radius=0.05)
+    bowl = load_object(trimesh.Trimesh(sph.vertices, sph.faces[sph.triangles_center[:, 2] < 0.035]), name="bowl")
+    assert bowl.sign_mode == "shell"
+    R = random_rotations(B, rng)
+    wpos = bowl.center_of_mass + rng.normal(size=(B, 3)) * 0.04
+    q = hand.canonical_q + rng.normal(size=(B, hand.n_joints)) * 0.5
+    r6 = matrix_to_rot6d(R)
+    wpos, r6, q = (np.asarray(a, np.float32).astype(np.float64) for a in (wpos, r6, q))
+    region = np.where(bowl.trimesh.triangles_center[:, 0] > 0.01)[0]
+    cfg = EnergyCfg(n_object_samples=256)
+    ge = GraspEnergy(hand, [bowl], np.zeros(B, int), cfg, region_faces=[region], device="cpu")
+    ci = _draw_contacts(ge.pools, B, rng)
+    wi = _wp_inputs(wpos, r6, q, ci)
+    ge.value_and_grad(*wi)
+    terms, normals = ge.terms.numpy().copy(), ge.obj_normal.numpy().copy()
+    pen = TERM_NAMES.index("pen")
+    assert (terms[:, pen] > 1e-4).sum() >= 2  # hands through the wall
+    d = ge.contact_dist.numpy()
+    assert (d < 0).any() and (d > 0).any()  # contacts inside the wall and outside it
+    te = TorchGraspEnergy.from_grasp_energy(ge)
+    st = dict(wpos=wpos, r6=r6, q=q, ci=ci)
+    e, t, gp, gr, gq = _torch_eval(te, st, normals=normals)
+    fc = TERM_NAMES.index("fc")
+    rest = [k for k in range(len(TERM_NAMES)) if k != fc]
+    np.testing.assert_allclose(t[:, rest], terms[:, rest], rtol=RTOL, atol=ATOL)
+    for name, gt, gw in (("wrist_pos", gp, wi[0].grad.numpy()), ("wrist_rot6", gr, wi[1].grad.numpy()),
+                         ("q", gq, wi[2].grad.numpy())):
+        cos, rel = _cos_rel(gw, gt)
+        assert (cos > 0.9999).all() and (rel < 2e-3).all(), f"{name}: cos {cos}, rel {rel}"
+
+
 def test_torch_oracle_gradcheck(setup):
     """Finite differences of the oracle itself (float64): full Jacobian for one grasp, random directions for
     three. Object normals are held fixed (they are piecewise constant: the energy jumps where the closest
@@ -261,11 +297,15 @@ def test_float32_oracle_close_to_float64(setup):
     np.testing.assert_allclose(t.numpy(), w["terms"], rtol=1e-3, atol=1e-4)
 
 
-@pytest.mark.parametrize("kind", ["normal", "winding"])
+@pytest.mark.parametrize("kind", ["normal", "winding", "shell"])
 def test_mesh_query_signed_distance(kind):
-    """Brute-force signed distance vs Warp's ObjectMesh.sdf and trimesh's closest point, both sign modes."""
+    """Brute-force signed distance vs Warp's ObjectMesh.sdf and trimesh's closest point, in every sign mode: a mug
+    (normal), a sphere with a hole of 4 % of its area (winding), a bowl (shell: a 3 mm wall)."""
     if kind == "normal":
         obj = small_mug()
+    elif kind == "winding":
+        sph = trimesh.creation.icosphere(3, radius=0.05)
+        obj = load_object(trimesh.Trimesh(sph.vertices, sph.faces[sph.triangles_center[:, 2] < 0.046]), name="holed")
     else:
         sph = trimesh.creation.icosphere(2, radius=0.05)
         obj = load_object(trimesh.Trimesh(sph.vertices, sph.faces[sph.triangles_center[:, 2] < 0.035]), name="bowl")
@@ -278,8 +318,11 @@ def test_mesh_query_signed_distance(kind):
     tm = TorchMesh.from_object(obj, torch.float64, "cpu")
     q = mesh_query(torch.tensor(pts), tm, 10.0, chunk_elems=1 << 16)
     d = (q.sign * q.dist).numpy()
-    np.testing.assert_allclose(q.dist.numpy(), dtm, atol=1e-6)
+    np.testing.assert_allclose(q.dist.numpy(), np.abs(dtm - obj.half_thickness), atol=1e-6)
     np.testing.assert_allclose(d, ref.distance, atol=2e-6)
+    if kind == "shell":  # inside = within half the wall thickness of the surface, on either side
+        np.testing.assert_array_equal(q.sign.numpy() < 0, dtm < obj.half_thickness)
+        assert obj.half_thickness == pytest.approx(0.0015)
     assert (q.sign.numpy() < 0).sum() > 15  # some points inside (cup of the bowl / mug wall)
     if kind == "normal":  # closed mesh: the pseudo-normal sign must equal the exact winding-number test
         wn = winding_number(torch.tensor(pts), tm).numpy()

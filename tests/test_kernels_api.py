@@ -175,7 +175,7 @@ def test_one_signed_mesh_query():
     """Only ``sdf.mesh_query_signed`` runs the signed BVH point queries (plus ``sdf_query``'s local winding-number
     check of edge/vertex ties): every other kernel reaches the object's signed distance through it."""
     where = {"mesh_query_point_sign_normal": set(), "mesh_query_point_sign_winding_number": set(),
-             "mesh_query_point": set()}
+             "mesh_query_point": set(), "mesh_query_point_no_sign": set()}
     for p in sorted((ROOT / "kernels").glob("*.py")):
         tree = ast.parse(p.read_text())
         for attr, s in where.items():
@@ -184,6 +184,7 @@ def test_one_signed_mesh_query():
         "mesh_query_point_sign_normal": {"sdf.mesh_query_signed"},
         "mesh_query_point_sign_winding_number": {"sdf.mesh_query_signed", "sdf.sdf_query"},
         "mesh_query_point": set(),
+        "mesh_query_point_no_sign": {"sdf.mesh_query_signed", "contacts._contacts_kernel"},  # shells; region sub-mesh
     }
 
 
@@ -191,8 +192,8 @@ def test_one_signed_mesh_query():
 def _signed_queries_probe(mesh: wp.uint64, winding: int, points: wp.array(dtype=wp.vec3), max_dist: float,
                           out: wp.array2d(dtype=float)):
     i = wp.tid()
-    q = signed_distance(mesh, winding, points[i], max_dist)
-    d, c, n, g, f = sdf_query(mesh, points[i], max_dist, winding)
+    q = signed_distance(mesh, winding, 0.0, points[i], max_dist)
+    d, c, n, g, f = sdf_query(mesh, points[i], max_dist, winding, 0.0)
     out[i, 0] = q.d
     out[i, 1] = d
     out[i, 2] = float(q.hit)

@@ -222,9 +222,13 @@ def _fin_mesh():
     return trimesh.Trimesh(v, np.vstack([box.faces, [[e[0], e[1], 8]]]), process=False)
 
 
-def _open_cylinder(radius=0.02, height=0.12):
+def _open_cylinder(radius=0.02, height=0.12, caps_kept=0):
+    """A 32-sided cylinder without its end caps (``caps_kept=1``: without the top cap only)."""
     c = trimesh.creation.cylinder(radius=radius, height=height, sections=32)
-    c.update_faces(np.abs(c.face_normals[:, 2]) < 0.5)  # drop both caps
+    keep = np.abs(c.face_normals[:, 2]) < 0.5
+    if caps_kept:
+        keep |= c.face_normals[:, 2] < -0.5
+    c.update_faces(keep)
     c.remove_unreferenced_vertices()
     return trimesh.Trimesh(c.vertices, c.faces, process=False)
 
@@ -389,8 +393,10 @@ def test_repair_inverted_mesh():
 
 
 def test_open_cylinder_uses_winding_number_sign():
-    R, H = 0.02, 0.12
-    o = load_object(_open_cylinder(R, H))
+    """A cylinder missing its top cap (4 % of its area: a solid with a hole, not a shell) is signed by winding
+    number: inside it is inside, beyond its open end outside."""
+    R, H = 0.01, 0.12
+    o = load_object(_open_cylinder(R, H, caps_kept=1))
     assert not o.report.watertight and o.sign_mode == "winding"
     assert any("winding number" in r for r in o.report.repairs)
     rng = np.random.default_rng(0)

@@ -5,7 +5,8 @@ and the built-in procedural objects."""
 from .loading import MAX_DIAGONAL_M, MIN_DIAGONAL_M, load_object
 from .mesh import CoarseSDF, MeshReport, ObjectMesh, ObjectMeshError, SDFResult, SurfaceSample, as_trimesh
 
-# collision geometry for the simulator
+# shells (open or zero-volume surfaces) and collision geometry for the simulator
+from .shells import DEFAULT_SHELL_THICKNESS, SHELL_HOLE_FRACTION, hole_area, shell_reason
 from .decomposition import convex_decomposition
 
 # built-in objects and part labels
@@ -15,6 +16,7 @@ from .labels import component_labelled_mesh, labelled_mesh
 __all__ = [
     "MAX_DIAGONAL_M", "MIN_DIAGONAL_M", "load_object",
     "CoarseSDF", "MeshReport", "ObjectMesh", "ObjectMeshError", "SDFResult", "SurfaceSample", "as_trimesh",
+    "DEFAULT_SHELL_THICKNESS", "SHELL_HOLE_FRACTION", "hole_area", "shell_reason",
     "convex_decomposition",
     "BUILTIN_PARTS", "builtin_object", "list_builtin_objects",
     "component_labelled_mesh", "labelled_mesh",

@@ -13,9 +13,14 @@ problem and the option that fixes it):
 * non-manifold edges (edges shared by more than two faces; ``repair=True`` keeps the mesh and signs
   distances with the generalised winding number);
 * inconsistent or inverted winding (``repair=True`` re-orients faces with ``trimesh.repair.fix_normals``);
-* not watertight (``repair=True`` fills small holes: ``trimesh.repair.fill_holes`` for triangle and quad
-  holes, then a triangle fan for simple boundary loops of at most :data:`MAX_FILL_HOLE_EDGES` edges; larger
-  holes leave the mesh open, and signed distance then uses the winding number: ``sign_mode="winding"``);
+* not watertight (``repair=True`` first merges vertices closer than ``MERGE_TOLERANCE`` (1e-5) of the
+  bounding-box diagonal when that closes seams, as in a triangle soup with float noise; then fills small holes:
+  ``trimesh.repair.fill_holes`` for triangle and quad holes, then a triangle fan for simple boundary loops of at
+  most ``MAX_FILL_HOLE_EDGES`` edges, never closing an isolated face onto its own back side; larger holes leave
+  the mesh open, and signed distance then uses the winding number: ``sign_mode="winding"``);
+* a shell (:mod:`ifg_warp.objects.shells`: holes over 5 % of the surface area, or closed without volume) has no
+  inside of its own: it stands for a wall of ``shell_thickness`` (3 mm) around the surface,
+  ``sign_mode="shell"``, and points within half the thickness of the surface are inside on either side;
 * a size that suggests the wrong units: bounding-box diagonal above :data:`MAX_DIAGONAL_M` (2 m:
   "looks like millimetres, pass scale=0.001") or below :data:`MIN_DIAGONAL_M` (5 mm);
 * more than ``max_faces`` faces (pass ``simplify_to=`` to decimate with quadric error metrics).
@@ -42,7 +47,8 @@ import trimesh
 from ..enums import SignMode
 from ..runtime import resolve_device
 from .mesh import MeshReport, ObjectMesh, ObjectMeshError
-from .repair import FaceLabels, cleanup, edge_counts, fan_fill_small_holes
+from .repair import FaceLabels, cleanup, decimate, drop_refilled_faces, edge_counts, fan_fill_small_holes
+from .shells import DEFAULT_SHELL_THICKNESS, shell_reason
 
 MAX_DIAGONAL_M = 2.0
 """Largest accepted bounding-box diagonal [m]; larger meshes are almost surely in millimetres."""
@@ -112,6 +118,7 @@ def load_object(
     max_faces: int = 200_000,
     units: str = "m",
     check_signs: bool = True,
+    shell_thickness: float = DEFAULT_SHELL_THICKNESS,
     device=None,
 ) -> ObjectMesh:
     """Load, validate and (optionally) repair an object mesh; see the module docstring for every check.
@@ -126,6 +133,8 @@ def load_object(
             mesh has more.
         max_faces: refuse meshes with more faces (after simplification).
         units: unit of the input coordinates: "m", "cm" or "mm".
+        shell_thickness: wall thickness [m] a shell stands for (:mod:`ifg_warp.objects.shells`: an open surface
+            with large holes or a closed one without volume): points within half of it of the surface are inside.
         device: default Warp device of the returned object (its ``wp.Mesh`` is built there now).
         ``check_signs``: probe 512 points and switch to winding-number signs when the pseudo-normal signs
     disagree on more than 2 % of them (self-intersecting surfaces, e.g. over-decimated thin walls).
@@ -134,6 +143,9 @@ def load_object(
         raise ObjectMeshError(f"units must be one of {sorted(_UNITS)}, got {units!r}")
     if not (np.isfinite(scale) and scale > 0):
         raise ObjectMeshError(f"scale must be a positive finite number, got {scale!r}")
+    if not (isinstance(shell_thickness, (int, float, np.floating, np.integer)) and np.isfinite(shell_thickness)
+            and shell_thickness > 0):
+        raise ObjectMeshError(f"shell_thickness must be a positive wall thickness [m], got {shell_thickness!r}")
     if int(max_faces) < 4:
         raise ObjectMeshError(f"max_faces must be >= 4, got {max_faces}")
     if simplify_to is not None:
@@ -220,12 +232,9 @@ def load_object(
         n0 = len(mesh.faces)
         centers0 = mesh.triangles_center.copy()
         try:
-            # fast-simplification stops early on float64 vertices (0.2.0): decimate a float32 copy
-            m32 = trimesh.Trimesh(vertices=np.asarray(mesh.vertices, dtype=np.float32), faces=mesh.faces, process=False)
-            mesh = m32.simplify_quadric_decimation(face_count=int(simplify_to))
+            mesh = decimate(mesh, int(simplify_to))
         except ImportError as e:
             raise ObjectMeshError("simplify_to needs the 'fast-simplification' package (pip install fast-simplification)") from e
-        mesh = trimesh.Trimesh(vertices=np.asarray(mesh.vertices, dtype=np.float64), faces=mesh.faces, process=False)
         if labels.a is not None:
             from scipy.spatial import cKDTree
 
@@ -259,6 +268,7 @@ def load_object(
             nf = len(mesh.faces)
             trimesh.repair.fill_holes(mesh)  # triangle and quad holes
             fan_fill_small_holes(mesh)  # remaining simple loops of <= MAX_FILL_HOLE_EDGES edges
+            drop_refilled_faces(mesh, nf)  # an isolated triangle or a flat pair is not a hole
             labels.extend(mesh)
             if len(mesh.faces) > nf:
                 report.repairs.append(f"filled holes with {len(mesh.faces) - nf} faces")
@@ -268,7 +278,8 @@ def load_object(
     # ---- winding / orientation
     if repair:
         before = mesh.faces.copy()
-        trimesh.repair.fix_normals(mesh, multibody=True)
+        with np.errstate(invalid="ignore", divide="ignore"):  # a zero-volume body has no centre of mass
+            trimesh.repair.fix_normals(mesh, multibody=True)
         n_re = int(np.any(before != mesh.faces, axis=1).sum())
         if n_re:
             report.issues.append(f"{n_re} faces wound inconsistently or inward")
@@ -283,16 +294,24 @@ def load_object(
         fail(problems)
 
     watertight = bool(mesh.is_watertight)
+    reason = shell_reason(mesh, float(shell_thickness))
     if not watertight:
         sign_mode = SignMode.WINDING
-        if n_open:
+        if n_open and reason is None:
             b = int((edge_counts(mesh) == 1).sum())
             report.repairs.append(
                 f"still open after hole filling ({b} boundary edges): signed distance uses the generalised winding number"
             )
+    if reason is not None:
+        sign_mode = SignMode.SHELL
+        t_mm = float(shell_thickness) * 1e3
+        report.issues.append(f"a shell: {reason}")
+        report.repairs.append(f"shell: points within {t_mm / 2:g} mm of the surface are inside (a wall of {t_mm:g} mm; "
+                              "shell_thickness= sets it); the simulator collides that wall")
 
     report.watertight = watertight
     report.sign_mode = sign_mode
+    report.shell_thickness = float(shell_thickness) if sign_mode == SignMode.SHELL else 0.0
     report.face_count = len(mesh.faces)
     report.vertex_count = len(mesh.vertices)
     report.extents = tuple(float(x) for x in mesh.extents)
@@ -308,6 +327,7 @@ def load_object(
         report=report,
         scale=total_scale,
         sign_mode=sign_mode,
+        shell_thickness=report.shell_thickness,
         face_labels=labels.a,
         part_names=None if labels.a is None else list(part_names),
         device=device,
@@ -344,7 +364,7 @@ def _sign_disagreement(obj: "ObjectMesh", n: int = 512, seed: int = 0) -> float:
         d = wp.empty(n, dtype=wp.float32, device=dev)
         c, nrm, g = (wp.empty(n, dtype=wp.vec3, device=dev) for _ in range(3))
         f = wp.empty(n, dtype=wp.int32, device=dev)
-        ksdf.launch_mesh_sdf(wm.id, p, 1.0e3, winding, d, c, nrm, g, f)
+        ksdf.launch_mesh_sdf(wm.id, p, 1.0e3, winding, 0.0, d, c, nrm, g, f)
         outs.append(d.numpy().copy())
     far = np.abs(outs[1]) > 1e-3
     if not far.any():

@@ -3,6 +3,11 @@ surface sampling, part labels and a coarse SDF grid; made by :func:`ifg_warp.obj
 
 Signed distance convention: **positive outside, negative inside** (trimesh's ``proximity.signed_distance`` is
 positive inside: flip its sign to compare). Its cost: docs/objects.md, *Geometry*.
+
+A **shell** (``sign_mode="shell"``: an open surface with large holes, or a closed one without volume, such as a
+bowl or a sheet modelled as a single surface) has no inside of its own: it stands for a wall of
+``shell_thickness`` around the surface, and its signed distance is ``|p - c| - shell_thickness / 2`` (c the
+closest surface point), negative within half the thickness of the surface on either side.
 """
 
 from __future__ import annotations
@@ -46,7 +51,9 @@ class MeshReport:
         issues: problems found in the input (also those that were repaired).
         repairs: repairs applied, in order, with counts.
         watertight: the final mesh is closed (every edge shared by exactly two faces).
-        sign_mode: "normal" (pseudo-normal sign, watertight meshes) or "winding" (winding number).
+        sign_mode: "normal" (pseudo-normal sign, watertight meshes), "winding" (winding number: open or
+            non-manifold meshes that enclose a volume) or "shell" (a wall of ``shell_thickness`` around the surface).
+        shell_thickness: wall thickness [m] a shell stands for (0 unless ``sign_mode == "shell"``).
         face_count: faces of the final mesh.
         vertex_count: vertices of the final mesh.
         extents: axis-aligned bounding-box side lengths [m] of the final mesh.
@@ -56,6 +63,7 @@ class MeshReport:
     repairs: list[str] = field(default_factory=list)
     watertight: bool = False
     sign_mode: SignMode = SignMode.NORMAL
+    shell_thickness: float = 0.0
     face_count: int = 0
     vertex_count: int = 0
     extents: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -112,7 +120,9 @@ class ObjectMesh:
         name: object name.
         report: :class:`MeshReport`.
         scale: total scale applied to the input coordinates (``scale`` times the ``units`` factor).
-        sign_mode: "normal" or "winding" (how signed distance decides inside/outside).
+        sign_mode: "normal", "winding" or "shell" (how signed distance decides inside/outside).
+        shell_thickness: wall thickness [m] of a shell (``sign_mode="shell"``): points within half of it of the
+            surface are inside; 0 for solids.
         face_labels: (F,) int64 part label per face (-1 = unlabelled) or None.
         part_names: names of the labels (index = label) or None.
         device: default Warp device for :meth:`sdf` (None -> ``ifg_warp.runtime.resolve_device(None)``).
@@ -126,6 +136,7 @@ class ObjectMesh:
         report: MeshReport,
         scale: float,
         sign_mode: SignMode | str,
+        shell_thickness: float = 0.0,
         face_labels: np.ndarray | None = None,
         part_names: list[str] | None = None,
         device=None,
@@ -134,6 +145,10 @@ class ObjectMesh:
         self.name = name
         self.report = report
         self.scale = float(scale)
+        t = float(shell_thickness)
+        if not (np.isfinite(t) and t >= 0.0):
+            raise ObjectMeshError(f"shell_thickness must be a finite thickness >= 0 [m], got {shell_thickness!r}")
+        self.shell_thickness = t
         self.sign_mode = sign_mode
         self.face_labels = face_labels
         self.part_names = part_names
@@ -141,7 +156,7 @@ class ObjectMesh:
         self._warp_meshes: dict[str, object] = {}
         self._samples_cache: dict[tuple, SurfaceSample] = {}
         self._coarse_sdf: dict[int, CoarseSDF] = {}
-        if mesh.is_volume:
+        if self.sign_mode != SignMode.SHELL and mesh.is_volume:
             self._centroid = np.asarray(mesh.center_mass, dtype=np.float64)
         else:
             w = mesh.area_faces
@@ -160,12 +175,17 @@ class ObjectMesh:
 
     @sign_mode.setter
     def sign_mode(self, value) -> None:
-        self._sign_mode = SignMode.parse(value, "ObjectMesh.sign_mode")
+        mode = SignMode.parse(value, "ObjectMesh.sign_mode")
+        if mode == SignMode.SHELL and not self.shell_thickness > 0.0:
+            raise ObjectMeshError(f"object {self.name!r}: sign_mode='shell' needs shell_thickness > 0 [m], "
+                                  f"got {self.shell_thickness!r}")
+        self._sign_mode = mode
 
     # ------------------------------------------------------------------ geometry
     @property
     def centroid(self) -> np.ndarray:
-        """Volume centroid (uniform density) if the mesh is a closed volume, else area-weighted surface centroid [m]."""
+        """Volume centroid (uniform density) if the mesh is a closed volume (not a shell), else the area-weighted
+        surface centroid [m]."""
         return self._centroid.copy()
 
     @property
@@ -222,6 +242,11 @@ class ObjectMesh:
         """True when signed distance must use the winding number (pass to ``kernels.sdf.sdf_query``)."""
         return self.sign_mode == SignMode.WINDING
 
+    @property
+    def half_thickness(self) -> float:
+        """Half the wall thickness [m] of a shell (``kernels.sdf``'s ``shell`` argument); 0.0 for a solid."""
+        return 0.5 * self.shell_thickness if self.sign_mode == SignMode.SHELL else 0.0
+
     def sdf(self, points, device=None, max_dist: float = DEFAULT_MAX_DIST) -> SDFResult:
         """Signed distance (positive outside) of ``points`` (N, 3) [m] with closest points, normals, gradients.
 
@@ -250,7 +275,7 @@ class ObjectMesh:
         nrm = wp.empty(n, dtype=wp.vec3, device=dev)
         g = wp.empty(n, dtype=wp.vec3, device=dev)
         f = wp.empty(n, dtype=wp.int32, device=dev)
-        ksdf.launch_mesh_sdf(wm.id, p, float(max_dist), self.use_winding, d, c, nrm, g, f)
+        ksdf.launch_mesh_sdf(wm.id, p, float(max_dist), self.use_winding, self.half_thickness, d, c, nrm, g, f)
         return SDFResult(
             distance=d.numpy().copy(),
             closest=c.numpy().reshape(n, 3).copy(),

@@ -10,6 +10,52 @@ from .mesh import MeshReport
 
 MAX_FILL_HOLE_EDGES = 8
 """``repair=True`` closes boundary loops of at most this many edges ("small holes") with triangle fans."""
+MERGE_TOLERANCE = 1e-5
+"""``repair=True`` merges vertices closer than this share of the bounding-box diagonal when the mesh is open after the
+exact merge (1 um on a 10 cm object): triangle soups whose copies of a vertex differ by float noise (STL exports,
+scans in millimetres). Kept only when it closes boundary edges."""
+
+
+def merge_close_vertices(mesh: trimesh.Trimesh, tol: float) -> int:
+    """Merge the vertices of ``mesh`` that lie within ``tol`` [m] of each other (chains included) into one (the
+    lowest index of each group keeps its position); returns the number of vertices merged away (now unreferenced;
+    faces that collapse become degenerate)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    pairs = cKDTree(v).query_pairs(float(tol), output_type="ndarray")
+    if len(pairs) == 0:
+        return 0
+    n = len(v)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, comp = connected_components(g, directed=False)
+    rep = np.full(comp.max() + 1, n, dtype=np.int64)
+    np.minimum.at(rep, comp, np.arange(n))
+    new = rep[comp]
+    moved = int((new != np.arange(n)).sum())
+    if moved:
+        mesh.faces = new[np.asarray(mesh.faces)]
+    return moved
+
+
+def drop_refilled_faces(mesh: trimesh.Trimesh, n_before: int) -> int:
+    """Remove the faces appended after index ``n_before`` (by hole filling) that repeat a face's vertex set: an
+    isolated triangle or a flat pair is not a hole, and closing it onto its own back side makes a zero-volume
+    double layer. Returns the number removed."""
+    faces = np.asarray(mesh.faces)
+    if len(faces) <= n_before:
+        return 0
+    key = np.sort(faces, axis=1)
+    _, first = np.unique(key, axis=0, return_index=True)
+    keep = np.zeros(len(faces), bool)
+    keep[first] = True
+    keep[:n_before] = True
+    n_drop = int((~keep).sum())
+    if n_drop:
+        mesh.faces = faces[keep]
+    return n_drop
 
 
 def fan_fill_small_holes(mesh: trimesh.Trimesh, max_edges: int | None = None) -> int:
@@ -57,6 +103,16 @@ def fan_fill_small_holes(mesh: trimesh.Trimesh, max_edges: int | None = None) ->
     return len(new_faces)
 
 
+def decimate(mesh: trimesh.Trimesh, n_faces: int) -> trimesh.Trimesh:
+    """A copy of ``mesh`` decimated to about ``n_faces`` faces with quadric error metrics (fast-simplification),
+    float64 vertices; raises ``ImportError`` without the package."""
+    # fast-simplification stops early on float64 vertices (0.2.0): decimate a float32 copy
+    m32 = trimesh.Trimesh(vertices=np.asarray(mesh.vertices, dtype=np.float32), faces=mesh.faces, process=False)
+    out = m32.simplify_quadric_decimation(face_count=int(n_faces))
+    return trimesh.Trimesh(vertices=np.asarray(out.vertices, dtype=np.float64), faces=np.asarray(out.faces, np.int64),
+                           process=False)
+
+
 def edge_counts(mesh: trimesh.Trimesh) -> np.ndarray:
     if len(mesh.faces) == 0:
         return np.zeros(0, dtype=np.int64)
@@ -102,6 +158,18 @@ def cleanup(mesh: trimesh.Trimesh, labels: FaceLabels, repair: bool, report: Mes
     mesh.merge_vertices(merge_tex=True, merge_norm=True)
     if len(mesh.vertices) < nv:
         report.repairs.append(f"merged {nv - len(mesh.vertices)} duplicate vertices{sfx}")
+    if repair:
+        open_edges = int((edge_counts(mesh) == 1).sum())
+        if open_edges:
+            tol = MERGE_TOLERANCE * float(np.linalg.norm(mesh.extents))
+            before = mesh.faces.copy()
+            moved = merge_close_vertices(mesh, tol)
+            closed = open_edges - int((edge_counts(mesh) == 1).sum()) if moved else 0
+            if closed > 0:
+                report.issues.append(f"{open_edges} boundary edges between vertices that differ by float noise{sfx}")
+                report.repairs.append(f"merged {moved} vertices within {tol:.3g} m (closing {closed} boundary edges){sfx}")
+            elif moved:
+                mesh.faces = before  # no seam closed: leave the mesh as it was
 
     nondeg = mesh.nondegenerate_faces()
     n_deg = int((~nondeg).sum())

@@ -22,7 +22,8 @@ Conventions that mirror the Warp kernels (see :mod:`ifg_warp.kernels.common` and
   distance is within ``1e-3 * mean edge length`` of the minimum (what Warp's
   ``mesh_query_point_sign_normal`` does, closest-feature weights included); for ``"winding"`` objects
   the exact generalised winding number (inside when > 0.5); Warp uses a fast approximation of it,
-  both agree away from the surface;
+  both agree away from the surface; ``"shell"`` objects: the distance to the surface minus half the wall
+  thickness, the closest point and normal those of the wall on the point's side;
 * query radii: contacts farther than ``cfg.max_contact_query`` get that distance and the normal (0, 0, 1);
   hand samples count as inside only within the object's ``size`` of its surface, scene meshes likewise;
 * geometry is taken in float32 (what the Warp kernels see) and then computed in ``dtype``
@@ -259,6 +260,8 @@ class TorchGraspEnergy:
             if rm is not None:
                 rq = mesh_query(xo.detach().reshape(-1, 3), rm, mq, signed=False, chunk_elems=self.chunk_elems)
                 dr = unsigned_distance(xo.reshape(-1, 3), rq)
+                if self.meshes[o].shell > 0:  # a shell's region: the distance to its wall
+                    dr = (dr - self.meshes[o].shell).abs()
                 dr = torch.where(rq.hit, dr, torch.full_like(dr, mq))
                 region = dr.reshape(-1, n).sum(1)
             else:

@@ -1,5 +1,6 @@
 """Brute-force point-to-mesh queries in PyTorch for the reference energy: closest points over every face
-(Ericson's regions, as Warp's ``closest_point_to_triangle``), pseudo-normal and winding-number signs."""
+(Ericson's regions, as Warp's ``closest_point_to_triangle``), pseudo-normal and winding-number signs, and the
+wall of a shell (``ObjectMesh.sign_mode == "shell"``: the distance to the surface minus half the wall thickness)."""
 
 from __future__ import annotations
 
@@ -23,11 +24,12 @@ class TorchMesh:
     sliver: torch.Tensor  # (F,) bool: faces Warp's signed queries skip
     eps: float  # Warp's epsilon_min_dist = 1e-3 * mean edge length [m]
     winding: bool
-    lo: torch.Tensor  # (3,) bounding box
+    lo: torch.Tensor  # (3,) bounding box (grown by ``shell``)
     hi: torch.Tensor
+    shell: float = 0.0  # half wall thickness of a shell [m] (0: a solid, signed by normals or winding number)
 
     @classmethod
-    def from_arrays(cls, vertices, faces, winding: bool, dtype, device) -> "TorchMesh":
+    def from_arrays(cls, vertices, faces, winding: bool, dtype, device, shell: float = 0.0) -> "TorchMesh":
         v = as_float32(vertices)
         f = np.asarray(faces, np.int64).reshape(-1, 3)
         tri = v[f]
@@ -39,13 +41,14 @@ class TorchMesh:
         nrm = cr / np.maximum(ln, 1e-300)[:, None]
         mean_edge = (np.linalg.norm(e0, axis=1) + np.linalg.norm(e1, axis=1) + np.linalg.norm(e2, axis=1)).sum() / (3 * len(f))
         t = lambda a: torch.as_tensor(a, dtype=dtype, device=device)  # noqa: E731
+        h = float(np.float32(shell))
         return cls(t(tri), t(nrm), torch.as_tensor(sliver, device=device), float(mean_edge) * 1e-3, bool(winding),
-                   t(v.min(0)), t(v.max(0)))
+                   t(v.min(0) - h), t(v.max(0) + h), h)
 
     @classmethod
     def from_object(cls, obj, dtype, device) -> "TorchMesh":
         m = obj.trimesh
-        return cls.from_arrays(m.vertices, m.faces, obj.use_winding, dtype, device)
+        return cls.from_arrays(m.vertices, m.faces, obj.use_winding, dtype, device, shell=obj.half_thickness)
 
     @property
     def n_faces(self) -> int:
@@ -166,6 +169,13 @@ def mesh_query(points: torch.Tensor, mesh: TorchMesh, max_dist, signed: bool = T
     closest = cl[torch.arange(P, device=dev), j]
     ties = torch.where(tied, cand, torch.full_like(cand, -1))
     sign = torch.ones(P, dtype=dt, device=dev)
+    normal = mesh.normal[face]
+    if signed and mesh.shell > 0:  # the wall around a shell: as kernels.sdf.mesh_query_signed
+        h = mesh.shell
+        u = torch.where((dmin > 1e-6)[:, None], (points - closest) / dmin.clamp(min=1e-30)[:, None], normal)
+        hit = dmin < max_dist
+        sign = torch.where(dmin < h, -sign, sign)
+        return MeshQuery(closest + h * u, face, u, (dmin - h).abs(), sign, hit, ties)
     if signed:
         if mesh.winding:
             wn = winding_number(points, mesh, chunk_elems)
@@ -194,7 +204,7 @@ def mesh_query(points: torch.Tensor, mesh: TorchMesh, max_dist, signed: bool = T
             awn = (wgt[..., None] * mesh.normal[cand]).sum(1)
             sign = torch.where(((awn * (points - closest)).sum(-1)) > 0, sign, -sign)
     hit = dmin < max_dist
-    return MeshQuery(closest, face, mesh.normal[face], dmin, sign, hit, ties)
+    return MeshQuery(closest, face, normal, dmin, sign, hit, ties)
 
 
 @torch.no_grad()

@@ -79,6 +79,7 @@ class GraspEnergy:
         if scene:
             self.scene = (wp.array([o.warp_mesh(dev).id for o in scene], dtype=wp.uint64, device=dev),
                           wp.array([1 if o.use_winding else 0 for o in scene], dtype=int, device=dev),
+                          wp.array([o.half_thickness for o in scene], dtype=float, device=dev),
                           wp.array([o.size for o in scene], dtype=float, device=dev))
             self._scene_objects = scene
         n = self.pools.n

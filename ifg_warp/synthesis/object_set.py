@@ -62,11 +62,15 @@ class ObjectSet:
         s = ObjectBatch()
         s.mesh = wp.array([o.warp_mesh(device).id for o in objects], dtype=wp.uint64, device=device)
         s.winding = wp.array([1 if o.use_winding else 0 for o in objects], dtype=int, device=device)
+        s.shell = wp.array([o.half_thickness for o in objects], dtype=float, device=device)
         s.com = wp.array(np.array([o.center_of_mass for o in objects], np.float32), dtype=wp.vec3, device=device)
         s.inv_size = wp.array(np.array([1.0 / o.size for o in objects], np.float32), dtype=float, device=device)
         s.max_dist = wp.array(np.array([o.size for o in objects], np.float32), dtype=float, device=device)
-        s.lower = wp.array(np.array([o.bounds[0] - 1e-4 for o in objects], np.float32), dtype=wp.vec3, device=device)
-        s.upper = wp.array(np.array([o.bounds[1] + 1e-4 for o in objects], np.float32), dtype=wp.vec3, device=device)
+        # the AABB that holds every inside point (a shell's wall reaches half its thickness past the surface)
+        s.lower = wp.array(np.array([o.bounds[0] - 1e-4 - o.half_thickness for o in objects], np.float32), dtype=wp.vec3,
+                           device=device)
+        s.upper = wp.array(np.array([o.bounds[1] + 1e-4 + o.half_thickness for o in objects], np.float32), dtype=wp.vec3,
+                           device=device)
         s.region_mesh = wp.array(np.array(ids, np.uint64), dtype=wp.uint64, device=device)
         flags = []
         for o, rf in zip(objects, region_faces):
@@ -99,7 +103,7 @@ class ObjectSet:
 
     def bind(self, grasp_obj: np.ndarray):
         s = ObjectBatch()
-        for k in ("mesh", "winding", "com", "inv_size", "max_dist", "lower", "upper", "region_mesh", "region_face",
+        for k in ("mesh", "winding", "shell", "com", "inv_size", "max_dist", "lower", "upper", "region_mesh", "region_face",
                   "face_start", "samples", "grid", "grid_start", "grid_dims", "grid_origin", "grid_h"):
             setattr(s, k, getattr(self.struct, k))
         s.grasp_obj = wp.array(np.asarray(grasp_obj, np.int32), dtype=int, device=self.device)
