@@ -23,8 +23,8 @@ from .config_io import ConfigError
 # ---------------------------------------------------------------------------------------------------------------------
 # objects and hands
 from .hand import GraspFileError, GraspSet, GraspSetError, HandConfigError, HandModel, load_hand
-from .objects import (BUILTIN_PARTS, MeshReport, ObjectMesh, ObjectMeshError, builtin_object, convex_decomposition,
-                      list_builtin_objects, load_object)
+from .objects import (BUILTIN_PARTS, DecompositionWarning, MeshReport, ObjectMesh, ObjectMeshError, builtin_object,
+                      convex_decomposition, list_builtin_objects, load_object)
 
 # ---------------------------------------------------------------------------------------------------------------------
 # stage 1: useful region
@@ -51,8 +51,8 @@ __all__ = [
     "enums", "ConfigError",
     # objects and hands
     "GraspFileError", "GraspSet", "GraspSetError", "HandConfigError", "HandModel", "load_hand",
-    "BUILTIN_PARTS", "MeshReport", "ObjectMesh", "ObjectMeshError", "builtin_object", "convex_decomposition",
-    "list_builtin_objects", "load_object",
+    "BUILTIN_PARTS", "DecompositionWarning", "MeshReport", "ObjectMesh", "ObjectMeshError", "builtin_object",
+    "convex_decomposition", "list_builtin_objects", "load_object",
     # useful region
     "LabelProposalCfg", "LabelProposer", "PartLabelSegmenter", "RegionCfg", "RegionError", "RegionResult", "Segmenter",
     "SegmenterError", "TransformersSegmenter", "propose_regions",

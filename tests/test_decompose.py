@@ -138,3 +138,114 @@ def test_default_cache_dir_and_bad_input(tmp_path, monkeypatch):
         convex_decomposition(_l_shape(), cache_dir=tmp_path, max_convex_hull=0)
     with pytest.raises(ValueError, match="ObjectMesh or trimesh"):
         convex_decomposition("mesh.obj", cache_dir=tmp_path)
+
+
+# ------------------------------------------------------------------------------------------ bounded decomposition
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+import hostile_meshes as H  # noqa: E402
+from ifg_warp.objects import DecompositionWarning  # noqa: E402
+from ifg_warp.sim import object_pieces  # noqa: E402
+
+
+def _wall_points_inside(parts, obj, n=3000, seed=0):
+    """Share of points in the wall (up to 0.9 of the half thickness on either side of the surface) inside a part."""
+    s, fid = trimesh.sample.sample_surface(obj.trimesh, n, seed=seed)
+    off = np.random.default_rng(seed).uniform(-0.9, 0.9, (n, 1)) * obj.half_thickness
+    return _inside_any(parts, s + obj.trimesh.face_normals[fid] * off, tol=1e-9).mean()
+
+
+@pytest.mark.parametrize("make", [H.open_hemisphere, H.sheet, H.disc, H.open_tube, H.closed_flat_sheet])
+def test_shells_decompose_into_wall_slabs_at_once(tmp_path, monkeypatch, make):
+    """An open bowl (598 faces), sheets and a tube become convex slabs of their 3 mm wall in well under a second,
+    without CoACD (which spends minutes on an open bowl) and without a cache entry."""
+    monkeypatch.setattr(dec, "_run_coacd", lambda *a, **k: pytest.fail("a shell must not reach CoACD"))
+    obj = load_object(make())
+    assert obj.sign_mode == "shell"
+    t0 = time.perf_counter()
+    pieces = object_pieces(obj, threshold=0.02, max_convex_hull=32, cache_dir=str(tmp_path))  # SimCfg's settings
+    assert time.perf_counter() - t0 < 10.0
+    assert 1 <= len(pieces) <= 32 and not list(tmp_path.iterdir())
+    for p in pieces:
+        assert p.is_convex and p.is_volume and p.volume > 1e-9
+    assert _wall_points_inside(pieces, obj) == 1.0  # every point of the wall is in a piece
+    sides = 2 if make is H.closed_flat_sheet else 1  # a sheet closed onto its back: both sides in one place
+    wall = obj.trimesh.area / sides * obj.shell_thickness
+    vol = sum(p.volume for p in pieces)
+    assert wall * (1 - 1e-9) < vol < 2.5 * wall  # the slabs bulge by their patch's curvature, no more
+    if make in (H.sheet, H.disc, H.closed_flat_sheet):  # flat: one slab, exactly the wall
+        assert len(pieces) == 1 and vol == pytest.approx(wall, rel=1e-9)
+    never = object_pieces(obj, decompose="never")  # one hull of the whole wall, never a flat Qhull error
+    assert len(never) == 1 and never[0].volume >= vol * (1 - 1e-9)
+
+
+def test_raw_open_trimesh_is_a_shell_too(tmp_path, monkeypatch):
+    monkeypatch.setattr(dec, "_run_coacd", lambda *a, **k: pytest.fail("a shell must not reach CoACD"))
+    parts = convex_decomposition(H.sheet(), cache_dir=tmp_path)
+    assert len(parts) == 1 and parts[0].volume == pytest.approx(0.15 * 0.10 * 0.003, rel=1e-9)
+    with pytest.raises(ValueError, match="shell_thickness"):
+        convex_decomposition(H.sheet(), cache_dir=tmp_path, shell_thickness=-1.0)
+
+
+def _fake_worker(tmp_path, body: str):
+    """A stand-in for coacd_process.py: a script that runs ``body`` (and writes a marker file first)."""
+    script = tmp_path / "worker.py"
+    marker = tmp_path / "worker_ran"
+    script.write_text(f"import os, sys, time, signal\nopen({str(marker)!r}, 'a').write('x')\n{body}\n")
+    return script, marker
+
+
+@pytest.mark.parametrize("body,why", [("time.sleep(60)", "did not finish within 1 s"),
+                                      ("os.kill(os.getpid(), signal.SIGSEGV)", "killed by signal 11"),
+                                      ("sys.exit(3)", "exit status 3")])
+def test_coacd_that_hangs_or_crashes_falls_back_to_grid_cells(tmp_path, monkeypatch, body, why):
+    script, marker = _fake_worker(tmp_path, body)
+    monkeypatch.setattr(dec, "WORKER", script)
+    mesh = _l_shape()
+    cache = tmp_path / "cache"
+    t0 = time.perf_counter()
+    with pytest.warns(DecompositionWarning, match=why) as rec:
+        parts = convex_decomposition(mesh, cache_dir=cache, timeout=1.0)
+    assert time.perf_counter() - t0 < 15.0  # the limit, the child's start and the grid cells
+    assert "SimCfg.object.decompose_timeout" in str(rec[0].message)
+    assert 1 <= len(parts) <= 16
+    for p in parts:
+        assert p.is_convex and p.volume > 0
+    pts = _points_inside(mesh, 2000)
+    assert _inside_any(parts, pts, tol=1e-9).mean() >= 0.9
+    vol = sum(p.volume for p in parts)
+    assert 0.8 * mesh.volume < vol < 1.6 * mesh.volume
+    # the fallback is cached under the time limit: no second run, the warning again
+    marker.unlink()
+    with pytest.warns(DecompositionWarning, match="cached"):
+        again = convex_decomposition(mesh, cache_dir=cache, timeout=1.0)
+    assert not marker.exists() and len(again) == len(parts)
+
+
+def test_coacd_runs_in_a_child_within_its_limit(tmp_path):
+    """The real worker: CoACD's parts come back from the child process within the limit, with no warning."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DecompositionWarning)
+        parts = convex_decomposition(_l_shape(), cache_dir=tmp_path, timeout=60.0)
+    assert len(parts) >= 2 and all(p.is_convex and p.volume > 0 for p in parts)
+
+
+def test_large_meshes_are_decimated_for_coacd(tmp_path, monkeypatch):
+    seen = []
+
+    def fake(mesh, threshold, max_convex_hull, seed, timeout=None):
+        seen.append(len(mesh.faces))
+        half = mesh.vertices[:, 0] < np.median(mesh.vertices[:, 0])
+        return [(mesh.vertices[half], np.zeros((1, 3), np.int64)), (mesh.vertices[~half], np.zeros((1, 3), np.int64))]
+
+    monkeypatch.setattr(dec, "_run_coacd", fake)
+    torus = trimesh.creation.torus(major_radius=0.04, minor_radius=0.012, major_sections=96, minor_sections=48)
+    assert len(torus.faces) == 9216
+    parts = convex_decomposition(torus, cache_dir=tmp_path, max_faces=2000)
+    assert 1800 <= seen[-1] <= 2000 and len(parts) == 2
+    convex_decomposition(torus, cache_dir=tmp_path, max_faces=None)  # another key: decomposed again, in full
+    assert seen[-1] == 9216 and len(list(tmp_path.glob("*.npz"))) == 2
+    for bad in ({"timeout": 0.0}, {"timeout": float("nan")}, {"max_faces": 3}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            convex_decomposition(torus, cache_dir=tmp_path, **bad)

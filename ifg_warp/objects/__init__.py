@@ -7,7 +7,8 @@ from .mesh import CoarseSDF, MeshReport, ObjectMesh, ObjectMeshError, SDFResult,
 
 # shells (open or zero-volume surfaces) and collision geometry for the simulator
 from .shells import DEFAULT_SHELL_THICKNESS, SHELL_HOLE_FRACTION, hole_area, shell_reason
-from .decomposition import convex_decomposition
+from .decomposition import DecompositionWarning, convex_decomposition, mesh_shell_thickness
+from .cells import hull_piece, shell_pieces, solid_cell_pieces
 
 # built-in objects and part labels
 from .builtin import BUILTIN_PARTS, builtin_object, list_builtin_objects
@@ -17,7 +18,8 @@ __all__ = [
     "MAX_DIAGONAL_M", "MIN_DIAGONAL_M", "load_object",
     "CoarseSDF", "MeshReport", "ObjectMesh", "ObjectMeshError", "SDFResult", "SurfaceSample", "as_trimesh",
     "DEFAULT_SHELL_THICKNESS", "SHELL_HOLE_FRACTION", "hole_area", "shell_reason",
-    "convex_decomposition",
+    "DecompositionWarning", "convex_decomposition", "mesh_shell_thickness",
+    "hull_piece", "shell_pieces", "solid_cell_pieces",
     "BUILTIN_PARTS", "builtin_object", "list_builtin_objects",
     "component_labelled_mesh", "labelled_mesh",
 ]

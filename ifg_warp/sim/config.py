@@ -78,7 +78,14 @@ class ObjectCfg(ConfigIO):
     #: CoACD concavity threshold; 0.02 keeps the pieces' volume within 0-18 % of the built-in objects' (at 0.05 the
     #: knife is one hull of 1.44x its volume)
     decompose_threshold: float = 0.02
-    decompose_max_hulls: int = 32  #: most convex pieces CoACD returns
+    decompose_max_hulls: int = 32  #: most convex pieces CoACD returns (and a shell's wall is cut into)
+    #: [s] wall-clock limit of one CoACD run (None = no limit); CoACD runs in a child process that is stopped then, and
+    #: the object is decomposed into grid cells instead (coarser) with a ``DecompositionWarning``. The built-in objects
+    #: take 3-50 s on 2 CPU cores; results are cached (docs/objects.md, *Convex decomposition*)
+    decompose_timeout: float | None = 120.0
+    #: meshes with more faces are decimated (quadric error metrics) to this many before CoACD (None = never); the
+    #: built-in objects have at most 14k
+    decompose_max_faces: int | None = 20_000
     #: vertices MuJoCo keeps of each convex piece's hull (its ``maxhullvert``; None = Newton's 64); convex collision
     #: (GJK/EPA over the hull vertices) is most of a real object's MuJoCo Warp step
     hull_max_vertices: int | None = None
@@ -91,6 +98,8 @@ class ObjectCfg(ConfigIO):
         c.positive("mass", optional=True)
         c.option("decompose", Decompose)
         c.integer("decompose_max_hulls", lo=1)
+        c.positive("decompose_timeout", optional=True)
+        c.integer("decompose_max_faces", lo=4, optional=True)
         c.integer("hull_max_vertices", lo=4, optional=True)
         c.number("table_height", optional=True)
         c.flag("gravity_during_close")

@@ -137,7 +137,8 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
         return _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq)
     t0 = time.perf_counter()
     pieces = object_pieces(mesh, scale=grasps.object_scale, decompose=cfg.object.decompose,
-                           threshold=cfg.object.decompose_threshold, max_convex_hull=cfg.object.decompose_max_hulls)
+                           threshold=cfg.object.decompose_threshold, max_convex_hull=cfg.object.decompose_max_hulls,
+                           timeout=cfg.object.decompose_timeout, max_faces=cfg.object.decompose_max_faces)
     planes = hull_planes(pieces)
     check_points = piece_check_points(pieces, cfg.success.start_check_spacing)
     template = HandObjectTemplate(pieces, cfg, list(grasps.joint_names))
