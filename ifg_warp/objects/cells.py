@@ -87,7 +87,6 @@ def _bisect(n_items: int, features: np.ndarray, piece_of, excess, max_pieces: in
         clusters.append(b)
         pieces.append(pb)
         errs.append(excess(b, pb))
-        stuck = {j for j in stuck if j != i}
     return [p for p in pieces if p is not None]
 
 

@@ -275,12 +275,16 @@ def convex_decomposition(
     fb_path = cdir / f"{cache_key(mesh, {**params, 'fallback': True, 'timeout': timeout})}.npz"
     entry = _load_entry(fb_path) if fb_path.is_file() else None
     if entry is not None and entry[0]:
-        warnings.warn(entry[1] + " (cached)", DecompositionWarning, stacklevel=2)
+        warnings.warn(f"{entry[1]} (cached in {fb_path}: delete it, or give another limit, to try CoACD again)",
+                      DecompositionWarning, stacklevel=2)
         return entry[0]
 
     if "max_faces" in params:
-        work = decimate(mesh, int(max_faces))
-        log.info("convex decomposition: %d faces decimated to %d for CoACD", len(mesh.faces), len(work.faces))
+        try:
+            work = decimate(mesh, int(max_faces))
+            log.info("convex decomposition: %d faces decimated to %d for CoACD", len(mesh.faces), len(work.faces))
+        except Exception as e:  # the decimation's own failure: CoACD takes the mesh as it is, within its limit
+            log.warning("convex decomposition: decimating %d faces failed (%s); CoACD takes them all", len(mesh.faces), e)
     limit = "no time limit" if timeout is None else f"at most {timeout:g} s"
     log.info("convex decomposition of %d faces with CoACD (%s; cached afterwards) ...", len(work.faces), limit)
     t0 = time.perf_counter()
