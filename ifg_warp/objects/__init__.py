@@ -5,8 +5,10 @@ and the built-in procedural objects."""
 from .loading import MAX_DIAGONAL_M, MIN_DIAGONAL_M, load_object
 from .mesh import CoarseSDF, MeshReport, ObjectMesh, ObjectMeshError, SDFResult, SurfaceSample, as_trimesh
 
-# collision geometry for the simulator
-from .decomposition import convex_decomposition
+# shells (open or zero-volume surfaces) and collision geometry for the simulator
+from .shells import DEFAULT_SHELL_THICKNESS, SHELL_HOLE_FRACTION, hole_area, shell_reason
+from .decomposition import DecompositionWarning, convex_decomposition, mesh_shell_thickness
+from .cells import hull_piece, shell_pieces, solid_cell_pieces
 
 # built-in objects and part labels
 from .builtin import BUILTIN_PARTS, builtin_object, list_builtin_objects
@@ -15,7 +17,9 @@ from .labels import component_labelled_mesh, labelled_mesh
 __all__ = [
     "MAX_DIAGONAL_M", "MIN_DIAGONAL_M", "load_object",
     "CoarseSDF", "MeshReport", "ObjectMesh", "ObjectMeshError", "SDFResult", "SurfaceSample", "as_trimesh",
-    "convex_decomposition",
+    "DEFAULT_SHELL_THICKNESS", "SHELL_HOLE_FRACTION", "hole_area", "shell_reason",
+    "DecompositionWarning", "convex_decomposition", "mesh_shell_thickness",
+    "hull_piece", "shell_pieces", "solid_cell_pieces",
     "BUILTIN_PARTS", "builtin_object", "list_builtin_objects",
     "component_labelled_mesh", "labelled_mesh",
 ]
