@@ -17,6 +17,7 @@ stopped early keeps what it measured. ``ifg-warp bench report`` renders ``docs/b
 ``scene-build``             one-off scene build and solver construction at many worlds
 ``profile-optimize``        optimiser wall-clock split and top GPU kernels
 ``profile-sim-step``        MuJoCo Warp step: eager vs captured per solver effort, top kernels
+``real``                    the real-mesh set: labelled part vs whole object, quality and simulated success
 ``report``                  docs/benchmarks.md from the JSON files
 ==========================  =====================================================================================
 """
@@ -40,6 +41,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "scene-build": ("scene_build", "SceneBuildBench"),
     "profile-optimize": ("profile_optimize", "ProfileOptimizeBench"),
     "profile-sim-step": ("profile_sim_step", "ProfileSimStepBench"),
+    "real": ("real", "RealBench"),
     "report": ("report", "ReportCfg"),
 }
 

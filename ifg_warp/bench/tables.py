@@ -230,3 +230,96 @@ def agreement_table(d: dict) -> str:
     return (f"Reference: `{names[0]}`; raw optimiser grasps ({d['iters']} steps) on the task part, one trial each"
             f"{date_note(d)}.\n\n" + table(["object", "setting", "Lift", "P&S", "same Lift verdict", "same P&S verdict",
                                          "seconds", "step seconds"], out))
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# the real-mesh set
+
+#: short names of load_object's findings on a real mesh (the first matching key names an issue)
+_MESH_ISSUES = {"degenerate": "degenerate faces", "duplicate faces": "duplicate faces", "non-manifold": "non-manifold",
+                "not watertight": "open", "wound": "re-oriented", "disagree": "self-intersecting"}
+
+
+def mesh_note(m: dict) -> str:
+    """What loading did to a real mesh, in a few words (``load_object``'s issues, closed or open, its sign mode)."""
+    found = [short for key, short in _MESH_ISSUES.items() if key != "not watertight" and any(key in i for i in m.get("issues", []))]
+    if any("filled holes" in r for r in m.get("repairs", [])):
+        found.append("holes filled")
+    state = "closed" if m.get("watertight") else "open"
+    return ", ".join((found or ["clean"]) + [state, f"{m.get('sign_mode')} signs"])
+
+
+def real_set_table(d: dict) -> str:
+    """Per object of a ``bench real`` run: where the mesh comes from, its faces, what loading repaired, its mass."""
+    out, seen = [], set()
+    for r in rows_of(d):
+        if r["object"] in seen:
+            continue
+        seen.add(r["object"])
+        m = r["mesh"]
+        parts = ", ".join(x["part"] for x in rows_of(d) if x["object"] == r["object"] and x["part"]) or "-"
+        size = " x ".join(f"{x * 1e3:.0f}" for x in m["size_m"])
+        out.append([r["object"], r["kind"], parts, f"`{m['package']}`", f"{m['faces_shipped']:,}", size,
+                    num(r.get("mass_kg"), ".3f"), mesh_note(m)])
+    return table(["object", "kind", "labelled parts", "package", "faces", "size [mm]", "mass [kg]", "loading"], out)
+
+
+def _sim(q: dict | None, key: str) -> str:
+    s = (q or {}).get("sim") or {}
+    return pct(s.get(key)) if key in s else "-"
+
+
+def real_quality_table(d: dict) -> str:
+    """Every row of a ``bench real`` run: the part run against the whole-object run, then the mean."""
+    out = []
+    for r in rows_of(d):
+        p, w = r.get("part_run") or {}, r.get("whole_run") or {}
+        out.append([r["object"], r["part"] or "(none)", pct(p.get("valid_fraction")), num(p.get("median_max_penetration_mm")),
+                    num(p.get("median_contact_distance_mm")), pct(p.get("valid_contacts_on_part")),
+                    pct(p.get("valid_touch_on_part")), f"{_sim(p, 'lift')} / {_sim(p, 'lift_real_mass')}",
+                    _sim(p, "pick_shake"), pct(w.get("valid_fraction")), pct(w.get("valid_contacts_on_part")),
+                    pct(w.get("valid_touch_on_part")), f"{_sim(w, 'lift')} / {_sim(w, 'lift_real_mass')}",
+                    _sim(w, "pick_shake"), num((p.get("seconds") or 0) + (w.get("seconds") or 0), ".0f")])
+    m = d.get("mean") or {}
+    mp, mw = m.get("part_run", {}), m.get("whole_run", {})
+    out.append(["**mean**", "", pct(mp.get("valid_fraction")), num(mp.get("median_max_penetration_mm")), "",
+                pct(mp.get("valid_contacts_on_part")), pct(mp.get("valid_touch_on_part")), pct(mp.get("lift")),
+                pct(mp.get("pick_shake")), pct(mw.get("valid_fraction")), pct(mw.get("valid_contacts_on_part")),
+                pct(mw.get("valid_touch_on_part")), pct(mw.get("lift")), pct(mw.get("pick_shake")), ""])
+    return table(["object", "part", "valid", "median max pen. [mm]", "median contact dist. [mm]",
+                  "valid contacts on part", "hand touch on part", "Lift (density / real mass)", "P&S", "whole: valid",
+                  "whole: contacts on part", "whole: touch on part", "whole: Lift", "whole: P&S", "optimise [s]"], out)
+
+
+def real_failure(r: dict) -> str:
+    """What held a ``bench real`` row back: the validity thresholds most grasps missed, contacts off the part,
+    penetration, the simulation."""
+    q = r.get("part_run") or r.get("whole_run") or {}
+    if not q:
+        return "; ".join(f"{k}: {v}" for k, v in (r.get("errors") or {}).items()) or "no run"
+    why = [f"{name.replace('_', ' ')} {share:.0%}" for name, share in
+           sorted((q.get("invalid") or {}).items(), key=lambda kv: -kv[1]) if share >= 0.25]
+    out = [f"invalid: {', '.join(why)}"] if why else []
+    touch = q.get("valid_touch_on_part")
+    if r.get("part") and touch == touch and touch is not None and touch < 0.5:
+        out.append(f"hand touch on part {touch:.0%}")
+    if (q.get("median_max_penetration_mm") or 0) > 3.0:
+        out.append(f"median penetration {q['median_max_penetration_mm']:.1f} mm")
+    s = q.get("sim") or {}
+    if s and s.get("lift") == 0:
+        reasons = s.get("lift_reasons") or {}
+        out.append("no Lift (" + ", ".join(f"{k} {v}" for k, v in reasons.items()) + ")")
+    return "; ".join(out) or "-"
+
+
+def real_worst_table(d: dict, n: int = 5) -> str:
+    """The ``n`` rows with the fewest useful grasps (valid share x hand touch on the part; whole objects: the valid
+    share) and what held them back."""
+    def useful(r):
+        q = r.get("part_run") or (r.get("whole_run") if not r.get("part") else None) or {}
+        v, t = q.get("valid_fraction") or 0.0, q.get("valid_touch_on_part")
+        return v * (t if r.get("part") and t == t and t is not None else 1.0)
+
+    worst = sorted(rows_of(d), key=useful)[:n]
+    return table(["object", "part", "useful share", "what held it back"],
+                 [[r["object"], r["part"] or "(none)", pct(useful(r)), real_failure(r)] for r in worst])
