@@ -128,3 +128,59 @@ def render_grasps(hand, obj, grasps, path: str | Path, *, region_faces=None, con
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+#: colours of labelled parts in :func:`render_parts`, by name (part i takes colour i modulo their count)
+PART_COLOURS = {"orange": "#e4572e", "green": "#29a35a", "blue": "#3f6fd8", "yellow": "#f0b429", "purple": "#8e5ad8",
+                "teal": "#17a2b8"}
+_VIEWS = {"front-right": (1.0, -1.0, 0.6), "back-left": (-1.0, 1.0, 0.6), "side (-y)": (0.0, -1.0, 0.05),
+          "top": (0.0, 0.0, 1.0)}
+
+
+def render_parts(mesh, path: str | Path, *, size: int = 240, device=None, title: str | None = None) -> Path:
+    """Four ray-cast views of ``mesh`` (``ObjectMesh`` or ``trimesh.Trimesh``, z up) with each labelled part
+    (``metadata["face_labels"]`` / ``ObjectMesh.face_labels``) in its own colour and unlabelled faces grey: the
+    picture to check a part label by. ``size``: pixels per view. Returns the PNG's path."""
+    from .rendering import Cameras, look_at, render
+    from .rendering.cameras import bounding_sphere
+
+    plt = _plt()
+    tm = getattr(mesh, "trimesh", mesh)
+    labels = getattr(mesh, "face_labels", None)
+    names = getattr(mesh, "part_names", None)
+    if labels is None:
+        labels, names = tm.metadata.get("face_labels"), tm.metadata.get("part_names")
+    labels = np.full(len(tm.faces), -1) if labels is None else np.asarray(labels)
+    names = list(names or [])
+    c, r = bounding_sphere(tm)
+    f = 0.5 * size / np.tan(np.deg2rad(20.0))  # 40 degree field of view
+    dirs = np.array(list(_VIEWS.values()))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    eye = c + 1.15 * r / np.sin(np.deg2rad(20.0)) * dirs
+    rots = np.stack([look_at(e, c, up=(0, 0, 1) if abs(d[2]) < 0.95 else (0, 1, 0)) for e, d in zip(eye, dirs)])
+    cams = Cameras(eye, rots, f, f, (size - 1) / 2, (size - 1) / 2, size, size)
+    res = render(tm, cams, device=device, outputs=("face_ids", "normals"), to_numpy=True)
+    from matplotlib.colors import to_rgb
+
+    colours = list(PART_COLOURS)
+    palette = np.array([to_rgb(PART_COLOURS[colours[i % len(colours)]]) for i in range(max(len(names), 1))])
+    fig, axs = plt.subplots(1, len(_VIEWS), figsize=(2.6 * len(_VIEWS), 2.9))
+    for v, (ax, view) in enumerate(zip(axs, _VIEWS)):
+        fid = res.face_ids[v]
+        hit = fid >= 0
+        lab = labels[np.clip(fid, 0, None)]
+        base = np.where((lab >= 0)[..., None], palette[np.clip(lab, 0, len(palette) - 1)], np.array([0.75, 0.78, 0.85]))
+        shade = 0.35 + 0.65 * np.abs((res.normals[v] * -rots[v][:, 2]).sum(-1))
+        img = np.ones(fid.shape + (3,))
+        img[hit] = (base * shade[..., None])[hit]
+        ax.imshow(img)
+        ax.set_title(view, fontsize=8)
+        ax.set_axis_off()
+    legend = ", ".join(f"{n}: {colours[i % len(colours)]}" for i, n in enumerate(names)) or "no labelled part"
+    fig.suptitle(f"{title + ': ' if title else ''}{legend}", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

@@ -189,3 +189,19 @@ def test_touching_share_counts_hand_samples_on_the_part():
     t = touching_on_part(Res, obj, every, touch_distance=0.004, spacing=0.004)
     assert t["per_grasp"] > 0 and t["share"] == 1.0
     assert touching_on_part(Res, obj, every[:0], touch_distance=0.004, spacing=0.004)["share"] == 0.0
+
+
+def test_render_parts_colours_the_labelled_part(tmp_path):
+    import matplotlib.image
+
+    from ifg_warp.viz import PART_COLOURS, render_parts
+
+    obj = load_real_object("mug_mujoco")
+    img = matplotlib.image.imread(render_parts(obj, tmp_path / "mug.png", size=96))[..., :3]
+    orange = np.array([int(PART_COLOURS["orange"][i:i + 2], 16) / 255 for i in (1, 3, 5)])
+    # shaded handle pixels: the orange hue (red well above blue), absent from the grey body and white background
+    handle = (img[..., 0] - img[..., 2] > 0.3) & (np.abs(img[..., 1] / np.maximum(img[..., 0], 1e-3) - orange[1] / orange[0]) < 0.15)
+    assert handle.sum() > 50
+    plain = load_real_object("mug_mujoco", labels=False)
+    img = matplotlib.image.imread(render_parts(plain, tmp_path / "plain.png", size=96))[..., :3]
+    assert ((img[..., 0] - img[..., 2]) > 0.3).sum() == 0
