@@ -41,7 +41,8 @@ class RealBench:
     simulate: int = 8
     """raw grasps of lowest energy simulated per run (Lift and Pick & Shake, one trial each); 0 = no simulation"""
     sim_skip: tuple[str, ...] = ()
-    """objects whose simulation is skipped (recorded in their rows), e.g. a mesh whose decomposition hangs"""
+    """objects whose simulation is skipped, NAME or NAME:REASON (recorded in their rows), e.g. a mesh whose convex
+    decomposition does not finish"""
     touch_distance: float = 0.002
     """hand surface samples closer to the object than this [m] (or inside it) count as touching"""
     touch_spacing: float = 0.004
@@ -110,14 +111,20 @@ def on_part(res, obj, part_faces, cfg: RealBench, device) -> dict:
 
 def simulate(res, obj, entry, n: int, scfg, device) -> dict:
     """Lift and Pick & Shake of the ``n`` raw grasps of lowest energy (validity ignored), one trial each, at the
-    simulator's density and, where the object's mass is published, at that mass."""
+    simulator's density and, where the object's mass is published, at that mass; ``decompose_s``: the convex
+    decomposition (CoACD, cached on disk by mesh), timed apart from the ``seconds`` of the simulation."""
     import numpy as np
 
-    from ifg_warp.sim import evaluate
+    from ifg_warp.sim import evaluate, object_pieces
 
     idx = np.argsort(res.energy, kind="stable")[:n]
     g = res.grasps.subset(idx)
     out = {"grasps": int(len(idx)), "valid_among": float(res.valid[idx].mean())}
+    o = scfg.object
+    t = time.perf_counter()  # the convex pieces, as evaluate makes them (cached on disk: only the first call works)
+    out["pieces"] = len(object_pieces(obj, scale=g.object_scale, decompose=o.decompose, threshold=o.decompose_threshold,
+                                      max_convex_hull=o.decompose_max_hulls))
+    out["decompose_s"] = time.perf_counter() - t
     runs = [("", scfg)] + ([("_real_mass", scfg.override({"object.mass": entry.mass_kg}))] if entry.mass_kg else [])
     for tag, c in runs:
         t = time.perf_counter()
@@ -207,7 +214,8 @@ def run(cfg: RealBench) -> dict:
     if not cfg.touch_distance > 0 or not cfg.touch_spacing > 0:
         raise BenchConfigError("--touch-distance and --touch-spacing must be > 0 [m]")
     names = check_objects(cfg.objects, package_available)
-    unknown = [n for n in cfg.sim_skip if n not in names]
+    skip = dict((n.strip(), why.strip() or "--sim-skip") for n, _, why in (s.partition(":") for s in cfg.sim_skip))
+    unknown = [n for n in skip if n not in names]
     if unknown:
         raise BenchConfigError(f"--sim-skip: {unknown} are not among the objects run {names}")
     ocfg = apply_overrides(OptimizeCfg(), cfg.set)  # fails before any work on a bad override
@@ -239,9 +247,9 @@ def run(cfg: RealBench) -> dict:
             row = {"object": name, "part": part, "kind": entry.kind, "mass_kg": entry.mass_kg, "batch": cfg.batch,
                    "regions": cfg.regions, "mesh": mesh}
             truth = np.flatnonzero(obj.face_mask(part)) if part else None
-            sim_ok = cfg.simulate > 0 and name not in cfg.sim_skip
+            sim_ok = cfg.simulate > 0 and name not in skip
             if cfg.simulate > 0 and not sim_ok:
-                row["sim_skipped"] = "--sim-skip"
+                row["sim_skipped"] = skip[name]
             if part is not None:
                 region = truth
                 if cfg.regions == "proposed":
