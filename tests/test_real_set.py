@@ -163,6 +163,20 @@ def test_bench_real_runs_on_one_object(tmp_path):
     assert set(d["mean"]) == {"part_run", "whole_run"}
 
 
+def test_bench_real_proposed_regions_come_from_the_unlabelled_mesh(tmp_path):
+    """``--regions proposed`` asks propose_regions on the mesh without its labels: a label-free segmenter gives a
+    region measured against the labelled part; the part-label default refuses an unlabelled mesh, and the row says so."""
+    out = tmp_path / "real.json"
+    assert main(["bench", "real", "--objects", "mug_mujoco", "--batch", "2", "--regions", "proposed", "--no-whole",
+                 "--simulate", "0", "--set", "n_iters=2", "refine_iters=0", "--out", str(out)]) == 0
+    (r,) = json.loads(out.read_text())["rows"]
+    assert r["regions"] == "proposed" and not r.get("whole_run")
+    if "propose_regions" in r.get("errors", {}):
+        assert "part labels" in r["errors"]["propose_regions"] and r.get("part_run") is None
+    else:
+        assert 0.0 <= r["region_iou"] <= 1.0 and r["region_faces"] > 0
+
+
 def test_bench_real_refuses_bad_options(tmp_path, capsys):
     out = tmp_path / "x.json"
     for argv, what in ((["--objects", "jug"], "unknown ['jug']"), (["--objects", "mug_mujoco", "--sim-skip", "mug"], "--sim-skip"),
