@@ -15,9 +15,9 @@ import statistics
 from pathlib import Path
 
 from .common import BenchConfigError
-from .tables import (CPU_NAME, agreement_table, card, energy_table, load_jsonl, quality_table, regions_table, rerun,
-                     rows_of, scene_build_table, sim_rows_table, sim_setup, sim_success_table, step_profile_tables,
-                     throughput_table, date_note)
+from .tables import (CPU_NAME, agreement_table, card, energy_table, load_jsonl, quality_table, real_quality_table,
+                     real_set_table, real_worst_table, regions_table, rerun, rows_of, scene_build_table, sim_rows_table,
+                     sim_setup, sim_success_table, step_profile_tables, throughput_table, date_note)
 
 
 @dataclasses.dataclass
@@ -63,6 +63,7 @@ FILES = {
     "optimize_throughput": ["optimize_throughput_b4096_h100.json", "optimize_throughput_b4096_refine_off_h100.json"],
     "quality": ["quality_b1024_h100.json", "quality_whole_b1024_h100.json", "quality_b64_cpu.json"],
     "regions": ["regions_h100.json", "regions_h200.json", "regions_cpu.json"],
+    "real": ["real_quality_b64_cpu.json"],
     "sim_throughput": ["sim_throughput_mug_h200.json"]
     + [f"sim_throughput_box_cage_h100_run{i}.json" for i in range(1, 6)]
     + ["sim_throughput_box_cage_put_data_h100_run1.json", "sim_throughput_box_cage_put_data_h100_run2.json",
@@ -199,6 +200,11 @@ def render(bench_dir: Path) -> str:
         if (d := load(name)) is not None:
             parts.append(f"### {card(d)}: {title}\n\n" + quality_table(d, region) + "\n" + rerun(cmd))
 
+    # -- the real-mesh set
+    for name in FILES["real"]:
+        if (d := load(name)) is not None:
+            parts.append(real_section(d, real_command(d, name)))
+
     # -- regions
     regs = [(n, d) for n in FILES["regions"] if (d := load(n)) is not None]
     if regs:
@@ -314,6 +320,43 @@ def render(bench_dir: Path) -> str:
         if (d := load(name)) is not None:
             parts.append(f"### {title}, {card(d)}\n\n{what} {result}\n\n" + agreement_table(d) + "\n" + rerun(cmd))
     return "\n".join(p.rstrip("\n") + "\n" for p in parts)
+
+
+def real_command(d: dict, name: str) -> str:
+    """The ``bench real`` command that reruns the file ``name``, from the options it recorded."""
+    import shlex
+
+    c = d["config"]["benchmark"]
+    cmd = f"ifg-warp bench real --batch {c['batch']}" + ("" if c["device"] == "cpu" else f" --device {c['device']}")
+    cmd += "".join(f" --{k.replace('_', '-')} {c[k]}" for k in ("simulate", "regions") if c[k] != {"simulate": 8, "regions": "labels"}[k])
+    for k in ("objects", "sim_skip", "set", "sim_set"):
+        if c.get(k):
+            cmd += f" --{k.replace('_', '-')} " + " ".join(shlex.quote(str(v)) for v in c[k])
+    return cmd + f" {_OUT}{name}"
+
+
+def real_section(d: dict, cmd: str) -> str:
+    """The real-mesh set's section: the meshes, every row (part run against the whole object), the worst five."""
+    rows = rows_of(d)
+    sim = next((r[k]["sim"] for r in rows for k in ("part_run", "whole_run") if (r.get(k) or {}).get("sim")), None)
+    sim_text = (f"the {sim['grasps']} raw grasps of lowest energy of each run (validity ignored), one trial each, at the "
+                "simulator's density (500 kg/m^3) and at the published mass (YCB objects)" if sim else "not simulated")
+    minutes = f" The whole run took {d['elapsed_s'] / 60:.0f} min." if d.get("elapsed_s") else ""
+    skipped = {r["object"]: r["sim_skipped"] for r in rows if r.get("sim_skipped")}
+    errors = [f"{r['object']} ({stage}: {msg})" for r in rows for stage, msg in (r.get("errors") or {}).items()]
+    notes = (" Not simulated: " + "; ".join(f"{o} ({why})" for o, why in skipped.items()) + "." if skipped else "") + (
+        " Failed stages: " + "; ".join(errors) + "." if errors else "")
+    return (f"## Real meshes\n\nThe real-mesh set ([objects.md](objects.md#real-meshes)): {len({r['object'] for r in rows})} "
+            "scanned and CAD meshes read from installed packages at their real sizes, with their functional parts "
+            "labelled by geometric rules, through the stages at today's defaults (nothing tuned on them). Per object "
+            "and part: the first columns = optimised on the labelled part (`region_faces`), `whole:` = the same object "
+            "optimised whole (`region_faces=None`) and measured against the same part; `hand touch on part` = share "
+            "of the hand's surface samples (4 mm grid on its collision boxes) within 2 mm of the object, or inside it, "
+            f"whose closest object face is a part face, over the valid grasps; Lift / P&S = {sim_text}.{minutes}{notes}\n\n"
+            f"### {card(d)}: B = {rows[0]['batch']}{date_note(d)}\n\nThe meshes and what loading repaired:\n\n"
+            + real_set_table(d) + "\nEvery row:\n\n" + real_quality_table(d)
+            + "\nThe five rows with the fewest useful grasps (valid share x hand touch on the part):\n\n"
+            + real_worst_table(d) + "\n" + rerun(cmd))
 
 
 def run(cfg: ReportCfg) -> str:
