@@ -28,8 +28,8 @@ from .objects import (BUILTIN_PARTS, MeshReport, ObjectMesh, ObjectMeshError, bu
 
 # ---------------------------------------------------------------------------------------------------------------------
 # stage 1: useful region
-from .regions import (LabelProposalCfg, LabelProposer, PartLabelSegmenter, RegionCfg, RegionError, RegionResult,
-                      Segmenter, SegmenterError, TransformersSegmenter, propose_regions)
+from .regions import (GeometricSegmenter, LabelProposalCfg, LabelProposer, PartLabelSegmenter, RegionCfg, RegionError,
+                      RegionResult, Segmenter, SegmenterError, TransformersSegmenter, propose_regions)
 from .rendering import Cameras, RenderCfg, RenderResult, dome_cameras, render, sphere_cameras
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -54,7 +54,7 @@ __all__ = [
     "BUILTIN_PARTS", "MeshReport", "ObjectMesh", "ObjectMeshError", "builtin_object", "convex_decomposition",
     "list_builtin_objects", "load_object",
     # useful region
-    "LabelProposalCfg", "LabelProposer", "PartLabelSegmenter", "RegionCfg", "RegionError", "RegionResult", "Segmenter",
+    "GeometricSegmenter", "LabelProposalCfg", "LabelProposer", "PartLabelSegmenter", "RegionCfg", "RegionError", "RegionResult", "Segmenter",
     "SegmenterError", "TransformersSegmenter", "propose_regions",
     "Cameras", "RenderCfg", "RenderResult", "dome_cameras", "render", "sphere_cameras",
     # grasp synthesis

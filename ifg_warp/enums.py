@@ -61,6 +61,15 @@ class ContactSet(OptionEnum):
 # stage 1: useful region
 
 
+class SegmenterKind(OptionEnum):
+    """Which segmenter finds the prompt's part in the views."""
+
+    AUTO = "auto"  #: the part labels when the mesh has them, else the geometric decomposition
+    LABELS = "labels"  #: the mesh's part labels (PartLabelSegmenter)
+    GEOMETRIC = "geometric"  #: a geometric part decomposition named by shape rules (GeometricSegmenter)
+    TRANSFORMERS = "transformers"  #: OWLv2 + SAM from local weights (TransformersSegmenter)
+
+
 class CameraLayout(OptionEnum):
     """Where the region stage's cameras are placed around the object."""
 
@@ -187,7 +196,7 @@ class Failure(OptionEnum):
 
 
 __all__ = [
-    "OptionEnum", "SignMode", "SampleMethod", "ContactSet", "CameraLayout", "FaceScore", "FaceSelection",
+    "OptionEnum", "SignMode", "SampleMethod", "ContactSet", "SegmenterKind", "CameraLayout", "FaceScore", "FaceSelection",
     "OptimizerMethod", "RollMode", "ContactScheme", "Task", "Protocol", "Backend", "Decompose", "FrictionCone",
     "ConstraintSolver", "Integrator", "JacobianLayout", "Failure",
 ]

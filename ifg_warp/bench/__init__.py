@@ -11,6 +11,7 @@ stopped early keeps what it measured. ``ifg-warp bench report`` renders ``docs/b
 ``quality``                 grasp quality on every built-in part (penetration, contacts on the region, valid share)
 ``optimize-throughput``     valid grasps per second at large batches
 ``regions``                 region proposal (render, segment, vote) per stage, cold and warm
+``segment``                 regions without part labels: geometric segmenter vs the true parts (labels hidden)
 ``sim-throughput``          simulation trials per second (box cage or a built-in object)
 ``sim-success``             Lift / Pick & Shake success of raw optimiser grasps
 ``sim-agreement``           simulation settings compared on the same grasps
@@ -34,6 +35,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "quality": ("optimize", "QualityBench"),
     "optimize-throughput": ("optimize", "ThroughputBench"),
     "regions": ("regions", "RegionsBench"),
+    "segment": ("segment", "SegmentBench"),
     "sim-throughput": ("sim", "SimThroughputBench"),
     "sim-success": ("sim_success", "SimSuccessBench"),
     "sim-agreement": ("sim_agreement", "SimAgreementBench"),

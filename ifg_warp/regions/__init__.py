@@ -43,13 +43,13 @@ from .vote import deproject, select_faces, smooth_face_scores, vote_device
 
 # segmenters and label proposal
 from .labeler import LabelProposalCfg, LabelProposer
-from .segmenters import (MaskCorruption, PartLabelSegmenter, Segmenter, SegmenterError, TransformersSegmenter,
-                         corrupt_masks)
+from .segmenters import (GeometricSegmenter, MaskCorruption, PartLabelSegmenter, Segmenter, SegmenterError,
+                         TransformersSegmenter, corrupt_masks)
 
 __all__ = [
     "RegionCfg", "RegionError", "RegionResult", "make_cameras", "propose_regions",
     "clean_masks", "clean_masks_device", "two_means_filter", "deproject", "select_faces", "smooth_face_scores",
     "vote_device",
     "LabelProposalCfg", "LabelProposer",
-    "MaskCorruption", "PartLabelSegmenter", "Segmenter", "SegmenterError", "TransformersSegmenter", "corrupt_masks",
+    "GeometricSegmenter", "MaskCorruption", "PartLabelSegmenter", "Segmenter", "SegmenterError", "TransformersSegmenter", "corrupt_masks",
 ]

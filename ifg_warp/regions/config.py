@@ -116,6 +116,9 @@ class RegionResult:
         render: the views (RGB, depth, face ids, normals, cameras), on the rendering device; an image the
             segmenter did not need (the part-label segmenter reads face ids only) is rendered on first access.
         timings: seconds per stage.
+        prompt: the prompt as given.
+        segmenter: which segmenter ran: "labels" (the mesh's part labels), "geometric" (the geometric
+            decomposition), "transformers" (OWLv2 + SAM) or, for another segmenter, its class name.
     """
 
     labels: list[str]
@@ -129,6 +132,7 @@ class RegionResult:
     render: RenderResult
     timings: dict[str, float] = field(default_factory=dict)
     prompt: str | list[str] | None = None
+    segmenter: str = ""
 
     @property
     def n_faces(self) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
@@ -15,8 +16,29 @@ from ..runtime.args import check_cfg, check_int
 from .config import RegionCfg, RegionError, RegionResult
 from .device_arrays import LazyMasks, as_device, host_copy
 from .masks import clean_masks, clean_masks_device, two_means_filter
-from .segmenters import STOP_WORDS, PartLabelSegmenter, SegmenterError, check_masks, normalise_words
+from .segmenters import (STOP_WORDS, GeometricSegmenter, PartLabelSegmenter, SegmenterError, check_masks,
+                         has_part_labels, normalise_words)
 from .vote import deproject, face_adjacency, select_faces, smooth_scores, views_tally, vote_device
+
+
+log = logging.getLogger(__name__)
+
+
+def default_segmenter(mesh, device=None):
+    """The segmenter :func:`propose_regions` uses when given none: :class:`PartLabelSegmenter` for a mesh with part
+    labels, :class:`GeometricSegmenter` for one without (its thickness rays on ``device``)."""
+    try:
+        if has_part_labels(mesh):
+            return PartLabelSegmenter(mesh)
+        return GeometricSegmenter(mesh, device=device)
+    except SegmenterError as e:
+        raise RegionError(f"no segmenter given and the default one cannot run: {e}") from e
+
+
+def segmenter_kind(segmenter) -> str:
+    """The name :attr:`RegionResult.segmenter` records: the segmenter's ``kind`` or its class name."""
+    kind = getattr(segmenter, "kind", None)
+    return kind if isinstance(kind, str) and kind else type(segmenter).__name__
 
 
 def make_cameras(mesh, cameras, n_views: int, cfg: RegionCfg) -> Cameras:
@@ -123,8 +145,10 @@ def propose_regions(mesh, prompt, *, segmenter=None, n_views: int = 32, cameras=
     Args:
         mesh: ``trimesh.Trimesh`` or ``ObjectMesh`` (anything with ``.trimesh``).
         prompt: a label ("handle"), a list of labels, or a task when ``labeler`` is given.
-        segmenter: a :class:`~ifg_warp.regions.Segmenter`; default :class:`PartLabelSegmenter` on the
-            mesh's part labels.
+        segmenter: a :class:`~ifg_warp.regions.Segmenter`; default (:func:`default_segmenter`): the
+            :class:`PartLabelSegmenter` on the mesh's part labels when it has them, else the
+            :class:`GeometricSegmenter` (a part decomposition named by shape rules). ``RegionResult.segmenter``
+            says which ran.
         n_views: number of rendered views, an integer in [1, ``MAX_VIEWS``] (ignored when ``cameras`` is a
             :class:`Cameras` or ``views`` is given).
         cameras: "sphere" (single objects), "dome" (clutter) or explicit :class:`Cameras`.
@@ -145,10 +169,10 @@ def propose_regions(mesh, prompt, *, segmenter=None, n_views: int = 32, cameras=
 
     t0 = time.perf_counter()
     if segmenter is None:
-        try:
-            segmenter = PartLabelSegmenter(mesh)
-        except SegmenterError as e:
-            raise RegionError(f"no segmenter given and the default PartLabelSegmenter cannot run: {e}") from e
+        segmenter = default_segmenter(mesh, device)
+        log.info("propose_regions: no segmenter given; using the %s segmenter (%s)", segmenter_kind(segmenter),
+                 "the mesh's part labels" if isinstance(segmenter, GeometricSegmenter) is False
+                 else f"parts found: {', '.join(segmenter.part_names)}")
     if not callable(segmenter):
         raise RegionError(f"segmenter must be callable (Segmenter protocol), got {type(segmenter).__name__}")
 
@@ -182,7 +206,8 @@ def propose_regions(mesh, prompt, *, segmenter=None, n_views: int = 32, cameras=
     V = views.n_views
     shape = views.shape
     res = RegionResult(labels=labels, region_faces={}, votes={}, scores={}, masks=LazyMasks(), mask_sizes={},
-                       kept_views={}, parts={}, render=views, timings=timings, prompt=prompt)
+                       kept_views={}, parts={}, render=views, timings=timings, prompt=prompt,
+                       segmenter=segmenter_kind(segmenter))
     areas = np.asarray(tm.area_faces, dtype=np.float64) if cfg.area_weighted else None
     adjacency = None  # face adjacency for smoothing: built once, at the first vote
     fg = None if cfg.device_pipeline else views.face_ids >= 0

@@ -19,6 +19,10 @@ Implementations here:
   label to a part name (exact -> synonyms table -> optional MiniLM embedding matcher) and renders that
   part's mask from the face-id buffer; optional realistic corruption (:class:`MaskCorruption`) to
   exercise the view filter.
+* :class:`GeometricSegmenter` (offline default for meshes *without* labels): a geometric part decomposition
+  (concave creases, thickness jumps from the shape diameter function, narrow waists) whose parts are named by
+  rules over their shape and placement (:mod:`~ifg_warp.regions.segmenters.part_rules`), then matched to the
+  label like a labelled mesh's part names.
 * :class:`TransformersSegmenter`: open-vocabulary detection (OWLv2) + SAM box-prompted masks through
   the ``transformers`` library, loaded from local directories only (never downloads).
 
@@ -27,8 +31,12 @@ Implementations here:
 from .base import Segmenter, SegmenterError, check_masks, check_rgb
 from .corruption import MaskCorruption, corrupt_masks
 from .owl_sam import TransformersSegmenter
-from .part_labels import PART_SYNONYMS, STOP_WORDS, PartLabelSegmenter, normalise_words, read_part_labels
+from .part_labels import (PART_SYNONYMS, STOP_WORDS, PartLabelSegmenter, PartNameMatcher, has_part_labels,
+                          normalise_words, read_part_labels)
+from .part_rules import PART_VOCABULARY, PartShape, name_parts
+from .geometric import GeometricSegmenter
 
 __all__ = ["Segmenter", "SegmenterError", "check_masks", "check_rgb", "MaskCorruption", "corrupt_masks",
-           "TransformersSegmenter", "PART_SYNONYMS", "STOP_WORDS", "PartLabelSegmenter", "normalise_words",
-           "read_part_labels"]
+           "TransformersSegmenter", "PART_SYNONYMS", "STOP_WORDS", "PartLabelSegmenter", "PartNameMatcher",
+           "has_part_labels", "normalise_words", "read_part_labels", "PART_VOCABULARY", "PartShape", "name_parts",
+           "GeometricSegmenter"]

@@ -69,6 +69,8 @@ class TransformersSegmenter:
 
     #: render outputs read: the views and (to clip masks to the object) the face-id buffer
     inputs = ("rgb", "face_ids")
+    #: the name of this segmenter in :attr:`RegionResult.segmenter` and the command line
+    kind = "transformers"
 
     def __init__(self, detector_dir: str, sam_dir: str, *, device: str = "cpu", box_threshold: float = 0.1,
                  max_boxes: int = 1, query_template: str = "a photo of a {label}", mask_threshold: float = 0.0):

@@ -15,6 +15,14 @@ from .owl_sam import import_transformers
 
 
 # ------------------------------------------------------------------------------------------ part labels
+def has_part_labels(mesh) -> bool:
+    """True when ``mesh`` (``ObjectMesh`` or ``trimesh.Trimesh``) carries per-face part labels."""
+    if getattr(mesh, "face_labels", None) is not None:
+        return True
+    meta = getattr(getattr(mesh, "trimesh", mesh), "metadata", None) or {}
+    return meta.get("face_labels") is not None
+
+
 def read_part_labels(mesh) -> tuple[np.ndarray, list[str]]:
     """``(face_labels (F,) int64, part_names)`` of a labelled mesh (``ObjectMesh`` or ``trimesh.Trimesh``)."""
     labels = getattr(mesh, "face_labels", None)
@@ -64,8 +72,14 @@ def normalise_words(s: str) -> str:
     return " ".join(re.sub(r"[^a-z0-9]+", " ", str(s).lower()).split())
 
 
-class _Matcher:
-    """Prompt -> part indices: exact name, synonyms table, then (optionally) MiniLM embeddings."""
+class PartNameMatcher:
+    """Prompt -> part indices: exact name, synonyms table, then (optionally) MiniLM embeddings.
+
+    Args:
+        part_names: the names to match against (index = part); synonyms: extra ``{canonical: [words]}``;
+        embedding: try the MiniLM embedding matcher when names and synonyms fail; min_similarity: the cosine
+        similarity it must reach.
+    """
 
     def __init__(self, part_names, synonyms, embedding, min_similarity):
         self.names = [str(n) for n in part_names]
@@ -154,17 +168,19 @@ class PartLabelSegmenter:
 
     #: render outputs read (see the module docstring): only the face-id buffer
     inputs = ("face_ids",)
+    #: the name of this segmenter in :attr:`RegionResult.segmenter` and the command line
+    kind = "labels"
 
     def __init__(self, mesh, *, synonyms: dict | None = None, embedding: bool = False, min_similarity: float = 0.5,
                  corruption: MaskCorruption | None = None):
         self.face_labels, self.part_names = read_part_labels(mesh)
         self.n_faces = int(self.face_labels.shape[0])
         self.corruption = corruption
-        self._matcher = _Matcher(self.part_names, synonyms, embedding, min_similarity)
+        self._matcher = PartNameMatcher(self.part_names, synonyms, embedding, min_similarity)
 
     def resolve(self, label: str) -> list[str]:
         """Part names the label refers to (raises :class:`SegmenterError` when none)."""
-        idx, _ = self._matcher.match(label)
+        idx, _ = self.match(label)
         return [self.part_names[i] for i in idx]
 
     def match(self, label: str) -> tuple[list[int], str]:
@@ -173,7 +189,7 @@ class PartLabelSegmenter:
 
     def face_mask(self, label: str) -> np.ndarray:
         """(F,) bool: faces of the part(s) the label refers to."""
-        idx, _ = self._matcher.match(label)
+        idx, _ = self.match(label)
         return np.isin(self.face_labels, idx)
 
     def __call__(self, rgb, label, *, depth=None, face_ids=None) -> np.ndarray:

@@ -1,0 +1,122 @@
+"""Regions without part labels: the geometric segmenter's region against the true part.
+
+Every built-in object's functional parts (:data:`GEOMETRIC_PARTS`) with the object's labels **hidden** (its
+``face_labels`` / ``part_names`` stripped before loading): ``propose_regions(mesh, part)`` picks the geometric
+segmenter (the default for an unlabelled mesh), which decomposes the mesh, names the parts and renders the
+prompt's part through the usual view filter and vote; the row's area IoU compares the selected faces with the
+true part's faces (area-weighted intersection over union). Also per row: the names of the parts found and the
+seconds (decomposition, naming and the region proposal together)::
+
+    ifg-warp bench segment --out docs/bench/segment_cpu.json
+
+``--soften N`` measures the same on softened copies (each subdivided to edges of at most ``soften_edge`` and
+smoothed by N Taubin rounds, so that no crease stays sharp: closer to a scanned mesh than the CSG originals).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+from .common import BenchConfigError, Recorder, check_positive
+
+#: built-in object -> its functional parts measured (the screwdriver's shaft and the bodies are left out)
+GEOMETRIC_PARTS: dict[str, tuple[str, ...]] = {
+    "mug": ("handle",), "bottle": ("neck", "cap"), "hammer": ("handle", "head"), "spoon": ("handle", "bowl"),
+    "pan": ("handle",), "spray_bottle": ("neck", "trigger"), "drill": ("grip", "trigger"),
+    "screwdriver": ("handle",), "knife": ("handle", "blade"),
+}
+
+
+@dataclasses.dataclass
+class SegmentBench:
+    """Area IoU of the geometric segmenter's region with the true part, labels hidden, on every built-in object."""
+
+    device: str = "cpu"
+    """Warp device (cpu, cuda:0)"""
+    views: int = 32
+    """camera views per region"""
+    res: int = 128
+    """image width and height [px]"""
+    objects: tuple[str, ...] = tuple(GEOMETRIC_PARTS)
+    """built-in objects"""
+    soften: int = 0
+    """Taubin smoothing rounds applied to a subdivided copy of each object (0 = the objects as built)"""
+    soften_edge: float = 0.004
+    """longest edge of that subdivided copy [m]"""
+    out: Path = Path("outputs/bench/segment.json")
+    """JSON output [path]"""
+
+
+def unlabelled(mesh):
+    """A copy of the trimesh ``mesh`` without part labels (``face_labels`` / ``part_names`` dropped)."""
+    out = mesh.copy()
+    for key in ("face_labels", "part_names"):
+        out.metadata.pop(key, None)
+    return out
+
+
+def softened(mesh, labels, rounds: int, max_edge: float):
+    """(copy of ``mesh`` subdivided to edges <= ``max_edge`` [m] and Taubin-smoothed ``rounds`` times, its labels)."""
+    import trimesh
+
+    v, f, idx = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=max_edge, return_index=True)
+    out = trimesh.Trimesh(v, f, process=False)
+    trimesh.smoothing.filter_taubin(out, iterations=int(rounds))
+    return out, labels[idx]
+
+
+def area_iou(areas, selected, truth) -> float:
+    """Area-weighted intersection over union of two (F,) bool face masks."""
+    union = float(areas[selected | truth].sum())
+    return float(areas[selected & truth].sum()) / union if union > 0 else 0.0
+
+
+def run(cfg: SegmentBench) -> dict:
+    """Run the benchmark; writes ``cfg.out`` after every row and returns the JSON document."""
+    import numpy as np
+
+    from ifg_warp.objects import builtin_object, load_object
+    from ifg_warp.regions import RegionCfg, RegionError, propose_regions
+    from ifg_warp.runtime import resolve_device
+
+    check_positive(views=cfg.views, res=cfg.res)
+    bad = [o for o in cfg.objects if o not in GEOMETRIC_PARTS]
+    if bad:
+        raise BenchConfigError(f"--objects: unknown {bad}; choose from {list(GEOMETRIC_PARTS)}")
+    if cfg.soften < 0 or not cfg.soften_edge > 0:
+        raise BenchConfigError("--soften must be >= 0 and --soften-edge > 0")
+    dev = resolve_device(cfg.device)
+    rcfg = RegionCfg(width=cfg.res, height=cfg.res)
+    rec = Recorder("segment", cfg, dev, views=cfg.views, width=cfg.res, height=cfg.res, soften=cfg.soften)
+    rec.config("regions", rcfg)
+    for name in cfg.objects:
+        tm = builtin_object(name)
+        labels = np.asarray(tm.metadata["face_labels"])
+        part_names = list(tm.metadata["part_names"])
+        if cfg.soften:
+            tm, labels = softened(tm, labels, cfg.soften, cfg.soften_edge)
+        obj = load_object(unlabelled(tm), name=name)
+        areas = np.asarray(obj.trimesh.area_faces)
+        for part in GEOMETRIC_PARTS[name]:
+            truth = labels == part_names.index(part)
+            t0 = time.perf_counter()
+            try:
+                res = propose_regions(obj, part, n_views=cfg.views, cfg=rcfg, device=dev)
+                sel = res.face_mask(part)
+                found, used, error = res.parts[part], res.segmenter, None
+            except RegionError as e:
+                sel, found, used, error = np.zeros_like(truth), [], "geometric", str(e)
+            row = {"object": name, "part": part, "area_iou": area_iou(areas, sel, truth), "matched": found,
+                   "segmenter": used, "faces": int(len(areas)), "seconds": time.perf_counter() - t0}
+            if error:
+                row["error"] = error
+            rec.add(row)
+            print(row, flush=True)
+    ious = [r["area_iou"] for r in rec.rows]
+    out = rec.write(median_area_iou=float(np.median(ious)), mean_area_iou=float(np.mean(ious)),
+                    parts_at_least_0_9=int(sum(i >= 0.9 for i in ious)), n_parts=len(ious))
+    print({"median_area_iou": out["median_area_iou"], "mean_area_iou": out["mean_area_iou"],
+           "parts_at_least_0_9": f"{out['parts_at_least_0_9']}/{out['n_parts']}"})
+    return out

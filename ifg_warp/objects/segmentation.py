@@ -1,0 +1,401 @@
+"""Part decomposition of a mesh without labels: concave creases, then thickness (the shape diameter function).
+
+Two cues of where one part of an object ends and the next begins, both from the mesh alone:
+
+1. **Concave creases** (the minima rule of Hoffman and Richards: the visual system cuts shapes along concave
+   discontinuities): faces are grown into *patches* across every edge except concave ones whose dihedral
+   angle exceeds ``crease_deg``. A handle welded onto a mug, a cap screwed onto a neck or a head fitted onto a
+   hammer handle meet at such a crease.
+2. **Thickness jumps** (Shapira, Shamir and Cohen-Or 2008, "consistent mesh partitioning and skeletonisation using
+   the shape diameter function"): each patch whose faces fall into two thickness groups (the exact area-weighted
+   2-means split of log shape diameter) whose typical diameters differ by at least ``sdf_ratio`` is split between
+   them, when the cut is short: its length over the smaller side's area, times the square root of the patch's
+   area, stays below ``split_cut``. This separates smooth transitions with no crease, such as a knife blade
+   growing out of its handle or a cylindrical handle narrowing into a shaft.
+
+Patches smaller than ``min_part_frac`` of the surface area are then merged into the neighbour they meet across the
+gentlest boundary (the smallest mean concave angle, then the longest shared boundary), smallest first, so grip
+ridges join their cap and a lip joins its neck. The result numbers the parts by decreasing area.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from ..config_io import Checks, ConfigError, ConfigIO
+from .shape_diameter import shape_diameter
+
+
+#: slices of the width profile of :func:`split_at_neck`
+PROFILE_BINS = 32
+#: area quantiles of log thickness tried as thresholds of a thickness split (with the 2-means threshold)
+SPLIT_QUANTILES = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
+#: smallest share of the surface area of a patch that :func:`split_at_neck` profiles
+NECK_MIN_FRAC = 0.25
+#: surface samples of that profile
+PROFILE_SAMPLES = 6000
+
+
+class PartSegmentationError(ValueError):
+    """A mesh that cannot be decomposed into parts (empty, no closed surface), or bad settings."""
+
+
+class PartSegmentationCfgError(ConfigError, PartSegmentationError):
+    """A :class:`PartSegmentationCfg` field that is unknown, of the wrong type or out of range."""
+
+
+@dataclass
+class PartSegmentationCfg(ConfigIO):
+    """Options of :func:`segment_parts`.
+
+    Attributes:
+        crease_deg: a concave edge whose dihedral angle exceeds this separates two patches [deg].
+        sdf_ratio: smallest ratio of the two thickness groups' diameters for a thickness split.
+        split_cut: largest cut length of a thickness split over the square root of its smaller side's area: a
+            protrusion cut at its base scores ~sqrt(2 pi r / L) (a mug handle ~1.1 for both ends), a disc-like
+            patch cut along its rim at least 2 sqrt(pi) ~ 3.5.
+        neck_ratio: a waist at most this fraction as wide as the widest slice on each side of it splits an
+            elongated patch (:func:`split_at_neck`).
+        min_part_frac: patches below this fraction of the surface area merge into a neighbour.
+        max_splits: most thickness splits per patch (each split may split again, up to this many times).
+        n_rays: rays per face for the shape diameter; sdf_smooth_iters: its log-space smoothing rounds.
+    """
+
+    crease_deg: float = 25.0
+    sdf_ratio: float = 1.6
+    split_cut: float = 2.0
+    neck_ratio: float = 0.5
+    min_part_frac: float = 0.015
+    max_splits: int = 3
+    n_rays: int = 24
+    sdf_smooth_iters: int = 4
+
+    error_type = PartSegmentationCfgError
+
+    def __post_init__(self) -> None:
+        c = Checks(self)
+        c.number("crease_deg", lo=0, hi=180, lo_open=True, hi_open=True)
+        c.number("sdf_ratio", lo=1, lo_open=True)
+        c.positive("split_cut")
+        c.number("min_part_frac", lo=0, hi=0.5)
+        c.number("neck_ratio", lo=0, hi=1, lo_open=True, hi_open=True)
+        c.integer("max_splits", lo=0)
+        c.integer("n_rays", lo=1)
+        c.integer("sdf_smooth_iters", lo=0)
+
+
+@dataclass
+class MeshParts:
+    """Parts of one mesh.
+
+    Attributes:
+        face_parts: (F,) int64 part index of each face, parts numbered by decreasing area.
+        sdf: (F,) float64 shape diameter of each face [m].
+        areas: (P,) float64 surface area of each part [m^2].
+        adjacency: (P, P) float64 length of the boundary each pair of parts shares [m].
+    """
+
+    face_parts: np.ndarray
+    sdf: np.ndarray
+    areas: np.ndarray
+    adjacency: np.ndarray
+    cfg: PartSegmentationCfg = field(default_factory=PartSegmentationCfg)
+
+    @property
+    def n_parts(self) -> int:
+        return int(len(self.areas))
+
+    def faces(self, part: int) -> np.ndarray:
+        """int64 indices of the faces of ``part``."""
+        return np.nonzero(self.face_parts == int(part))[0]
+
+
+# ------------------------------------------------------------------------------------------------- edges
+class FaceGraph:
+    """Edge-adjacent face pairs of a mesh with their shared edge length [m] and concave dihedral angle [deg]."""
+
+    def __init__(self, tm: trimesh.Trimesh):
+        self.n_faces = len(tm.faces)
+        self.pairs = np.asarray(tm.face_adjacency, dtype=np.int64).reshape(-1, 2)
+        edges = np.asarray(tm.face_adjacency_edges, dtype=np.int64).reshape(-1, 2)
+        v = np.asarray(tm.vertices, dtype=np.float64)
+        self.length = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1) if len(edges) else np.zeros(0)
+        angle = np.degrees(np.asarray(tm.face_adjacency_angles, dtype=np.float64))
+        convex = np.asarray(tm.face_adjacency_convex, dtype=bool) if len(edges) else np.zeros(0, bool)
+        self.concave = np.where(convex, 0.0, angle)
+        self.area = np.asarray(tm.area_faces, dtype=np.float64)
+        self.centers = np.asarray(tm.triangles_center, dtype=np.float64)
+
+    def components(self, keep_edge: np.ndarray, subset: np.ndarray | None = None) -> np.ndarray:
+        """(F,) component index over the kept edges (faces outside ``subset`` get -1)."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        F = self.n_faces
+        inside = np.ones(F, bool) if subset is None else subset
+        e = keep_edge & inside[self.pairs[:, 0]] & inside[self.pairs[:, 1]]
+        p = self.pairs[e]
+        g = coo_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(F, F))
+        _, cc = connected_components(g, directed=False)
+        out = np.full(F, -1, dtype=np.int64)
+        _, out[inside] = np.unique(cc[inside], return_inverse=True)
+        return out
+
+    def boundary(self, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For every pair of distinct labels that touch: (pairs (M, 2) a < b, shared length, mean concave angle)."""
+        la, lb = labels[self.pairs[:, 0]], labels[self.pairs[:, 1]]
+        cross = la != lb
+        a, b = np.minimum(la, lb)[cross], np.maximum(la, lb)[cross]
+        ln, cc = self.length[cross], self.concave[cross]
+        if a.size == 0:
+            return np.zeros((0, 2), np.int64), np.zeros(0), np.zeros(0)
+        keys, inv = np.unique(np.stack([a, b], axis=1), axis=0, return_inverse=True)
+        inv = inv.reshape(-1)
+        length = np.bincount(inv, weights=ln, minlength=len(keys))
+        angle = np.bincount(inv, weights=ln * cc, minlength=len(keys)) / np.maximum(length, 1e-300)
+        return keys, length, angle
+
+
+# ---------------------------------------------------------------------------------------------- splitting
+def two_means_1d(x: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
+    """Exact weighted 1-D 2-means: (threshold, mean of the low group, mean of the high group)."""
+    order = np.argsort(x, kind="stable")
+    xs, ws = x[order], w[order]
+    cw = np.cumsum(ws)
+    cx = np.cumsum(ws * xs)
+    cx2 = np.cumsum(ws * xs * xs)
+    W, X, X2 = cw[-1], cx[-1], cx2[-1]
+    wl, xl, x2l = cw[:-1], cx[:-1], cx2[:-1]
+    wr, xr, x2r = W - wl, X - xl, X2 - x2l
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sse = (x2l - xl * xl / wl) + (x2r - xr * xr / wr)
+    sse = np.where((wl > 0) & (wr > 0) & (xs[1:] > xs[:-1]), sse, np.inf)
+    if not np.isfinite(sse).any():
+        return float(xs[0]), float(xs[0]), float(xs[0])
+    k = int(np.argmin(sse))
+    return float(0.5 * (xs[k] + xs[k + 1])), float(xl[k] / wl[k]), float(xr[k] / wr[k])
+
+
+def _majority_smooth(graph: FaceGraph, labels: np.ndarray, inside: np.ndarray, iters: int = 3) -> np.ndarray:
+    """Binary labels (0/1) on ``inside`` faces <- the length-weighted majority of self + neighbours, ``iters`` times."""
+    lab = labels.astype(np.float64)
+    p = graph.pairs[inside[graph.pairs[:, 0]] & inside[graph.pairs[:, 1]]]
+    ln = graph.length[inside[graph.pairs[:, 0]] & inside[graph.pairs[:, 1]]]
+    for _ in range(iters):
+        acc = np.zeros(graph.n_faces)
+        wsum = np.zeros(graph.n_faces)
+        np.add.at(acc, p[:, 0], ln * lab[p[:, 1]])
+        np.add.at(acc, p[:, 1], ln * lab[p[:, 0]])
+        np.add.at(wsum, p[:, 0], ln)
+        np.add.at(wsum, p[:, 1], ln)
+        frac = np.where(wsum > 0, acc / np.maximum(wsum, 1e-300), lab)
+        lab = np.where(inside, (0.5 * lab + 0.5 * frac) > 0.5, lab).astype(np.float64)
+    return lab.astype(np.int64)
+
+
+def split_by_thickness(graph: FaceGraph, log_sdf: np.ndarray, faces: np.ndarray, cfg: PartSegmentationCfg):
+    """Split a patch (face indices) into its thin and thick groups, or None when the split is not a part boundary
+    (groups too alike, a side too small, or a long cut: see :class:`PartSegmentationCfg`)."""
+    area = graph.area
+    total = float(area[faces].sum())
+    if faces.size < 8 or total <= 0:
+        return None
+    x, w = log_sdf[faces], area[faces]
+    order = np.argsort(x)
+    cw = np.cumsum(w[order]) / total
+    thresholds = {two_means_1d(x, w)[0]} | {float(x[order][np.searchsorted(cw, q)]) for q in SPLIT_QUANTILES}
+    inside = np.zeros(graph.n_faces, bool)
+    inside[faces] = True
+    best, best_score = None, cfg.split_cut
+    for thr in sorted(thresholds):
+        lo, hi = x <= thr, x > thr
+        if not lo.any() or not hi.any():
+            continue
+        if np.average(x[hi], weights=w[hi]) - np.average(x[lo], weights=w[lo]) < np.log(cfg.sdf_ratio):
+            continue
+        side = np.zeros(graph.n_faces, np.int64)
+        side[faces] = hi
+        side = _majority_smooth(graph, side, inside)
+        pieces = []
+        for s in (0, 1):  # the largest connected piece of each side; the crumbs go to the other side
+            sel = inside & (side == s)
+            if not sel.any():
+                break
+            cc = graph.components(np.ones(len(graph.pairs), bool), subset=sel)
+            big = np.argmax(np.bincount(cc[sel], weights=area[sel]))
+            pieces.append(np.nonzero(sel & (cc == big))[0])
+        if len(pieces) < 2:
+            continue
+        small = min(float(area[pieces[0]].sum()), float(area[pieces[1]].sum()))
+        if small < cfg.min_part_frac * total:
+            continue
+        means = [np.average(log_sdf[q], weights=area[q] + 1e-300) for q in pieces]
+        if abs(means[1] - means[0]) < np.log(cfg.sdf_ratio):  # the connected pieces must still differ
+            continue
+        lab = np.full(graph.n_faces, -1, np.int64)
+        lab[pieces[0]], lab[pieces[1]] = 0, 1
+        la, lb = lab[graph.pairs[:, 0]], lab[graph.pairs[:, 1]]
+        cut = float(graph.length[(la >= 0) & (lb >= 0) & (la != lb)].sum())
+        score = cut / np.sqrt(small)
+        if score < best_score:
+            best, best_score = pieces, score
+    if best is None:
+        return None
+    pieces = best
+    rest = np.setdiff1d(faces, np.concatenate(pieces))
+    return pieces, rest
+
+
+def split_at_neck(graph: FaceGraph, tri: np.ndarray, faces: np.ndarray, cfg: PartSegmentationCfg):
+    """Split an elongated patch across its narrowest waist, or None when it has none.
+
+    Only patches of at least ``NECK_MIN_FRAC`` of the surface are profiled (the bulk of an object that no crease
+    or thickness jump divided, not the parts already found). The patch's width (its extent along the second principal direction) is profiled in ``PROFILE_BINS`` slices
+    along the first; a waist is an interior slice at most ``cfg.neck_ratio`` as wide as the widest slice on
+    *each* side of it (a spoon's neck between bowl and handle end; a uniform or tapering bar has none). The patch
+    is cut by the plane through the waist, perpendicular to the long direction."""
+    area = graph.area
+    total = float(area[faces].sum())
+    if faces.size < 16 or total < NECK_MIN_FRAC * float(area.sum()):
+        return None
+    p = surface_points(tri, faces, area, PROFILE_SAMPLES)
+    c = p.mean(axis=0)
+    _, vecs = np.linalg.eigh(np.cov((p - c).T))
+    t, u = (p - c) @ vecs[:, 2], (p - c) @ vecs[:, 1]
+    span_t, span_u = float(np.ptp(t)), float(np.ptp(u))
+    if span_t < 2.0 * span_u or span_u <= 0:
+        return None
+    edges = np.linspace(t.min(), t.max(), PROFILE_BINS + 1)
+    b = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, PROFILE_BINS - 1)
+    share = np.bincount(b, minlength=PROFILE_BINS) / len(p)
+    width = np.array([np.ptp(u[b == k]) if (b == k).sum() >= 4 else np.nan for k in range(PROFILE_BINS)])
+    if np.isnan(width).any():
+        return None
+    best, best_w = None, np.inf
+    for k in range(2, PROFILE_BINS - 2):
+        left, right = np.percentile(width[:k], 90), np.percentile(width[k + 1:], 90)
+        lo_share, hi_share = share[:k].sum(), share[k + 1:].sum()
+        if width[k] <= cfg.neck_ratio * min(left, right) and min(lo_share, hi_share) >= 0.1 and width[k] < best_w:
+            best, best_w = k, width[k]
+    if best is None:
+        return None
+    cut = 0.5 * (edges[best] + edges[best + 1])
+    tf = (graph.centers[faces] - c) @ vecs[:, 2]
+    return [faces[tf <= cut], faces[tf > cut]], np.zeros(0, np.int64)
+
+
+def surface_points(tri: np.ndarray, faces: np.ndarray, area: np.ndarray, n: int) -> np.ndarray:
+    """``n`` points spread over the faces ``faces`` of the triangles ``tri`` (F, 3, 3) by area (fixed seed)."""
+    rng = np.random.default_rng(0)
+    w = area[faces] / area[faces].sum()
+    f = faces[rng.choice(len(faces), size=n, p=w)]
+    r = rng.random((n, 2))
+    flip = r.sum(axis=1) > 1
+    r[flip] = 1 - r[flip]
+    t = tri[f]
+    return t[:, 0] + r[:, :1] * (t[:, 1] - t[:, 0]) + r[:, 1:] * (t[:, 2] - t[:, 0])
+
+
+# --------------------------------------------------------------------------------------------------- main
+def _relabel_by_area(labels: np.ndarray, area: np.ndarray) -> np.ndarray:
+    ids, inv = np.unique(labels, return_inverse=True)
+    a = np.bincount(inv, weights=area)
+    rank = np.empty(len(ids), np.int64)
+    rank[np.argsort(-a, kind="stable")] = np.arange(len(ids))
+    return rank[inv]
+
+
+def _absorb(graph: FaceGraph, labels: np.ndarray, faces: np.ndarray) -> None:
+    """Give unlabelled faces (``faces``, labels -1) the label of their labelled neighbours, ring by ring."""
+    todo = faces.copy()
+    for _ in range(graph.n_faces):
+        if todo.size == 0:
+            return
+        la, lb = labels[graph.pairs[:, 0]], labels[graph.pairs[:, 1]]
+        m = (la < 0) & (lb >= 0)
+        labels[graph.pairs[m, 0]] = lb[m]
+        m = (lb < 0) & (la >= 0)
+        labels[graph.pairs[m, 1]] = la[m]
+        left = todo[labels[todo] < 0]
+        if left.size == todo.size:
+            labels[left] = labels.max() + 1  # an island with no labelled neighbour is a part of its own
+            return
+        todo = left
+
+
+def merge_small(graph: FaceGraph, labels: np.ndarray, min_area: float) -> np.ndarray:
+    """Merge parts smaller than ``min_area`` [m^2] into the neighbour across the gentlest boundary, smallest first."""
+    labels = labels.copy()
+    while True:
+        ids, inv = np.unique(labels, return_inverse=True)
+        if len(ids) < 2:
+            return labels
+        a = np.bincount(inv, weights=graph.area)
+        small = np.nonzero(a < min_area)[0]
+        if small.size == 0:
+            return labels
+        keys, length, angle = graph.boundary(inv)
+        moved = False
+        for p in small[np.argsort(a[small])]:
+            m = (keys[:, 0] == p) | (keys[:, 1] == p)
+            if not m.any():
+                continue
+            nb = np.where(keys[m, 0] == p, keys[m, 1], keys[m, 0])
+            ang, ln = angle[m], length[m]
+            best = np.lexsort((-ln, np.round(ang / 5.0)))[0]  # gentlest boundary (5 deg bins), then the longest
+            labels[inv == p] = ids[nb[best]]
+            moved = True
+            break
+        if not moved:
+            return labels
+
+
+def segment_parts(mesh, cfg: PartSegmentationCfg | None = None, *, device=None) -> MeshParts:
+    """Parts of ``mesh`` (``trimesh.Trimesh`` or ``ObjectMesh``) by concave creases and thickness (module docstring).
+
+    Raises :class:`PartSegmentationError` for an empty mesh or one with no closed surface to measure.
+    """
+    cfg = PartSegmentationCfg() if cfg is None else cfg
+    if not isinstance(cfg, PartSegmentationCfg):
+        raise PartSegmentationError(f"cfg must be a PartSegmentationCfg, got {type(cfg).__name__}")
+    tm = getattr(mesh, "trimesh", mesh)
+    if not isinstance(tm, trimesh.Trimesh) or len(tm.faces) == 0:
+        raise PartSegmentationError("segment_parts: mesh must be a non-empty trimesh.Trimesh or ObjectMesh")
+    try:
+        sdf = shape_diameter(tm, n_rays=cfg.n_rays, smooth_iters=cfg.sdf_smooth_iters, device=device)
+    except ValueError as e:
+        raise PartSegmentationError(str(e)) from e
+    graph = FaceGraph(tm)
+    log_sdf = np.log(sdf)
+    tri = np.asarray(tm.triangles, dtype=np.float64)
+    labels = graph.components(graph.concave <= cfg.crease_deg)
+    # thickness splits, patch by patch (largest first), each piece may split again
+    todo = [(np.nonzero(labels == p)[0], 0) for p in range(labels.max() + 1)]
+    out = np.full(graph.n_faces, -1, np.int64)
+    n, leftovers = 0, []
+    while todo:
+        faces, depth = todo.pop()
+        res = None
+        if depth < cfg.max_splits:
+            res = split_by_thickness(graph, log_sdf, faces, cfg) or split_at_neck(graph, tri, faces, cfg)
+        if res is None:
+            out[faces] = n
+            n += 1
+            continue
+        pieces, rest = res
+        todo += [(p, depth + 1) for p in pieces]
+        leftovers.append(rest)
+    if leftovers:
+        _absorb(graph, out, np.concatenate(leftovers))
+    out = merge_small(graph, out, cfg.min_part_frac * float(graph.area.sum()))
+    out = _relabel_by_area(out, graph.area)
+    P = int(out.max()) + 1
+    areas = np.bincount(out, weights=graph.area, minlength=P)
+    adjacency = np.zeros((P, P))
+    keys, length, _ = graph.boundary(out)
+    adjacency[keys[:, 0], keys[:, 1]] = length
+    adjacency[keys[:, 1], keys[:, 0]] = length
+    return MeshParts(face_parts=out, sdf=sdf, areas=areas, adjacency=adjacency, cfg=cfg)
