@@ -19,6 +19,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -31,6 +32,14 @@ class Demo:
     """built-in object name (see ``ifg_warp.list_builtin_objects()``)"""
     prompt: str = "handle"
     """task prompt / part label for the useful region"""
+    segmenter: Literal["auto", "labels", "geometric", "transformers"] = "auto"
+    """who finds the part: auto (the part labels when the mesh has them, else geometric), labels (the mesh's part
+    labels), geometric (a part decomposition named by shape rules, ignores labels), transformers (OWLv2 + SAM from
+    --detector-dir and --sam-dir)"""
+    detector_dir: Path | None = None
+    """--segmenter transformers: local folder of the OWLv2 detector (see docs/pipeline.md)"""
+    sam_dir: Path | None = None
+    """--segmenter transformers: local folder of SAM (see docs/pipeline.md)"""
     n_grasps: int = 16
     """grasps to optimise"""
     iters: int = 300
@@ -67,6 +76,7 @@ def check_demo(cfg: Demo) -> None:
         check_prompt(cfg.prompt)
     except ValueError as e:
         raise ValueError(f"--prompt: {e}") from e
+    check_segmenter_args(cfg)
     check_int(cfg.n_grasps, "--n-grasps", minimum=1)
     check_int(cfg.iters, "--iters", minimum=0)
     check_int(cfg.sim_trials, "--sim-trials", minimum=1)
@@ -84,6 +94,41 @@ def check_demo(cfg: Demo) -> None:
         raise ValueError(f"--out {str(out)!r} is not a writable folder: {e.strerror or e}") from e
 
 
+def check_segmenter_args(cfg: Demo) -> None:
+    """``--segmenter`` and its folders: transformers needs both existing folders, the others take none."""
+    from .enums import SegmenterKind
+
+    kind = SegmenterKind.parse(cfg.segmenter, "--segmenter")
+    dirs = {"--detector-dir": cfg.detector_dir, "--sam-dir": cfg.sam_dir}
+    if kind != SegmenterKind.TRANSFORMERS:
+        given = [k for k, v in dirs.items() if v is not None]
+        if given:
+            raise ValueError(f"{' and '.join(given)} only go with --segmenter transformers (got --segmenter {kind})")
+        return
+    for flag, d in dirs.items():
+        if d is None:
+            raise ValueError(f"--segmenter transformers needs {flag}: a local folder of saved weights "
+                             "(docs/pipeline.md says which to download)")
+        if not Path(d).is_dir():
+            raise ValueError(f"{flag} {str(d)!r} is not a folder")
+
+
+def make_segmenter(cfg: Demo, obj, device):
+    """The segmenter ``--segmenter`` names for the loaded object (None for auto: the pipeline's default)."""
+    from .enums import SegmenterKind
+    from .regions import GeometricSegmenter, PartLabelSegmenter, TransformersSegmenter
+
+    kind = SegmenterKind.parse(cfg.segmenter, "--segmenter")
+    if kind == SegmenterKind.LABELS:
+        return PartLabelSegmenter(obj)
+    if kind == SegmenterKind.GEOMETRIC:
+        return GeometricSegmenter(obj, device=device)
+    if kind == SegmenterKind.TRANSFORMERS:
+        torch_device = "cuda" if str(device).startswith("cuda") else "cpu"
+        return TransformersSegmenter(str(cfg.detector_dir), str(cfg.sam_dir), device=torch_device)
+    return None
+
+
 def run_demo(cfg: Demo) -> dict:
     from .objects import builtin_object, load_object
     from .pipeline import generate
@@ -98,10 +143,11 @@ def run_demo(cfg: Demo) -> dict:
     print(f"[1-2/3] useful region for '{cfg.prompt}' on {cfg.object} ({len(obj.trimesh.faces)} faces), then "
           f"{cfg.n_grasps} grasps x {cfg.iters} steps on {dev} ...", flush=True)
     gen = generate(obj, cfg.prompt, n_grasps=cfg.n_grasps, optimize_cfg=OptimizeCfg(n_iters=cfg.iters, progress=True),
-                   device=dev, seed=cfg.seed)
+                   segmenter=make_segmenter(cfg, obj, dev), device=dev, seed=cfg.seed)
     res = gen.result
     truth = obj.face_mask(gen.label) if obj.part_names and gen.label in obj.part_names else None
-    stages = {"region": {"label": gen.label, "faces": int(len(gen.region_faces)),
+    stages = {"region": {"label": gen.label, "segmenter": gen.regions.segmenter, "parts": gen.regions.parts[gen.label],
+                         "faces": int(len(gen.region_faces)),
                          "kept_views": int(len(gen.regions.kept_views[gen.label])), "views": int(len(gen.regions.mask_sizes[gen.label])),
                          "seconds": float(sum(gen.regions.timings.values())) if isinstance(gen.regions.timings, dict) else None}}
     if truth is not None:
@@ -129,7 +175,7 @@ def run_demo(cfg: Demo) -> dict:
                                         "outcomes": dict(zip(r.tolist(), map(int, c)))}
     else:
         stages["simulate"] = {"status": "skipped (--no-sim)"}
-    summary = {"object": cfg.object, "prompt": cfg.prompt, "device": str(dev), "stages": stages,
+    summary = {"object": cfg.object, "prompt": cfg.prompt, "segmenter": gen.regions.segmenter, "device": str(dev), "stages": stages,
                "outputs": {"grasps": str(out / "grasps.npz"), "picture": str(out / "grasps.png"),
                            "summary": str(out / "summary.json"),
                            **({"evaluation": str(out / "evaluation.npz")} if cfg.sim else {})},

@@ -26,7 +26,7 @@ def test_bench_help_lists_every_benchmark(capsys):
     out = capsys.readouterr().out
     for name in BENCHMARKS:
         assert name in out, name
-    assert len(BENCHMARKS) == 11
+    assert len(BENCHMARKS) == 12
 
 
 def _run(tmp_path, name: str, *args: str) -> dict:
@@ -63,6 +63,14 @@ def test_regions_device_pipeline_matches_host_reference(tmp_path):
     assert [(r["kind"], r["path"]) for r in d["rows"]] == [("cold", "device"), ("warm", "device"), ("warm", "host_reference")]
     assert d["matches_reference"] is True and d["rays"] == 4 * 32 * 32
     assert d["warm_mean"]["total_s"] > 0 and 0.0 < d["warm_mean"]["area_iou"] <= 1.0
+
+
+def test_segment_finds_parts_with_labels_hidden(tmp_path):
+    """Two built-in objects with their labels hidden: the geometric segmenter's regions overlap the true parts."""
+    d = _run(tmp_path, "segment", "--objects", "mug", "knife", "--views", "24", "--res", "96")
+    assert [(r["object"], r["part"]) for r in d["rows"]] == [("mug", "handle"), ("knife", "handle"), ("knife", "blade")]
+    assert all(r["segmenter"] == "geometric" and r["area_iou"] >= 0.8 for r in d["rows"])
+    assert d["median_area_iou"] == sorted(r["area_iou"] for r in d["rows"])[1]
 
 
 def test_sim_throughput_box_cage_holds(tmp_path):

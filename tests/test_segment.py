@@ -271,3 +271,16 @@ def test_label_proposer_against_stub(stub_server, mug_views, monkeypatch):
         dead("pour water")
     with pytest.raises(ValueError, match="http"):
         LabelProposer(LabelProposalCfg(url="ftp://x"))
+
+
+def test_demo_builds_the_transformers_segmenter_from_local_folders(tiny_models, monkeypatch):
+    """``ifg-warp demo --segmenter transformers --detector-dir D --sam-dir S`` reads the saved models in D and S."""
+    from ifg_warp.cli import Demo, check_segmenter_args, make_segmenter
+
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    det, sam = tiny_models
+    cfg = Demo(segmenter="transformers", detector_dir=det, sam_dir=sam)
+    check_segmenter_args(cfg)
+    seg = make_segmenter(cfg, builtin_object("mug"), "cpu")
+    assert isinstance(seg, TransformersSegmenter) and seg.kind == "transformers"
+    assert make_segmenter(Demo(), builtin_object("mug"), "cpu") is None  # auto: the pipeline's default

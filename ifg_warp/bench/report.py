@@ -16,6 +16,7 @@ from pathlib import Path
 
 from .common import BenchConfigError
 from .tables import (CPU_NAME, agreement_table, card, energy_table, load_jsonl, quality_table, regions_table, rerun,
+                     segment_table,
                      rows_of, scene_build_table, sim_rows_table, sim_setup, sim_success_table, step_profile_tables,
                      throughput_table, date_note)
 
@@ -63,6 +64,7 @@ FILES = {
     "optimize_throughput": ["optimize_throughput_b4096_h100.json", "optimize_throughput_b4096_refine_off_h100.json"],
     "quality": ["quality_b1024_h100.json", "quality_whole_b1024_h100.json", "quality_b64_cpu.json"],
     "regions": ["regions_h100.json", "regions_h200.json", "regions_cpu.json"],
+    "segment": ["segment_cpu.json", "segment_soft10_cpu.json"],
     "sim_throughput": ["sim_throughput_mug_h200.json"]
     + [f"sim_throughput_box_cage_h100_run{i}.json" for i in range(1, 6)]
     + ["sim_throughput_box_cage_put_data_h100_run1.json", "sim_throughput_box_cage_put_data_h100_run2.json",
@@ -209,6 +211,18 @@ def render(bench_dir: Path) -> str:
                      "same region. Target: < 10 s on CPU, < 0.3 s on the H100.\n\n" + regions_table([d for _, d in regs]) + "\n"
                      + rerun(*(f"ifg-warp bench regions --device {'cpu' if card(d) == CPU_NAME else 'cuda:0'} {_OUT}{n}"
                                 for n, d in regs)))
+
+    # -- regions without part labels
+    segs = [(n, d) for n in FILES["segment"] if (d := load(n)) is not None]
+    if segs:
+        parts.append("## Regions without part labels\n\nThe geometric segmenter (part decomposition + naming rules, the "
+                     "default for unlabelled meshes) on the built-in objects with their labels hidden: area IoU of "
+                     "`propose_regions(mesh, part)`'s region with the true part, 32 views at 128x128. *softened*: the "
+                     "same objects subdivided to 4 mm edges and smoothed by 10 Taubin rounds, so no crease stays sharp: the hard case, "
+                     "where only thickness jumps and waists remain (the pan, spray bottle and drill then stay one part, "
+                     "and the vote on their ~60k small faces loses more of each part). Goal (as built): median >= 0.9.\n\n" + segment_table([d for _, d in segs]) + "\n"
+                     + rerun("ifg-warp bench segment --out docs/bench/segment_cpu.json",
+                             "ifg-warp bench segment --soften 10 --out docs/bench/segment_soft10_cpu.json"))
 
     # -- simulation throughput
     parts.append("## Simulation throughput\n\nTrials per second of whole `evaluate` calls at the defaults (sequential "

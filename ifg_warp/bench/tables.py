@@ -129,6 +129,22 @@ def regions_table(files: list[dict]) -> str:
                    "deproject + vote", "area IoU", "host reference, warm [s]", "same region"], out)
 
 
+def segment_table(files: list[dict]) -> str:
+    """One column per file (objects as built, softened), one row per object part, then the median."""
+    heads = [("softened" if d.get("soften") else "as built") for d in files]
+    keys = [(r["object"], r["part"]) for r in rows_of(files[0])]
+    by = [{(r["object"], r["part"]): r for r in rows_of(d)} for d in files]
+    out = []
+    for k in keys:
+        cells = []
+        for b in by:
+            r = b.get(k)
+            cells.append("-" if r is None else num(r["area_iou"]) + (" (not found)" if r.get("error") else ""))
+        out.append([k[0].replace("_", " "), k[1], *cells])
+    out.append(["**median**", "", *[f"**{d['median_area_iou']:.2f}**" for d in files]])
+    return f"CPU{date_note(files[0])}.\n\n" + table(["object", "part", *heads], out)
+
+
 def sim_rows_table(items: list[tuple[str, dict]]) -> str:
     """Simulation throughput rows: (label, file) pairs, every row of each file."""
     out = []
