@@ -179,8 +179,8 @@ def test_clear_errors():
         propose_regions(tm, "propeller", n_views=4, cfg=RegionCfg(width=32, height=32))
     with pytest.raises(RegionError, match="n_views"):
         propose_regions(tm, "handle", n_views=0)
-    with pytest.raises(RegionError, match="no part labels"):
-        propose_regions(trimesh.creation.box(), "handle", n_views=4)
+    with pytest.raises(RegionError, match=r"names no part the geometric segmenter found .* found: body"):
+        propose_regions(trimesh.creation.box(), "handle", n_views=4)  # no labels: the geometric parts
     with pytest.raises(RegionError, match="cameras"):
         propose_regions(tm, "handle", n_views=4, cameras="orbit")
     with pytest.raises(RegionError, match="no pixel"):
