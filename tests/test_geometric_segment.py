@@ -97,6 +97,28 @@ def test_naming_rules_on_synthetic_shapes():
     assert _iou(tm, seg.face_mask("cap"), z > 0.1801) >= 0.9
 
 
+def test_smooth_hammer_and_a_cap_on_its_own_shell():
+    """No crease left (a hammer-like bar and head, subdivided and smoothed): the width step splits the head off; a cap
+    modelled as a separate shell just above its bottle still counts as sitting on it."""
+    import manifold3d as m3d
+
+    bar = m3d.Manifold.cube((200.0, 24.0, 20.0), center=True)
+    head = m3d.Manifold.cube((30.0, 90.0, 28.0), center=True).translate((100.0, 0.0, 0.0))
+    tm = _manifold_mesh(bar + head)
+    tm = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(tm.vertices, tm.faces, 0.005))
+    trimesh.smoothing.filter_taubin(tm, iterations=10)
+    seg = GeometricSegmenter(tm)
+    x = tm.triangles_center[:, 0]
+    assert {"handle", "head"} <= set(seg.part_names)
+    assert _iou(tm, seg.face_mask("head"), x > 0.084) >= 0.8
+    assert _iou(tm, seg.face_mask("handle"), x < 0.084) >= 0.9
+    body = _manifold_mesh(m3d.Manifold.cylinder(150.0, 35.0, -1.0, 64))
+    cap = _manifold_mesh(m3d.Manifold.cylinder(15.0, 14.0, -1.0, 48).translate((0.0, 0.0, 150.5)))
+    tm = trimesh.util.concatenate([body, cap])
+    seg = GeometricSegmenter(tm)
+    assert _iou(tm, seg.face_mask("cap"), tm.triangles_center[:, 2] > 0.1502) >= 0.95
+
+
 def test_a_prompt_naming_no_part_found_is_refused():
     box = trimesh.creation.box((0.05, 0.05, 0.05))
     seg = GeometricSegmenter(box)

@@ -216,13 +216,15 @@ def render(bench_dir: Path) -> str:
     segs = [(n, d) for n in FILES["segment"] if (d := load(n)) is not None]
     if segs:
         parts.append("## Regions without part labels\n\nThe geometric segmenter (part decomposition + naming rules, the "
-                     "default for unlabelled meshes) on the built-in objects with their labels hidden: area IoU of "
-                     "`propose_regions(mesh, part)`'s region with the true part, 32 views at 128x128. *softened*: the "
-                     "same objects subdivided to 4 mm edges and smoothed by 10 Taubin rounds, so no crease stays sharp: the hard case, "
-                     "where only thickness jumps and waists remain (the pan, spray bottle and drill then stay one part, "
-                     "and the vote on their ~60k small faces loses more of each part). Goal (as built): median >= 0.9.\n\n" + segment_table([d for _, d in segs]) + "\n"
-                     + rerun("ifg-warp bench segment --out docs/bench/segment_cpu.json",
-                             "ifg-warp bench segment --soften 10 --out docs/bench/segment_soft10_cpu.json"))
+                     "default for unlabelled meshes) on the built-in objects with their labels hidden, 32 views. "
+                     "*region*: area IoU of `propose_regions(mesh, part)`'s region with the true part; *part*: area "
+                     "IoU of the part the prompt matched, before any view (the decomposition and the naming alone). "
+                     "*softened*: the same objects subdivided to 4 mm edges and smoothed by 10 Taubin rounds, so no "
+                     "crease stays sharp: the hard case, where only thickness jumps, waists and steps remain (the "
+                     "pan, spray bottle and drill then stay one part); their 50k-120k faces need 512 px views for the "
+                     "vote. Goal (as built): median region IoU >= 0.9.\n\n" + segment_table([d for _, d in segs])
+                     + "\n" + rerun("ifg-warp bench segment --out docs/bench/segment_cpu.json",
+                                   "ifg-warp bench segment --soften 10 --res 512 --out docs/bench/segment_soft10_cpu.json"))
 
     # -- simulation throughput
     parts.append("## Simulation throughput\n\nTrials per second of whole `evaluate` calls at the defaults (sequential "

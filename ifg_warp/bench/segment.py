@@ -3,14 +3,19 @@
 Every built-in object's functional parts (:data:`GEOMETRIC_PARTS`) with the object's labels **hidden** (its
 ``face_labels`` / ``part_names`` stripped before loading): ``propose_regions(mesh, part)`` picks the geometric
 segmenter (the default for an unlabelled mesh), which decomposes the mesh, names the parts and renders the
-prompt's part through the usual view filter and vote; the row's area IoU compares the selected faces with the
-true part's faces (area-weighted intersection over union). Also per row: the names of the parts found and the
-seconds (decomposition, naming and the region proposal together)::
+prompt's part through the usual view filter and vote; the row's ``area_iou`` compares the selected faces with
+the true part's faces (area-weighted intersection over union). ``part_area_iou`` compares the faces of the part
+the prompt matched (the decomposition and naming alone, before any view): the difference between the two is what
+the views and the vote lose. Also per row: the names of the parts found and the seconds (decomposition, naming and
+the region proposal together)::
 
     ifg-warp bench segment --out docs/bench/segment_cpu.json
 
 ``--soften N`` measures the same on softened copies (each subdivided to edges of at most ``soften_edge`` and
-smoothed by N Taubin rounds, so that no crease stays sharp: closer to a scanned mesh than the CSG originals).
+smoothed by N Taubin rounds, so that no crease stays sharp: closer to a scanned mesh than the CSG originals); their
+50k-120k faces need finer views for the vote (``--res 512``)::
+
+    ifg-warp bench segment --soften 10 --res 512 --out docs/bench/segment_soft10_cpu.json
 """
 
 from __future__ import annotations
@@ -78,7 +83,8 @@ def run(cfg: SegmentBench) -> dict:
     import numpy as np
 
     from ifg_warp.objects import builtin_object, load_object
-    from ifg_warp.regions import RegionCfg, RegionError, propose_regions
+    from ifg_warp.regions import RegionCfg, RegionError, SegmenterError, propose_regions
+    from ifg_warp.regions.propose import default_segmenter, segmenter_kind
     from ifg_warp.runtime import resolve_device
 
     check_positive(views=cfg.views, res=cfg.res)
@@ -102,20 +108,27 @@ def run(cfg: SegmentBench) -> dict:
         for part in GEOMETRIC_PARTS[name]:
             truth = labels == part_names.index(part)
             t0 = time.perf_counter()
+            seg = default_segmenter(obj, dev)  # what propose_regions picks for an unlabelled mesh
             try:
-                res = propose_regions(obj, part, n_views=cfg.views, cfg=rcfg, device=dev)
+                part_faces = seg.face_mask(part)
+            except SegmenterError:
+                part_faces = np.zeros_like(truth)
+            try:
+                res = propose_regions(obj, part, segmenter=seg, n_views=cfg.views, cfg=rcfg, device=dev)
                 sel = res.face_mask(part)
                 found, used, error = res.parts[part], res.segmenter, None
             except RegionError as e:
-                sel, found, used, error = np.zeros_like(truth), [], "geometric", str(e)
-            row = {"object": name, "part": part, "area_iou": area_iou(areas, sel, truth), "matched": found,
-                   "segmenter": used, "faces": int(len(areas)), "seconds": time.perf_counter() - t0}
+                sel, found, used, error = np.zeros_like(truth), [], segmenter_kind(seg), str(e)
+            row = {"object": name, "part": part, "area_iou": area_iou(areas, sel, truth),
+                   "part_area_iou": area_iou(areas, part_faces, truth), "matched": found, "segmenter": used,
+                   "parts_found": list(seg.part_names), "faces": int(len(areas)), "seconds": time.perf_counter() - t0}
             if error:
                 row["error"] = error
             rec.add(row)
             print(row, flush=True)
     ious = [r["area_iou"] for r in rec.rows]
     out = rec.write(median_area_iou=float(np.median(ious)), mean_area_iou=float(np.mean(ious)),
+                    median_part_area_iou=float(np.median([r["part_area_iou"] for r in rec.rows])),
                     parts_at_least_0_9=int(sum(i >= 0.9 for i in ious)), n_parts=len(ious))
     print({"median_area_iou": out["median_area_iou"], "mean_area_iou": out["mean_area_iou"],
            "parts_at_least_0_9": f"{out['parts_at_least_0_9']}/{out['n_parts']}"})

@@ -130,19 +130,28 @@ def regions_table(files: list[dict]) -> str:
 
 
 def segment_table(files: list[dict]) -> str:
-    """One column per file (objects as built, softened), one row per object part, then the median."""
-    heads = [("softened" if d.get("soften") else "as built") for d in files]
+    """Per object part: the region's and the matched part's area IoU in each file (objects as built, softened)."""
     keys = [(r["object"], r["part"]) for r in rows_of(files[0])]
     by = [{(r["object"], r["part"]): r for r in rows_of(d)} for d in files]
+    head = ["object", "part"]
+    for d in files:
+        tag = f"softened, {d['width']} px" if d.get("soften") else f"as built, {d['width']} px"
+        head += [f"region ({tag})", f"part ({tag})"]
     out = []
     for k in keys:
-        cells = []
+        line = [k[0].replace("_", " "), k[1]]
         for b in by:
             r = b.get(k)
-            cells.append("-" if r is None else num(r["area_iou"]) + (" (not found)" if r.get("error") else ""))
-        out.append([k[0].replace("_", " "), k[1], *cells])
-    out.append(["**median**", "", *[f"**{d['median_area_iou']:.2f}**" for d in files]])
-    return f"CPU{date_note(files[0])}.\n\n" + table(["object", "part", *heads], out)
+            if r is None:
+                line += ["-", "-"]
+            else:
+                line += [num(r["area_iou"]) + (" (not found)" if r.get("error") else ""), num(r.get("part_area_iou"))]
+        out.append(line)
+    last = ["**median**", ""]
+    for d in files:
+        last += [f"**{d['median_area_iou']:.2f}**", num(d.get("median_part_area_iou"))]
+    out.append(last)
+    return f"CPU{date_note(files[0])}.\n\n" + table(head, out)
 
 
 def sim_rows_table(items: list[tuple[str, dict]]) -> str:

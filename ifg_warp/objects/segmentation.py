@@ -1,17 +1,20 @@
-"""Part decomposition of a mesh without labels: concave creases, then thickness (the shape diameter function).
+"""Part decomposition of a mesh without labels: concave creases, thickness (the shape diameter function), waists.
 
-Two cues of where one part of an object ends and the next begins, both from the mesh alone:
+Three cues of where one part of an object ends and the next begins, all from the mesh alone:
 
 1. **Concave creases** (the minima rule of Hoffman and Richards: the visual system cuts shapes along concave
    discontinuities): faces are grown into *patches* across every edge except concave ones whose dihedral
    angle exceeds ``crease_deg``. A handle welded onto a mug, a cap screwed onto a neck or a head fitted onto a
    hammer handle meet at such a crease.
 2. **Thickness jumps** (Shapira, Shamir and Cohen-Or 2008, "consistent mesh partitioning and skeletonisation using
-   the shape diameter function"): each patch whose faces fall into two thickness groups (the exact area-weighted
-   2-means split of log shape diameter) whose typical diameters differ by at least ``sdf_ratio`` is split between
-   them, when the cut is short: its length over the smaller side's area, times the square root of the patch's
-   area, stays below ``split_cut``. This separates smooth transitions with no crease, such as a knife blade
-   growing out of its handle or a cylindrical handle narrowing into a shaft.
+   the shape diameter function"): a patch is split into a thin and a thick side at a threshold of log shape
+   diameter (the exact area-weighted 2-means threshold and a grid ``SPLIT_STEP`` apart) when the two sides'
+   typical diameters differ by at least ``sdf_ratio`` and the cut is short. The smaller side is *opened* first
+   (strips narrower than the thin side's diameter dropped: the rim of a thin wall measures thick, a handle does
+   not); the cut's length over the square root of that side's area must stay below ``split_cut``. This separates
+   smooth transitions with no crease: a knife blade growing out of its handle, a handle out of a thin mug wall.
+3. **Narrow waists and steps** of a large elongated patch's width profile (:func:`split_at_neck`): a spoon's neck
+   between bowl and handle end, a hammer's head on its handle once the crease between them is smoothed away.
 
 Patches smaller than ``min_part_frac`` of the surface area are then merged into the neighbour they meet across the
 gentlest boundary (the smallest mean concave angle, then the longest shared boundary), smallest first, so grip
@@ -31,8 +34,13 @@ from .shape_diameter import shape_diameter
 
 #: slices of the width profile of :func:`split_at_neck`
 PROFILE_BINS = 32
-#: area quantiles of log thickness tried as thresholds of a thickness split (with the 2-means threshold)
-SPLIT_QUANTILES = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
+#: thickness thresholds of a thickness split are tried this ratio apart (from the 2nd to the 98th area percentile
+#: of the patch's diameters, with the exact 2-means threshold)
+SPLIT_STEP = 1.12
+import os
+_DEBUG = bool(os.environ.get("SEGDBG"))
+#: most candidate pieces of the smaller side a thickness split tries (largest first)
+MAX_SPLIT_PIECES = 4
 #: smallest share of the surface area of a patch that :func:`split_at_neck` profiles
 NECK_MIN_FRAC = 0.25
 #: surface samples of that profile
@@ -59,6 +67,7 @@ class PartSegmentationCfg(ConfigIO):
             patch cut along its rim at least 2 sqrt(pi) ~ 3.5.
         neck_ratio: a waist at most this fraction as wide as the widest slice on each side of it splits an
             elongated patch (:func:`split_at_neck`).
+        step_ratio: ... and so does a step between two stretches whose median widths differ by this factor.
         min_part_frac: patches below this fraction of the surface area merge into a neighbour.
         max_splits: most thickness splits per patch (each split may split again, up to this many times).
         n_rays: rays per face for the shape diameter; sdf_smooth_iters: its log-space smoothing rounds.
@@ -66,8 +75,9 @@ class PartSegmentationCfg(ConfigIO):
 
     crease_deg: float = 25.0
     sdf_ratio: float = 1.6
-    split_cut: float = 2.0
+    split_cut: float = 3.3
     neck_ratio: float = 0.5
+    step_ratio: float = 2.5
     min_part_frac: float = 0.015
     max_splits: int = 3
     n_rays: int = 24
@@ -82,6 +92,7 @@ class PartSegmentationCfg(ConfigIO):
         c.positive("split_cut")
         c.number("min_part_frac", lo=0, hi=0.5)
         c.number("neck_ratio", lo=0, hi=1, lo_open=True, hi_open=True)
+        c.number("step_ratio", lo=1, lo_open=True)
         c.integer("max_splits", lo=0)
         c.integer("n_rays", lo=1)
         c.integer("sdf_smooth_iters", lo=0)
@@ -142,6 +153,48 @@ class FaceGraph:
         _, cc = connected_components(g, directed=False)
         out = np.full(F, -1, dtype=np.int64)
         _, out[inside] = np.unique(cc[inside], return_inverse=True)
+        return out
+
+    def distances(self, sources: np.ndarray, within: np.ndarray, limit: float) -> np.ndarray:
+        """(F,) geodesic distance [m] (over face centroids) from the ``sources`` faces, moving through ``within``
+        faces only, up to ``limit`` (inf beyond)."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        F = self.n_faces
+        if not sources.any():
+            return np.full(F, np.inf)
+        e = within[self.pairs[:, 0]] & within[self.pairs[:, 1]]
+        p = self.pairs[e]
+        d = np.linalg.norm(self.centers[p[:, 0]] - self.centers[p[:, 1]], axis=1) + 1e-12
+        g = coo_matrix((d, (p[:, 0], p[:, 1])), shape=(F, F)).tocsr()
+        return dijkstra(g, directed=False, indices=np.nonzero(sources)[0], limit=limit, min_only=True)
+
+    def opened(self, sel: np.ndarray, other: np.ndarray, radius: float, min_area: float = 0.0) -> list[np.ndarray]:
+        """The connected pieces of the faces ``sel`` after a morphological opening of radius ``radius`` [m] against
+        ``other`` (faces nearer than ``radius`` to ``other`` are dropped, each remaining component of at least
+        ``min_area`` [m^2] grown back by ``radius`` inside ``sel``): strips narrower than 2 ``radius`` vanish.
+        Largest first; empty when nothing is left."""
+        if not sel.any():
+            return []
+        F = self.n_faces
+        e = (sel[self.pairs[:, 0]] & other[self.pairs[:, 1]]) | (other[self.pairs[:, 0]] & sel[self.pairs[:, 1]])
+        border = np.zeros(F, bool)
+        border[self.pairs[e].reshape(-1)] = True
+        border &= sel
+        core = sel & ~(self.distances(border, sel, radius) < radius)
+        if not core.any():
+            return []
+        cc = self.components(np.ones(len(self.pairs), bool), subset=core)
+        sizes = np.bincount(cc[core], weights=self.area[core])
+        out = []
+        for c in np.argsort(-sizes):
+            if sizes[c] < min_area or len(out) >= MAX_SPLIT_PIECES:
+                break
+            grown = sel & (self.distances(core & (cc == c), sel, radius) <= radius)
+            gc = self.components(np.ones(len(self.pairs), bool), subset=grown)
+            big = np.argmax(np.bincount(gc[grown], weights=self.area[grown]))
+            out.append(np.nonzero(grown & (gc == big))[0])
         return out
 
     def boundary(self, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -206,7 +259,9 @@ def split_by_thickness(graph: FaceGraph, log_sdf: np.ndarray, faces: np.ndarray,
     x, w = log_sdf[faces], area[faces]
     order = np.argsort(x)
     cw = np.cumsum(w[order]) / total
-    thresholds = {two_means_1d(x, w)[0]} | {float(x[order][np.searchsorted(cw, q)]) for q in SPLIT_QUANTILES}
+    lo_x, hi_x = (float(x[order][np.searchsorted(cw, q)]) for q in (0.02, 0.98))
+    grid = np.arange(lo_x, hi_x, np.log(SPLIT_STEP)) if hi_x > lo_x else np.zeros(0)
+    thresholds = {two_means_1d(x, w)[0]} | {float(t) for t in grid}
     inside = np.zeros(graph.n_faces, bool)
     inside[faces] = True
     best, best_score = None, cfg.split_cut
@@ -219,29 +274,37 @@ def split_by_thickness(graph: FaceGraph, log_sdf: np.ndarray, faces: np.ndarray,
         side = np.zeros(graph.n_faces, np.int64)
         side[faces] = hi
         side = _majority_smooth(graph, side, inside)
-        pieces = []
-        for s in (0, 1):  # the largest connected piece of each side; the crumbs go to the other side
-            sel = inside & (side == s)
-            if not sel.any():
-                break
-            cc = graph.components(np.ones(len(graph.pairs), bool), subset=sel)
-            big = np.argmax(np.bincount(cc[sel], weights=area[sel]))
-            pieces.append(np.nonzero(sel & (cc == big))[0])
-        if len(pieces) < 2:
-            continue
-        small = min(float(area[pieces[0]].sum()), float(area[pieces[1]].sum()))
-        if small < cfg.min_part_frac * total:
-            continue
-        means = [np.average(log_sdf[q], weights=area[q] + 1e-300) for q in pieces]
-        if abs(means[1] - means[0]) < np.log(cfg.sdf_ratio):  # the connected pieces must still differ
-            continue
-        lab = np.full(graph.n_faces, -1, np.int64)
-        lab[pieces[0]], lab[pieces[1]] = 0, 1
-        la, lb = lab[graph.pairs[:, 0]], lab[graph.pairs[:, 1]]
-        cut = float(graph.length[(la >= 0) & (lb >= 0) & (la != lb)].sum())
-        score = cut / np.sqrt(small)
-        if score < best_score:
-            best, best_score = pieces, score
+        radius = float(np.exp(np.average(x[lo], weights=w[lo])))  # the thin side's typical diameter
+        a_hi = float(area[faces][side[faces] == 1].sum())
+        s_small = 1 if a_hi <= 0.5 * total else 0
+        # each sizeable piece of the smaller side, opened (strips narrower than the thin side's diameter dropped),
+        # is a candidate part; the rest of the patch (its largest connected piece) the other side
+        for part in graph.opened(inside & (side == s_small), inside & (side != s_small), radius,
+                                 cfg.min_part_frac * total):
+            others = inside.copy()
+            others[part] = False
+            if not others.any():
+                continue
+            cc = graph.components(np.ones(len(graph.pairs), bool), subset=others)
+            big = np.argmax(np.bincount(cc[others], weights=area[others]))
+            pieces = [part, np.nonzero(others & (cc == big))[0]]
+            small = float(area[part].sum())
+            if small < cfg.min_part_frac * total or float(area[pieces[1]].sum()) < cfg.min_part_frac * total:
+                continue
+            means = [np.average(log_sdf[q], weights=area[q] + 1e-300) for q in pieces]
+            if abs(means[1] - means[0]) < np.log(cfg.sdf_ratio):  # the connected pieces must still differ
+                continue
+            lab = np.full(graph.n_faces, -1, np.int64)
+            lab[pieces[0]], lab[pieces[1]] = 0, 1
+            la, lb = lab[graph.pairs[:, 0]], lab[graph.pairs[:, 1]]
+            cut = float(graph.length[(la >= 0) & (lb >= 0) & (la != lb)].sum())
+            if cut <= 0:  # pieces that do not touch: not a boundary between two parts
+                continue
+            score = cut / np.sqrt(small)
+            if _DEBUG:
+                print(f"thr={np.exp(thr)*1e3:.1f}mm part={small/total:.3f} cut={cut:.3f} score={score:.2f}")
+            if score < best_score:
+                best, best_score = pieces, score
     if best is None:
         return None
     pieces = best
@@ -250,13 +313,16 @@ def split_by_thickness(graph: FaceGraph, log_sdf: np.ndarray, faces: np.ndarray,
 
 
 def split_at_neck(graph: FaceGraph, tri: np.ndarray, faces: np.ndarray, cfg: PartSegmentationCfg):
-    """Split an elongated patch across its narrowest waist, or None when it has none.
+    """Split an elongated patch across its narrowest waist or its sharpest step, or None when it has neither.
 
     Only patches of at least ``NECK_MIN_FRAC`` of the surface are profiled (the bulk of an object that no crease
-    or thickness jump divided, not the parts already found). The patch's width (its extent along the second principal direction) is profiled in ``PROFILE_BINS`` slices
-    along the first; a waist is an interior slice at most ``cfg.neck_ratio`` as wide as the widest slice on
-    *each* side of it (a spoon's neck between bowl and handle end; a uniform or tapering bar has none). The patch
-    is cut by the plane through the waist, perpendicular to the long direction."""
+    or thickness jump divided, not the parts already found). The patch's width (its extent along the second
+    principal direction of ``PROFILE_SAMPLES`` surface points) is profiled in ``PROFILE_BINS`` slices along the
+    first. A waist is an interior slice at most ``cfg.neck_ratio`` as wide as the widest slice on *each* side of it
+    (a spoon's neck between bowl and handle end; a uniform or tapering bar has none); without a waist, a step is
+    the sharpest jump between two slices where the median widths on the two sides differ by ``cfg.step_ratio`` (a
+    hammer's head on its handle). The patch is cut by the plane through the waist or step, perpendicular to the
+    long direction; each side must hold a tenth of the patch's area."""
     area = graph.area
     total = float(area[faces].sum())
     if faces.size < 16 or total < NECK_MIN_FRAC * float(area.sum()):
@@ -280,6 +346,17 @@ def split_at_neck(graph: FaceGraph, tri: np.ndarray, faces: np.ndarray, cfg: Par
         lo_share, hi_share = share[:k].sum(), share[k + 1:].sum()
         if width[k] <= cfg.neck_ratio * min(left, right) and min(lo_share, hi_share) >= 0.1 and width[k] < best_w:
             best, best_w = k, width[k]
+    if best is None:  # no waist: a step, where the profile jumps between two plateaus (a head on its handle)
+        logw = np.log(np.maximum(width, 1e-12))
+        best_jump = np.log(cfg.step_ratio) / 2
+        for k in range(1, PROFILE_BINS - 1):
+            lo_share, hi_share = share[:k + 1].sum(), share[k + 1:].sum()
+            if min(lo_share, hi_share) < 0.1:
+                continue
+            a, b = np.median(width[:k + 1]), np.median(width[k + 1:])
+            jump = abs(logw[k + 1] - logw[k])
+            if max(a, b) >= cfg.step_ratio * min(a, b) and jump > best_jump:
+                best, best_jump = k, jump
     if best is None:
         return None
     cut = 0.5 * (edges[best] + edges[best + 1])

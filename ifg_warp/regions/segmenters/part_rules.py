@@ -8,15 +8,22 @@ resting pose with ``up`` pointing up (``load_object``'s frame: +z).
 
 Two layouts:
 
-* **tool** (the object lies down, elongated: length >= ``TOOL_ELONGATION`` x width along a horizontal axis):
+* **tool** (the object lies down, height <= ``TOOL_HEIGHT`` x length, and its footprint is elongated, length >=
+  ``TOOL_ELONGATION`` x width):
   the *handle* is the bar along that axis (the thickest such bar when there are several); the parts beyond it
-  are the working end, named as a whole: *blade* (flat, thin, long), *bowl* (a thin, cupped shell), *shaft*
-  (a bar along the axis thinner than the handle) or *head* (anything else: a block across the axis).
-* **body** (everything else): the largest part is the *body*; a small part hanging off another non-body part
-  or tucked between the grip and the body is a *trigger*; the parts stacked on top of the body form the top:
+  are the working end, named as a whole: *body* (``BODY_OVER_HANDLE`` times the handle's area: a pan), *blade*
+  (flat, thin, long), *bowl* (a thin, cupped shell), *shaft* (a bar along the axis thinner than the handle) or
+  *head* (anything else: a block across the axis).
+* **body** (everything else): the largest part is the *body*; a small part hanging off the handle or the neck is
+  a *trigger*; the parts stacked on top of the body form the top:
   the topmost one is a *cap* (about as wide as what it sits on; a *lid* when nearly as wide as the body) and
-  what lies between cap and body the *neck*; a bar (or a loop that meets the body twice) on the side is the
-  *handle*. Whatever no rule claims is body.
+  what lies between cap and body the *neck* (a part alone on top is a lid when wide and flat, a cap when narrow
+  and short, else a neck; a head much wider than the collar it sits on stays with the neck, as a sprayer's); a bar (or a loop that meets the body twice) on the side
+  is the *handle*, or the *stem* when it stands upright under the body on a flat foot. Whatever no rule claims is
+  body.
+
+Parts of separate shells (a cap modelled apart from its bottle) count as touching when they come within
+``TOUCH_GAP`` of the object's diagonal.
 
 Every rule is stated on ratios (no metres), so the names do not depend on the object's size.
 """
@@ -27,14 +34,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...objects.segmentation import surface_points
+
 #: the part names the rules produce (canonical words of :data:`~ifg_warp.regions.segmenters.PART_SYNONYMS`
 #: and their common variants)
-PART_VOCABULARY = ("body", "handle", "neck", "cap", "lid", "trigger", "head", "blade", "bowl", "shaft")
+PART_VOCABULARY = ("body", "handle", "neck", "cap", "lid", "trigger", "head", "blade", "bowl", "shaft", "stem")
 
-#: an object whose horizontal length is at least this many times its width is laid out as a tool
-TOOL_ELONGATION = 2.2
+#: an object lying down (height at most ``TOOL_HEIGHT`` x its length) whose footprint is at least this many times
+#: as long as wide is laid out as a tool
+TOOL_ELONGATION = 1.5
+TOOL_HEIGHT = 0.5
+#: a tool's working end with this many times the handle's area is its body (a pan on its handle)
+BODY_OVER_HANDLE = 3.0
 #: a part whose length is at least this many times its width is a bar
-BAR_ELONGATION = 1.8
+BAR_ELONGATION = 1.5
+#: parts that share no edge touch when they come this close, as a share of the object's diagonal
+TOUCH_GAP = 0.01
+#: surface samples per part for that test (their spacing is added to the gap)
+TOUCH_SAMPLES = 1500
+#: a handle is at least this share of the surface area
+HANDLE_MIN_FRAC = 0.02
 #: a trigger is at most this share of the surface area
 TRIGGER_MAX_FRAC = 0.08
 
@@ -48,7 +67,8 @@ class PartShape:
         centroid: (3,) area-weighted centroid; axes: (3, 3) rows = principal directions, longest first;
         extents: (3,) lengths along them (length >= width >= depth); sdf: median shape diameter.
         low, high: lowest and highest point along ``up``; width: longest horizontal extent (perpendicular to
-        ``up``); neighbours: part index -> shared boundary length;
+        ``up``); neighbours: part index -> shared boundary length (0 for a part of another shell within
+        ``TOUCH_GAP`` of it);
         loops: part index -> number of separate boundary loops shared with it.
     """
 
@@ -134,14 +154,29 @@ def describe_parts(tm, parts, up=(0.0, 0.0, 1.0)) -> list[PartShape]:
                              float(h.max()), float(hext[0]), nb))
     for s in out:
         s.loops = {q: boundary_loops(tm, parts.face_parts, s.index, q) for q in s.neighbours}
+    # parts of separate shells (a cap modelled apart from its bottle) touch when they come within a hair of each other
+    from scipy.spatial import cKDTree
+
+    gap = TOUCH_GAP * float(np.linalg.norm(np.ptp(verts, axis=0)))
+    tri = np.asarray(tm.triangles, dtype=np.float64)
+    pts, spacing = [], []
+    for p in range(parts.n_parts):
+        f = parts.faces(p)
+        pts.append(np.concatenate([verts[np.unique(faces[f].reshape(-1))], surface_points(tri, f, area, TOUCH_SAMPLES)]))
+        spacing.append(float(np.sqrt(area[f].sum() / TOUCH_SAMPLES)))
+    trees = [cKDTree(p) for p in pts]
+    for a in range(parts.n_parts):
+        for b in range(a + 1, parts.n_parts):
+            if b in out[a].neighbours:
+                continue
+            d, _ = trees[b].query(pts[a], k=1, distance_upper_bound=gap + max(spacing[a], spacing[b]))
+            if np.isfinite(d).any():
+                out[a].neighbours[b] = 0.0
+                out[b].neighbours[a] = 0.0
     return out
 
 
 # ------------------------------------------------------------------------------------------------- rules
-def _horizontal(axis: np.ndarray, up: np.ndarray) -> bool:
-    return abs(float(np.dot(axis, up))) < 0.5
-
-
 def _tool_names(shapes: list[PartShape], axis: np.ndarray, span: float) -> dict[int, str] | None:
     """Names for a lying, elongated object, or None when no part is a handle-like bar along ``axis``."""
     bars = [s for s in shapes if s.area_frac >= 0.08 and s.elongation >= BAR_ELONGATION
@@ -160,8 +195,10 @@ def _tool_names(shapes: list[PartShape], axis: np.ndarray, span: float) -> dict[
     along = abs(float(np.dot(lead.axes[0], axis))) > 0.8
     thin = sdf <= 0.25 * ext[1]  # a shell or plate: thin for its own width
     long = ext[0] / max(ext[1], 1e-12) >= 2.0
-    if thin and long and along:
-        name = "blade" if ext[1] / max(ext[2], 1e-12) >= 4.0 else "shaft"
+    if frac >= BODY_OVER_HANDLE * handle.area_frac:
+        name = "body"  # a handle sticking out of something much larger (a pan)
+    elif thin and long and along:
+        name = "blade"  # a plate (a rod is never thin for its own width)
     elif thin and not long:
         name = "bowl"
     elif sdf <= 0.6 * handle.sdf and along and long:
@@ -195,25 +232,37 @@ def _top_chain(body: PartShape, others: list[PartShape], up: np.ndarray) -> list
         chain.append(cur)
 
 
+def _is_stem(bar: PartShape, body: PartShape, shapes: list[PartShape], up: np.ndarray) -> bool:
+    """A slender vertical bar under the middle of the body standing on a flat foot about as wide as the body (a
+    glass's stem), not a grip under a housing."""
+    if abs(float(np.dot(bar.axes[0], up))) < 0.8 or bar.high > body.low + 0.3 * body.height \
+            or _horizontal_offset(bar.centroid, body.centroid, up) > 0.15 * body.width:
+        return False
+    feet = [shapes[q] for q in bar.neighbours if q != body.index]
+    return any(f.height <= 0.25 * f.width and f.width >= 0.6 * body.width and bar.width <= 0.3 * f.width
+               and f.high <= bar.low + 0.3 * bar.height for f in feet)
+
+
 def _body_names(shapes: list[PartShape], up: np.ndarray) -> dict[int, str]:
     body = max(shapes, key=lambda s: s.area_frac)
     names = {body.index: "body"}
     others = [s for s in shapes if s.index != body.index]
-    loops = [s for s in others if s.loops.get(body.index, 0) >= 2]
-    handle = max(loops, key=lambda s: s.area_frac) if loops else None
+    loops = [s for s in others if s.loops.get(body.index, 0) >= 2 and s.area_frac >= HANDLE_MIN_FRAC]
+    handle = max(loops, key=lambda s: (s.loops.get(body.index, 0) >= 2, s.area_frac)) if loops else None
     chain = [s for s in _top_chain(body, others, up) if s is not handle]
     if handle is None:
-        bars = [s for s in others if s not in chain and s.elongation >= BAR_ELONGATION and body.index in s.neighbours]
+        bars = [s for s in others if s not in chain and s.elongation >= BAR_ELONGATION and body.index in s.neighbours
+                and s.area_frac >= HANDLE_MIN_FRAC]
         handle = max(bars, key=lambda s: s.area_frac) if bars else None
     if handle is not None:
-        names[handle.index] = "handle"
+        names[handle.index] = "stem" if _is_stem(handle, body, shapes, up) else "handle"
     if chain:
         top = chain[-1]
-        if len(chain) == 1:
-            if top.height >= 1.2 * top.width and top.width <= 0.6 * body.width:
-                names[top.index] = "neck"  # a tall narrow part alone on top: a neck without a cap
+        if len(chain) == 1:  # alone on top: wide and flat a lid, narrow and short a cap, else a neck (or sprayer)
+            if top.width >= 0.7 * body.width:
+                names[top.index] = "neck" if top.height >= 0.6 * top.width else "lid"
             else:
-                names[top.index] = "lid" if top.width >= 0.7 * body.width else "cap"
+                names[top.index] = "neck" if top.height >= 1.2 * top.width else "cap"
         elif top.width <= 1.6 * chain[-2].width:
             names[top.index] = "lid" if top.width >= 0.7 * body.width else "cap"
             for s in chain[:-1]:
@@ -221,10 +270,14 @@ def _body_names(shapes: list[PartShape], up: np.ndarray) -> dict[int, str]:
         else:  # a head much wider than the neck it stands on (a sprayer): one neck assembly
             for s in chain:
                 names[s.index] = "neck"
-    # triggers: small parts hanging off the handle or the neck
-    hosts = {s.index for s in chain if names[s.index] == "neck"} | ({handle.index} if handle is not None else set())
+    # triggers: small parts hanging off the handle or the neck (beside or below it, not stacked on it)
+    hosts = {s.index: s for s in chain if names[s.index] == "neck"}
+    if handle is not None and names[handle.index] == "handle":
+        hosts[handle.index] = handle
     for s in others:
-        if s.index not in names and s.area_frac <= TRIGGER_MAX_FRAC and hosts & set(s.neighbours):
+        if s.index in names or s.area_frac > TRIGGER_MAX_FRAC:
+            continue
+        if any(q in hosts and float(np.dot(s.centroid, up)) < hosts[q].high for q in s.neighbours):
             names[s.index] = "trigger"
     for s in shapes:
         names.setdefault(s.index, "body")
@@ -235,9 +288,11 @@ def name_parts(tm, parts, up=(0.0, 0.0, 1.0)) -> tuple[list[str], list[PartShape
     """(name of each part, the descriptors the rules read) for a :class:`~ifg_warp.objects.MeshParts` of ``tm``."""
     up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
     shapes = describe_parts(tm, parts, up)
-    _, axes, ext = principal_frame(np.asarray(tm.vertices, dtype=np.float64))
+    v = np.asarray(tm.vertices, dtype=np.float64)
+    h = v @ up
+    _, axes, ext = principal_frame(v - np.outer(h, up))  # the footprint: longest horizontal direction first
     names = None
-    if ext[0] >= TOOL_ELONGATION * ext[1] and _horizontal(axes[0], up):
+    if float(np.ptp(h)) <= TOOL_HEIGHT * ext[0] and ext[0] >= TOOL_ELONGATION * ext[1]:
         names = _tool_names(shapes, axes[0], float(ext[0]))
     if names is None:
         names = _body_names(shapes, up)
