@@ -10,6 +10,10 @@ from .shells import DEFAULT_SHELL_THICKNESS, SHELL_HOLE_FRACTION, hole_area, she
 from .decomposition import DecompositionWarning, convex_decomposition, mesh_shell_thickness
 from .cells import hull_piece, shell_pieces, solid_cell_pieces
 
+# parts without labels: thickness and a geometric decomposition
+from .segmentation import MeshParts, PartSegmentationCfg, PartSegmentationError, segment_parts
+from .shape_diameter import shape_diameter
+
 # built-in objects and part labels
 from .builtin import BUILTIN_PARTS, builtin_object, list_builtin_objects
 from .labels import component_labelled_mesh, labelled_mesh
@@ -20,6 +24,7 @@ __all__ = [
     "DEFAULT_SHELL_THICKNESS", "SHELL_HOLE_FRACTION", "hole_area", "shell_reason",
     "DecompositionWarning", "convex_decomposition", "mesh_shell_thickness",
     "hull_piece", "shell_pieces", "solid_cell_pieces",
+    "MeshParts", "PartSegmentationCfg", "PartSegmentationError", "segment_parts", "shape_diameter",
     "BUILTIN_PARTS", "builtin_object", "list_builtin_objects",
     "component_labelled_mesh", "labelled_mesh",
 ]
