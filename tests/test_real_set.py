@@ -164,15 +164,16 @@ def test_bench_real_runs_on_one_object(tmp_path):
 
 
 def test_bench_real_proposed_regions_come_from_the_unlabelled_mesh(tmp_path):
-    """``--regions proposed`` asks propose_regions on the mesh without its labels: a label-free segmenter gives a
-    region measured against the labelled part; the part-label default refuses an unlabelled mesh, and the row says so."""
+    """``--regions proposed`` asks propose_regions on the mesh without its labels: the geometric segmenter (the
+    default for an unlabelled mesh) gives a region measured against the labelled part, or, when it finds no part the
+    prompt names, the row records its refusal and nothing is optimised."""
     out = tmp_path / "real.json"
     assert main(["bench", "real", "--objects", "mug_mujoco", "--batch", "2", "--regions", "proposed", "--no-whole",
                  "--simulate", "0", "--set", "n_iters=2", "refine_iters=0", "--out", str(out)]) == 0
     (r,) = json.loads(out.read_text())["rows"]
     assert r["regions"] == "proposed" and not r.get("whole_run")
     if "propose_regions" in r.get("errors", {}):
-        assert "part labels" in r["errors"]["propose_regions"] and r.get("part_run") is None
+        assert "geometric segmenter found" in r["errors"]["propose_regions"] and r.get("part_run") is None
     else:
         assert 0.0 <= r["region_iou"] <= 1.0 and r["region_faces"] > 0
 
