@@ -72,8 +72,22 @@ def normalise_words(s: str) -> str:
     return " ".join(re.sub(r"[^a-z0-9]+", " ", str(s).lower()).split())
 
 
+def singular(word: str) -> str:
+    """The singular of an English plural noun by the regular endings ("handles" -> "handle", "bodies" -> "body",
+    "brushes" -> "brush"); other words unchanged ("glass", "bus", "lid")."""
+    w = str(word)
+    if len(w) > 4 and w.endswith("ies"):
+        return w[:-3] + "y"
+    if len(w) > 4 and w.endswith(("ches", "shes", "sses", "xes", "zes")):
+        return w[:-2]
+    if len(w) > 3 and w.endswith("s") and not w.endswith(("ss", "us", "is")):
+        return w[:-1]
+    return w
+
+
 class PartNameMatcher:
-    """Prompt -> part indices: exact name, synonyms table, then (optionally) MiniLM embeddings.
+    """Prompt -> part indices: exact name, synonyms table, then (optionally) MiniLM embeddings; each tried on the
+    prompt's words as written, then in the singular (:func:`singular`).
 
     Args:
         part_names: the names to match against (index = part); synonyms: extra ``{canonical: [words]}``;
@@ -103,6 +117,8 @@ class PartNameMatcher:
         # two-word tails ("cutting edge") then single words, the head noun (last word) first
         out += [" ".join(toks[i : i + 2]) for i in range(len(toks) - 2, -1, -1)]
         out += list(reversed(toks))
+        # then the same phrases in the singular ("handles" finds the handle)
+        out += [" ".join(singular(w) for w in p.split()) for p in out]
         seen, res = set(), []
         for p in out:
             if p and p not in seen:
