@@ -4,8 +4,9 @@ Three cues of where one part of an object ends and the next begins, all from the
 
 1. **Concave creases** (the minima rule of Hoffman and Richards: the visual system cuts shapes along concave
    discontinuities): faces are grown into *patches* across every edge except concave ones whose dihedral
-   angle exceeds ``crease_deg``. A handle welded onto a mug, a cap screwed onto a neck or a head fitted onto a
-   hammer handle meet at such a crease.
+   angle exceeds ``crease_deg``, or ``crease_low_deg`` on a chain of such edges that reaches a sharper one
+   (hysteresis: a filleted crease on a fine mesh). A handle welded onto a mug, a cap screwed onto a neck or a
+   head fitted onto a hammer handle meet at such a crease.
 2. **Thickness jumps** (Shapira, Shamir and Cohen-Or 2008, "consistent mesh partitioning and skeletonisation using
    the shape diameter function"): a patch is split into a thin and a thick side at a threshold of log shape
    diameter (the exact area-weighted 2-means threshold and a grid ``SPLIT_STEP`` apart) when the two sides'
@@ -29,6 +30,7 @@ import numpy as np
 import trimesh
 
 from ..config_io import Checks, ConfigError, ConfigIO
+from .face_graph import FaceGraph
 from .shape_diameter import shape_diameter
 
 
@@ -37,8 +39,6 @@ PROFILE_BINS = 32
 #: thickness thresholds of a thickness split are tried this ratio apart (from the 2nd to the 98th area percentile
 #: of the patch's diameters, with the exact 2-means threshold)
 SPLIT_STEP = 1.12
-import os
-_DEBUG = bool(os.environ.get("SEGDBG"))
 #: most candidate pieces of the smaller side a thickness split tries (largest first)
 MAX_SPLIT_PIECES = 4
 #: smallest share of the surface area of a patch that :func:`split_at_neck` profiles
@@ -61,6 +61,8 @@ class PartSegmentationCfg(ConfigIO):
 
     Attributes:
         crease_deg: a concave edge whose dihedral angle exceeds this separates two patches [deg].
+        crease_low_deg: ... and so does one sharper than this on a chain of such edges that reaches one sharper
+            than ``crease_deg`` (hysteresis, :meth:`FaceGraph.creases`) [deg].
         sdf_ratio: smallest ratio of the two thickness groups' diameters for a thickness split.
         split_cut: largest cut length of a thickness split over the square root of its smaller side's area: a
             protrusion cut at its base scores ~sqrt(2 pi r / L) (a mug handle ~1.1 for both ends), a disc-like
@@ -74,6 +76,7 @@ class PartSegmentationCfg(ConfigIO):
     """
 
     crease_deg: float = 25.0
+    crease_low_deg: float = 12.5
     sdf_ratio: float = 1.6
     split_cut: float = 3.3
     neck_ratio: float = 0.5
@@ -88,6 +91,7 @@ class PartSegmentationCfg(ConfigIO):
     def __post_init__(self) -> None:
         c = Checks(self)
         c.number("crease_deg", lo=0, hi=180, lo_open=True, hi_open=True)
+        c.number("crease_low_deg", lo=0, hi=180, lo_open=True, hi_open=True)
         c.number("sdf_ratio", lo=1, lo_open=True)
         c.positive("split_cut")
         c.number("min_part_frac", lo=0, hi=0.5)
@@ -122,94 +126,6 @@ class MeshParts:
     def faces(self, part: int) -> np.ndarray:
         """int64 indices of the faces of ``part``."""
         return np.nonzero(self.face_parts == int(part))[0]
-
-
-# ------------------------------------------------------------------------------------------------- edges
-class FaceGraph:
-    """Edge-adjacent face pairs of a mesh with their shared edge length [m] and concave dihedral angle [deg]."""
-
-    def __init__(self, tm: trimesh.Trimesh):
-        self.n_faces = len(tm.faces)
-        self.pairs = np.asarray(tm.face_adjacency, dtype=np.int64).reshape(-1, 2)
-        edges = np.asarray(tm.face_adjacency_edges, dtype=np.int64).reshape(-1, 2)
-        v = np.asarray(tm.vertices, dtype=np.float64)
-        self.length = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1) if len(edges) else np.zeros(0)
-        angle = np.degrees(np.asarray(tm.face_adjacency_angles, dtype=np.float64))
-        convex = np.asarray(tm.face_adjacency_convex, dtype=bool) if len(edges) else np.zeros(0, bool)
-        self.concave = np.where(convex, 0.0, angle)
-        self.area = np.asarray(tm.area_faces, dtype=np.float64)
-        self.centers = np.asarray(tm.triangles_center, dtype=np.float64)
-
-    def components(self, keep_edge: np.ndarray, subset: np.ndarray | None = None) -> np.ndarray:
-        """(F,) component index over the kept edges (faces outside ``subset`` get -1)."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
-
-        F = self.n_faces
-        inside = np.ones(F, bool) if subset is None else subset
-        e = keep_edge & inside[self.pairs[:, 0]] & inside[self.pairs[:, 1]]
-        p = self.pairs[e]
-        g = coo_matrix((np.ones(len(p)), (p[:, 0], p[:, 1])), shape=(F, F))
-        _, cc = connected_components(g, directed=False)
-        out = np.full(F, -1, dtype=np.int64)
-        _, out[inside] = np.unique(cc[inside], return_inverse=True)
-        return out
-
-    def distances(self, sources: np.ndarray, within: np.ndarray, limit: float) -> np.ndarray:
-        """(F,) geodesic distance [m] (over face centroids) from the ``sources`` faces, moving through ``within``
-        faces only, up to ``limit`` (inf beyond)."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import dijkstra
-
-        F = self.n_faces
-        if not sources.any():
-            return np.full(F, np.inf)
-        e = within[self.pairs[:, 0]] & within[self.pairs[:, 1]]
-        p = self.pairs[e]
-        d = np.linalg.norm(self.centers[p[:, 0]] - self.centers[p[:, 1]], axis=1) + 1e-12
-        g = coo_matrix((d, (p[:, 0], p[:, 1])), shape=(F, F)).tocsr()
-        return dijkstra(g, directed=False, indices=np.nonzero(sources)[0], limit=limit, min_only=True)
-
-    def opened(self, sel: np.ndarray, other: np.ndarray, radius: float, min_area: float = 0.0) -> list[np.ndarray]:
-        """The connected pieces of the faces ``sel`` after a morphological opening of radius ``radius`` [m] against
-        ``other`` (faces nearer than ``radius`` to ``other`` are dropped, each remaining component of at least
-        ``min_area`` [m^2] grown back by ``radius`` inside ``sel``): strips narrower than 2 ``radius`` vanish.
-        Largest first; empty when nothing is left."""
-        if not sel.any():
-            return []
-        F = self.n_faces
-        e = (sel[self.pairs[:, 0]] & other[self.pairs[:, 1]]) | (other[self.pairs[:, 0]] & sel[self.pairs[:, 1]])
-        border = np.zeros(F, bool)
-        border[self.pairs[e].reshape(-1)] = True
-        border &= sel
-        core = sel & ~(self.distances(border, sel, radius) < radius)
-        if not core.any():
-            return []
-        cc = self.components(np.ones(len(self.pairs), bool), subset=core)
-        sizes = np.bincount(cc[core], weights=self.area[core])
-        out = []
-        for c in np.argsort(-sizes):
-            if sizes[c] < min_area or len(out) >= MAX_SPLIT_PIECES:
-                break
-            grown = sel & (self.distances(core & (cc == c), sel, radius) <= radius)
-            gc = self.components(np.ones(len(self.pairs), bool), subset=grown)
-            big = np.argmax(np.bincount(gc[grown], weights=self.area[grown]))
-            out.append(np.nonzero(grown & (gc == big))[0])
-        return out
-
-    def boundary(self, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """For every pair of distinct labels that touch: (pairs (M, 2) a < b, shared length, mean concave angle)."""
-        la, lb = labels[self.pairs[:, 0]], labels[self.pairs[:, 1]]
-        cross = la != lb
-        a, b = np.minimum(la, lb)[cross], np.maximum(la, lb)[cross]
-        ln, cc = self.length[cross], self.concave[cross]
-        if a.size == 0:
-            return np.zeros((0, 2), np.int64), np.zeros(0), np.zeros(0)
-        keys, inv = np.unique(np.stack([a, b], axis=1), axis=0, return_inverse=True)
-        inv = inv.reshape(-1)
-        length = np.bincount(inv, weights=ln, minlength=len(keys))
-        angle = np.bincount(inv, weights=ln * cc, minlength=len(keys)) / np.maximum(length, 1e-300)
-        return keys, length, angle
 
 
 # ---------------------------------------------------------------------------------------------- splitting
@@ -280,7 +196,7 @@ def split_by_thickness(graph: FaceGraph, log_sdf: np.ndarray, faces: np.ndarray,
         # each sizeable piece of the smaller side, opened (strips narrower than the thin side's diameter dropped),
         # is a candidate part; the rest of the patch (its largest connected piece) the other side
         for part in graph.opened(inside & (side == s_small), inside & (side != s_small), radius,
-                                 cfg.min_part_frac * total):
+                                 cfg.min_part_frac * total, MAX_SPLIT_PIECES):
             others = inside.copy()
             others[part] = False
             if not others.any():
@@ -301,8 +217,6 @@ def split_by_thickness(graph: FaceGraph, log_sdf: np.ndarray, faces: np.ndarray,
             if cut <= 0:  # pieces that do not touch: not a boundary between two parts
                 continue
             score = cut / np.sqrt(small)
-            if _DEBUG:
-                print(f"thr={np.exp(thr)*1e3:.1f}mm part={small/total:.3f} cut={cut:.3f} score={score:.2f}")
             if score < best_score:
                 best, best_score = pieces, score
     if best is None:
@@ -403,8 +317,20 @@ def _absorb(graph: FaceGraph, labels: np.ndarray, faces: np.ndarray) -> None:
         todo = left
 
 
+def _nearest_other(graph: FaceGraph, sel: np.ndarray) -> int:
+    """The face outside ``sel`` whose centroid lies nearest to a centroid of a face of ``sel`` (-1: none)."""
+    from scipy.spatial import cKDTree
+
+    if sel.all():
+        return -1
+    rest = np.nonzero(~sel)[0]
+    d, i = cKDTree(graph.centers[rest]).query(graph.centers[sel], k=1)
+    return int(rest[i[int(np.argmin(d))]])
+
+
 def merge_small(graph: FaceGraph, labels: np.ndarray, min_area: float) -> np.ndarray:
-    """Merge parts smaller than ``min_area`` [m^2] into the neighbour across the gentlest boundary, smallest first."""
+    """Merge parts smaller than ``min_area`` [m^2] into the neighbour across the gentlest boundary, smallest first
+    (one that shares no edge with any other part into the part nearest to it)."""
     labels = labels.copy()
     while True:
         ids, inv = np.unique(labels, return_inverse=True)
@@ -418,8 +344,13 @@ def merge_small(graph: FaceGraph, labels: np.ndarray, min_area: float) -> np.nda
         moved = False
         for p in small[np.argsort(a[small])]:
             m = (keys[:, 0] == p) | (keys[:, 1] == p)
-            if not m.any():
-                continue
+            if not m.any():  # a small island (a loose shell or a stray triangle): into the part nearest to it
+                near = _nearest_other(graph, inv == p)
+                if near < 0:
+                    continue
+                labels[inv == p] = labels[near]
+                moved = True
+                break
             nb = np.where(keys[m, 0] == p, keys[m, 1], keys[m, 0])
             ang, ln = angle[m], length[m]
             best = np.lexsort((-ln, np.round(ang / 5.0)))[0]  # gentlest boundary (5 deg bins), then the longest
@@ -448,7 +379,7 @@ def segment_parts(mesh, cfg: PartSegmentationCfg | None = None, *, device=None) 
     graph = FaceGraph(tm)
     log_sdf = np.log(sdf)
     tri = np.asarray(tm.triangles, dtype=np.float64)
-    labels = graph.components(graph.concave <= cfg.crease_deg)
+    labels = graph.components(~graph.creases(cfg.crease_deg, cfg.crease_low_deg))
     # thickness splits, patch by patch (largest first), each piece may split again
     todo = [(np.nonzero(labels == p)[0], 0) for p in range(labels.max() + 1)]
     out = np.full(graph.n_faces, -1, np.int64)

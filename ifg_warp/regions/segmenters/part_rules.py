@@ -10,15 +10,19 @@ Two layouts:
 
 * **tool** (the object lies down, height <= ``TOOL_HEIGHT`` x length, and its footprint is elongated, length >=
   ``TOOL_ELONGATION`` x width):
-  the *handle* is the bar along that axis (the thickest such bar when there are several); the parts beyond it
+  the *handle* is the bar along that axis (when there are several, a solid one before a shell, then the
+  thickest); the parts beyond it
   are the working end, named as a whole: *body* (``BODY_OVER_HANDLE`` times the handle's area: a pan), *blade*
   (flat, thin, long), *bowl* (a thin, cupped shell), *shaft* (a bar along the axis thinner than the handle) or
   *head* (anything else: a block across the axis).
 * **body** (everything else): the largest part is the *body*; a small part hanging off the handle or the neck is
   a *trigger*; the parts stacked on top of the body form the top:
-  the topmost one is a *cap* (about as wide as what it sits on; a *lid* when nearly as wide as the body) and
-  what lies between cap and body the *neck* (a part alone on top is a lid when wide and flat, a cap when narrow
-  and short, else a neck; a head much wider than the collar it sits on stays with the neck, as a sprayer's); a bar (or a loop that meets the body twice) on the side
+  the topmost one is a *cap* (about as wide as what it sits on; a *lid* when nearly as wide as the body),
+  together with each part below it that is wider than the part above but narrower than the body (a cap
+  tapering up: a flip-top under its spout); what lies between cap and body is the *neck* (the body's shoulder
+  when about as wide as the body). A part alone on top is a lid when wide and flat, a cap when narrow and
+  short, else a neck; a head much wider than the collar it sits on stays with the neck, as a sprayer's. A bar
+  (or a loop that meets the body twice) on the side
   is the *handle*, or the *stem* when it stands upright under the body on a flat foot. Whatever no rule claims is
   body.
 
@@ -52,6 +56,12 @@ BAR_ELONGATION = 1.5
 TOUCH_GAP = 0.01
 #: surface samples per part for that test (their spacing is added to the gap)
 TOUCH_SAMPLES = 1500
+#: a part whose typical thickness is at least this share of its depth is solid (a bar), else a shell
+SOLID_DEPTH = 0.4
+#: a part under the cap at least this many times as wide as the part above it belongs to the cap
+CAP_TAPER = 1.25
+#: a part between cap and body at least this share of the body's width is the body's shoulder, not a neck
+SHOULDER_WIDTH = 0.9
 #: a handle is at least this share of the surface area
 HANDLE_MIN_FRAC = 0.02
 #: a trigger is at most this share of the surface area
@@ -183,7 +193,8 @@ def _tool_names(shapes: list[PartShape], axis: np.ndarray, span: float) -> dict[
             and abs(float(np.dot(s.axes[0], axis))) > 0.8 and s.extents[0] >= 0.25 * span]
     if not bars:
         return None
-    handle = max(bars, key=lambda s: (s.sdf, s.area_frac))
+    # a solid bar (its thickness near its depth) before a shell (a spoon's bowl: thin for its depth), then the thickest
+    handle = max(bars, key=lambda s: (s.sdf >= SOLID_DEPTH * s.extents[2], s.sdf, s.area_frac))
     rest = [s for s in shapes if s.index != handle.index]
     names = {handle.index: "handle"}
     if not rest:
@@ -264,9 +275,14 @@ def _body_names(shapes: list[PartShape], up: np.ndarray) -> dict[int, str]:
             else:
                 names[top.index] = "neck" if top.height >= 1.2 * top.width else "cap"
         elif top.width <= 1.6 * chain[-2].width:
-            names[top.index] = "lid" if top.width >= 0.7 * body.width else "cap"
-            for s in chain[:-1]:
-                names[s.index] = "neck"
+            # the cap, and below it each part wider than the one above but narrower than the body (a cap tapering
+            # up); what lies between cap and body is the neck, unless as wide as the body (a shoulder)
+            k = len(chain) - 1
+            while k > 0 and CAP_TAPER * chain[k].width <= chain[k - 1].width < SHOULDER_WIDTH * body.width:
+                k -= 1
+            cap = "lid" if max(s.width for s in chain[k:]) >= 0.7 * body.width else "cap"
+            for i, s in enumerate(chain):
+                names[s.index] = cap if i >= k else "body" if s.width >= SHOULDER_WIDTH * body.width else "neck"
         else:  # a head much wider than the neck it stands on (a sprayer): one neck assembly
             for s in chain:
                 names[s.index] = "neck"
