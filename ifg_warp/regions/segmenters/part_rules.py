@@ -23,8 +23,8 @@ Two layouts:
   when about as wide as the body). A part alone on top is a lid when wide and flat, a cap when narrow and
   short, else a neck; a head much wider than the collar it sits on stays with the neck, as a sprayer's. A bar
   (or a loop that meets the body twice) on the side
-  is the *handle*, or the *stem* when it stands upright under the body on a flat foot. Whatever no rule claims is
-  body.
+  is the *handle*, or the *stem* when it stands upright under the body on a flat foot; a part beyond one end of
+  an elongated body and wider than it is the *head* (a flashlight's). Whatever no rule claims is body.
 
 Parts of separate shells (a cap modelled apart from its bottle) count as touching when they come within
 ``TOUCH_GAP`` of the object's diagonal.
@@ -62,6 +62,10 @@ SOLID_DEPTH = 0.4
 CAP_TAPER = 1.25
 #: a part between cap and body at least this share of the body's width is the body's shoulder, not a neck
 SHOULDER_WIDTH = 0.9
+#: a part beyond the end of a body this many times as long as wide, and this many times as wide as the body, is
+#: its head
+HEAD_BODY_ELONGATION = 2.0
+HEAD_WIDTH = 1.2
 #: a handle is at least this share of the surface area
 HANDLE_MIN_FRAC = 0.02
 #: a trigger is at most this share of the surface area
@@ -295,6 +299,13 @@ def _body_names(shapes: list[PartShape], up: np.ndarray) -> dict[int, str]:
             continue
         if any(q in hosts and float(np.dot(s.centroid, up)) < hosts[q].high for q in s.neighbours):
             names[s.index] = "trigger"
+    # a head: a part beyond one end of an elongated body, wider than the body across its length (a flashlight's)
+    if body.elongation >= HEAD_BODY_ELONGATION:
+        for s in others:
+            along = abs(float(np.dot(s.centroid - body.centroid, body.axes[0])))
+            if s.index not in names and body.index in s.neighbours and along >= 0.5 * body.extents[0] \
+                    and s.extents[1] >= HEAD_WIDTH * body.extents[1]:
+                names[s.index] = "head"
     for s in shapes:
         names.setdefault(s.index, "body")
     return names
