@@ -73,6 +73,27 @@ def test_segment_finds_parts_with_labels_hidden(tmp_path):
     assert d["median_area_iou"] == sorted(r["area_iou"] for r in d["rows"])[1]
 
 
+def test_segment_real_measures_the_real_set_and_names_what_it_skips(tmp_path, monkeypatch):
+    """``--real``: the real-set's labelled parts, the prompt being the label; objects whose package is missing are
+    skipped and named (the myosuite mug here, its package treated as missing)."""
+    from ifg_warp.objects import real_set
+
+    installed = real_set.package_available
+    monkeypatch.setattr(real_set, "package_available", lambda p: p != "myosuite" and installed(p))
+    d = _run(tmp_path, "segment", "--real", "--objects", "mug_mujoco", "mug", "--views", "24", "--res", "96")
+    assert d["real"] is True and d["skipped"] == ["mug"]
+    (r,) = d["rows"]
+    assert (r["object"], r["part"], r["matched"], r["segmenter"]) == ("mug_mujoco", "handle", ["handle"], "geometric")
+    assert r["part_area_iou"] >= 0.85 and r["area_iou"] >= 0.7
+    assert d["median_part_area_iou"] == r["part_area_iou"]
+    from ifg_warp.bench import run
+    from ifg_warp.bench.segment import SegmentBench
+
+    for kw, what in (({"objects": ("stanford_bunny",)}, "unlabelled"), ({"soften": 2}, "--soften")):
+        with pytest.raises(BenchConfigError, match=what):
+            run(SegmentBench(real=True, out=tmp_path / "x.json", **kw))
+
+
 def test_sim_throughput_box_cage_holds(tmp_path):
     d = _run(tmp_path, "sim-throughput", "--grasps", "1", "--perturbations", "0", "--no-warmup", "--set", "dt=0.004")
     (r,) = d["rows"]

@@ -1,5 +1,5 @@
-"""Regions without part labels: the shape diameter's ray cast, the part decomposition, the naming rules, the default
-segmenter switch of propose_regions and the demo's --segmenter flag."""
+"""Regions without part labels: the shape diameter's ray cast, the creases, the part decomposition, the naming rules,
+plural prompts, the default segmenter switch of propose_regions and the demo's --segmenter flag."""
 
 import numpy as np
 import pytest
@@ -8,8 +8,11 @@ import trimesh
 from ifg_warp.cli import Demo, main, run_demo
 from ifg_warp.objects import (PartSegmentationCfg, PartSegmentationError, builtin_object, load_object, segment_parts,
                               shape_diameter)
+from ifg_warp.objects.face_graph import FaceGraph
 from ifg_warp.objects.shape_diameter import cone_directions, inward_ray_lengths
 from ifg_warp.regions import GeometricSegmenter, RegionCfg, RegionError, SegmenterError, propose_regions
+from ifg_warp.regions.segmenters import PartNameMatcher
+from ifg_warp.regions.segmenters.part_labels import singular
 
 
 def _hidden(name):
@@ -61,6 +64,7 @@ def test_decomposition_finds_the_mug_handle_and_the_bottle_neck_with_labels_hidd
     assert set(seg.part_names) == {"body", "handle"}
     assert _iou(mug, seg.face_mask("handle"), labels == names.index("handle")) >= 0.95
     assert seg.resolve("grip") == ["handle"]  # a synonym of the found part
+    assert seg.resolve("handles") == ["handle"] and seg.resolve("the grips") == ["handle"]  # plurals
     bottle, labels, names = _hidden("bottle")
     seg = GeometricSegmenter(bottle)
     assert _iou(bottle, seg.face_mask("neck"), labels == names.index("neck")) >= 0.9
@@ -68,6 +72,48 @@ def test_decomposition_finds_the_mug_handle_and_the_bottle_neck_with_labels_hidd
     parts = segment_parts(bottle)
     assert parts.n_parts == len(parts.areas) and np.all(np.diff(parts.areas) <= 0)  # largest first
     assert parts.adjacency.shape == (parts.n_parts,) * 2 and np.allclose(parts.adjacency, parts.adjacency.T)
+
+
+def test_plural_prompts_match_the_singular_part_name():
+    assert [singular(w) for w in ("handles", "bodies", "brushes", "caps", "glass", "bus", "lid", "axis")] == \
+        ["handle", "body", "brush", "cap", "glass", "bus", "lid", "axis"]
+    m = PartNameMatcher(["body", "handle", "head"], None, False, 0.5)
+    assert m.match("handles") == ([1], "exact")
+    assert m.match("scissor handles") == ([1], "exact")
+    assert m.match("the grips") == ([1], "synonym")
+    assert m.match("hammer heads") == ([2], "exact")
+    with pytest.raises(SegmenterError, match="matches no part"):
+        m.match("blades")
+
+
+def test_creases_by_hysteresis_follow_weak_edges_from_a_sharp_one():
+    """A weak concave edge counts as a crease only on a chain (shared vertices) that reaches a sharp one."""
+    g = FaceGraph(trimesh.creation.box((0.1, 0.1, 0.1)).subdivide().subdivide())
+    g.concave = np.zeros(len(g.pairs))
+    e = g.edges
+    a = 0
+    b = next(i for i in range(len(e)) if i != a and len(set(e[i]) & set(e[a])) == 1)  # shares a vertex with a
+    near = set(e[a]) | set(e[b])
+    c = next(i for i in range(len(e)) if not (set(e[i]) & near)
+             and not any(set(e[i]) & set(e[j]) for j in (a, b)))
+    g.concave[[a, b, c]] = (30.0, 15.0, 15.0)
+    cr = g.creases(25.0, 12.5)
+    assert cr[a] and cr[b] and not cr[c] and cr.sum() == 2
+    assert g.creases(25.0, 25.0).sum() == 1  # no hysteresis: the sharp edge alone
+    g.concave[a] = 20.0
+    assert not g.creases(25.0, 12.5).any()  # no sharp edge: no crease at all
+
+
+def test_a_stray_island_merges_into_the_nearest_part():
+    """A tiny closed shell beside a mug (a scan's stray fragment) joins the part nearest to it, not a part alone."""
+    mug, labels, names = _hidden("mug")
+    speck = trimesh.creation.icosphere(subdivisions=1, radius=0.001)
+    speck.apply_translation(mug.bounds[1] + 0.002)
+    tm = trimesh.util.concatenate([mug, speck])
+    parts = segment_parts(tm)
+    assert parts.areas.min() >= parts.cfg.min_part_frac * parts.areas.sum()
+    island = np.arange(len(mug.faces), len(tm.faces))
+    assert len(np.unique(parts.face_parts[island])) == 1
 
 
 def test_naming_rules_on_synthetic_shapes():
@@ -95,6 +141,24 @@ def test_naming_rules_on_synthetic_shapes():
     assert {"body", "neck", "cap"} <= set(seg.part_names)
     assert _iou(tm, seg.face_mask("neck"), (z > 0.1501) & (z < 0.1799)) >= 0.9
     assert _iou(tm, seg.face_mask("cap"), z > 0.1801) >= 0.9
+    # a flip-top: a wide base under a narrow spout, both narrower than the body, is one cap (no neck)
+    base = m3d.Manifold.cylinder(20.0, 16.0, -1.0, 48).translate((0.0, 0.0, 150.0))
+    spout = m3d.Manifold.cylinder(20.0, 7.0, -1.0, 32).translate((0.0, 0.0, 170.0))
+    tm = _manifold_mesh(body + base + spout)
+    tm = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(tm.vertices, tm.faces, 0.01))
+    seg = GeometricSegmenter(tm)
+    assert "neck" not in seg.part_names
+    assert _iou(tm, seg.face_mask("cap"), tm.triangles_center[:, 2] > 0.1501) >= 0.9
+    # a flashlight standing on its head: the wider part beyond the end of the long barrel is the head
+    head = m3d.Manifold.cylinder(38.0, 17.0, -1.0, 48)
+    barrel = m3d.Manifold.cylinder(100.0, 12.0, -1.0, 48).translate((0.0, 0.0, 38.0))
+    tm = _manifold_mesh(head + barrel)
+    tm = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(tm.vertices, tm.faces, 0.01))
+    seg = GeometricSegmenter(tm)
+    z = tm.triangles_center[:, 2]
+    assert set(seg.part_names) == {"body", "head"}
+    assert _iou(tm, seg.face_mask("barrel"), z > 0.0381) >= 0.9
+    assert _iou(tm, seg.face_mask("head"), z < 0.0379) >= 0.9
 
 
 def test_smooth_hammer_and_a_cap_on_its_own_shell():

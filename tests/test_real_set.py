@@ -219,3 +219,23 @@ def test_render_parts_colours_the_labelled_part(tmp_path):
     plain = load_real_object("mug_mujoco", labels=False)
     img = matplotlib.image.imread(render_parts(plain, tmp_path / "plain.png", size=96))[..., :3]
     assert ((img[..., 0] - img[..., 2]) > 0.3).sum() == 0
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# the geometric segmenter on a real mesh
+
+
+def test_geometric_segmenter_finds_the_smooth_mujoco_mug_handle():
+    """MuJoCo's mug (24k faces, smooth): no crease sharper than ``crease_deg`` closes around the handle, the weaker
+    edges chained to its sharpest ones do (hysteresis), and the handle is found with the labels hidden."""
+    from ifg_warp.objects import PartSegmentationCfg
+    from ifg_warp.regions import GeometricSegmenter
+
+    truth = load_real_object("mug_mujoco").face_mask("handle")
+    plain = load_real_object("mug_mujoco", labels=False)
+    a = plain.trimesh.area_faces
+    assert len(a) == len(truth)
+    seg = GeometricSegmenter(plain)
+    sel = seg.face_mask("handles")
+    assert a[sel & truth].sum() / a[sel | truth].sum() >= 0.85
+    assert "handle" not in GeometricSegmenter(plain, cfg=PartSegmentationCfg(crease_low_deg=25.0)).part_names

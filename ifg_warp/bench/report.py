@@ -16,8 +16,9 @@ from pathlib import Path
 
 from .common import BenchConfigError
 from .tables import (CPU_NAME, agreement_table, card, energy_table, load_jsonl, quality_table, real_quality_table,
-                     real_set_table, real_worst_table, regions_table, rerun, rows_of, scene_build_table, segment_table,
-                     sim_rows_table, sim_setup, sim_success_table, step_profile_tables, throughput_table, date_note)
+                     real_set_table, real_worst_table, regions_table, rerun, rows_of, scene_build_table,
+                     segment_real_table, segment_table, sim_rows_table, sim_setup, sim_success_table,
+                     step_profile_tables, throughput_table, date_note)
 
 
 @dataclasses.dataclass
@@ -64,7 +65,7 @@ FILES = {
     "quality": ["quality_b1024_h100.json", "quality_whole_b1024_h100.json", "quality_b64_cpu.json"],
     "regions": ["regions_h100.json", "regions_h200.json", "regions_cpu.json"],
     "real": ["real_quality_b64_cpu.json"],
-    "segment": ["segment_cpu.json", "segment_soft10_cpu.json"],
+    "segment": ["segment_cpu.json", "segment_soft10_cpu.json", "segment_real_cpu.json"],
     "sim_throughput": ["sim_throughput_mug_h200.json"]
     + [f"sim_throughput_box_cage_h100_run{i}.json" for i in range(1, 6)]
     + ["sim_throughput_box_cage_put_data_h100_run1.json", "sim_throughput_box_cage_put_data_h100_run2.json",
@@ -218,7 +219,8 @@ def render(bench_dir: Path) -> str:
                                 for n, d in regs)))
 
     # -- regions without part labels
-    segs = [(n, d) for n in FILES["segment"] if (d := load(n)) is not None]
+    segs = [(n, d) for n in FILES["segment"] if (d := load(n)) is not None and not d.get("real")]
+    real_segs = [d for n in FILES["segment"] if (d := load(n)) is not None and d.get("real")]
     if segs:
         parts.append("## Regions without part labels\n\nThe geometric segmenter (part decomposition + naming rules, the "
                      "default for unlabelled meshes) on the built-in objects with their labels hidden, 32 views. "
@@ -230,6 +232,15 @@ def render(bench_dir: Path) -> str:
                      "vote. Goal (as built): median region IoU >= 0.9.\n\n" + segment_table([d for _, d in segs])
                      + "\n" + rerun("ifg-warp bench segment --out docs/bench/segment_cpu.json",
                                    "ifg-warp bench segment --soften 10 --res 512 --out docs/bench/segment_soft10_cpu.json"))
+    for d in real_segs:
+        parts.append("### Real meshes without part labels\n\nThe same measure on the real-mesh set's labelled "
+                     "functional parts (the scans and CAD meshes of the section *Real meshes*, their labels hidden), the "
+                     "prompt being the part's label. These meshes are smooth (scans, fine tessellations): few creases "
+                     "are sharp, so the hysteresis creases, thickness jumps and steps carry them. Built-in median "
+                     "region IoU above, real-set median here: "
+                     f"**{d['median_area_iou']:.2f}** (part {num(d.get('median_part_area_iou'))}). Goal: median "
+                     "part IoU >= 0.7.\n\n" + segment_real_table(d) + "\n"
+                     + rerun("ifg-warp bench segment --real --out docs/bench/segment_real_cpu.json"))
 
     # -- simulation throughput
     parts.append("## Simulation throughput\n\nTrials per second of whole `evaluate` calls at the defaults (sequential "

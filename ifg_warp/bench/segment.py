@@ -16,6 +16,12 @@ smoothed by N Taubin rounds, so that no crease stays sharp: closer to a scanned 
 50k-120k faces need finer views for the vote (``--res 512``)::
 
     ifg-warp bench segment --soften 10 --res 512 --out docs/bench/segment_soft10_cpu.json
+
+``--real`` measures the same on the real-mesh set (:mod:`ifg_warp.objects.real_set`): every labelled functional
+part of every object whose package is installed (the others are skipped and named under ``skipped``), the prompt
+being the part's label (``handles`` for the scissors, ``barrel`` for the flashlight)::
+
+    ifg-warp bench segment --real --out docs/bench/segment_real_cpu.json
 """
 
 from __future__ import annotations
@@ -44,8 +50,10 @@ class SegmentBench:
     """camera views per region"""
     res: int = 128
     """image width and height [px]"""
-    objects: tuple[str, ...] = tuple(GEOMETRIC_PARTS)
-    """built-in objects"""
+    objects: tuple[str, ...] = ()
+    """objects (none given: every built-in object, or with --real every real-set object with labelled parts)"""
+    real: bool = False
+    """the real-mesh set's labelled parts instead of the built-in objects"""
     soften: int = 0
     """Taubin smoothing rounds applied to a subdivided copy of each object (0 = the objects as built)"""
     soften_edge: float = 0.004
@@ -78,55 +86,111 @@ def area_iou(areas, selected, truth) -> float:
     return float(areas[selected & truth].sum()) / union if union > 0 else 0.0
 
 
+def builtin_cases(objects, cfg: SegmentBench) -> list:
+    """(name, loader) per built-in object; the loader gives (mesh, {part: (F,) bool truth})."""
+    import numpy as np
+
+    from ifg_warp.objects import builtin_object
+
+    names = tuple(objects) or tuple(GEOMETRIC_PARTS)
+    bad = [o for o in names if o not in GEOMETRIC_PARTS]
+    if bad:
+        raise BenchConfigError(f"--objects: unknown {bad}; choose from {list(GEOMETRIC_PARTS)}")
+
+    def loader(name):
+        def load():
+            tm = builtin_object(name)
+            labels, part_names = np.asarray(tm.metadata["face_labels"]), list(tm.metadata["part_names"])
+            if cfg.soften:
+                tm, labels = softened(tm, labels, cfg.soften, cfg.soften_edge)
+            return tm, {p: labels == part_names.index(p) for p in GEOMETRIC_PARTS[name]}
+        return load
+
+    return [(n, loader(n)) for n in names]
+
+
+def real_cases(objects) -> tuple[list, list[str]]:
+    """((name, loader) per real-set object with labelled parts whose package is installed, names skipped for a
+    missing package); the loader gives (the mesh as shipped, {part: (F,) bool truth after load_object})."""
+    from ifg_warp.objects import load_object
+    from ifg_warp.objects.real_set import package_available, real_object_mesh, real_set
+
+    rs = real_set()
+    labelled = [n for n, o in rs.items() if o.parts]
+    names = tuple(objects) or tuple(labelled)
+    bad = [o for o in names if o not in labelled]
+    if bad:
+        raise BenchConfigError(f"--objects: unknown or unlabelled {bad}; choose from {labelled}")
+
+    def loader(name):
+        def load():
+            tm = real_object_mesh(name, labels=True)
+            obj = load_object(tm.copy(), name=name)
+            return tm, {p: obj.face_mask(p) for p in rs[name].parts}
+        return load
+
+    return [(n, loader(n)) for n in names if package_available(rs[n].package)], \
+        [n for n in names if not package_available(rs[n].package)]
+
+
+def measure(obj, name: str, part: str, truth, areas, cfg: SegmentBench, rcfg, dev) -> dict:
+    """One row: the geometric segmenter's part and region for the prompt ``part`` against the true faces."""
+    import numpy as np
+
+    from ifg_warp.regions import RegionError, SegmenterError, propose_regions
+    from ifg_warp.regions.propose import default_segmenter, segmenter_kind
+
+    t0 = time.perf_counter()
+    seg = default_segmenter(obj, dev)  # what propose_regions picks for an unlabelled mesh
+    try:
+        part_faces = seg.face_mask(part)
+    except SegmenterError:
+        part_faces = np.zeros_like(truth)
+    try:
+        res = propose_regions(obj, part, segmenter=seg, n_views=cfg.views, cfg=rcfg, device=dev)
+        sel = res.face_mask(part)
+        found, used, error = res.parts[part], res.segmenter, None
+    except RegionError as e:
+        sel, found, used, error = np.zeros_like(truth), [], segmenter_kind(seg), str(e)
+    row = {"object": name, "part": part, "area_iou": area_iou(areas, sel, truth),
+           "part_area_iou": area_iou(areas, part_faces, truth), "matched": found, "segmenter": used,
+           "parts_found": list(seg.part_names), "faces": int(len(areas)), "seconds": time.perf_counter() - t0}
+    if error:
+        row["error"] = error
+    return row
+
+
 def run(cfg: SegmentBench) -> dict:
     """Run the benchmark; writes ``cfg.out`` after every row and returns the JSON document."""
     import numpy as np
 
-    from ifg_warp.objects import builtin_object, load_object
-    from ifg_warp.regions import RegionCfg, RegionError, SegmenterError, propose_regions
-    from ifg_warp.regions.propose import default_segmenter, segmenter_kind
+    from ifg_warp.objects import load_object
+    from ifg_warp.regions import RegionCfg
     from ifg_warp.runtime import resolve_device
 
     check_positive(views=cfg.views, res=cfg.res)
-    bad = [o for o in cfg.objects if o not in GEOMETRIC_PARTS]
-    if bad:
-        raise BenchConfigError(f"--objects: unknown {bad}; choose from {list(GEOMETRIC_PARTS)}")
     if cfg.soften < 0 or not cfg.soften_edge > 0:
         raise BenchConfigError("--soften must be >= 0 and --soften-edge > 0")
+    if cfg.real and cfg.soften:
+        raise BenchConfigError("--soften goes with the built-in objects, not --real")
+    cases, skipped = real_cases(cfg.objects) if cfg.real else (builtin_cases(cfg.objects, cfg), [])
     dev = resolve_device(cfg.device)
     rcfg = RegionCfg(width=cfg.res, height=cfg.res)
-    rec = Recorder("segment", cfg, dev, views=cfg.views, width=cfg.res, height=cfg.res, soften=cfg.soften)
+    rec = Recorder("segment", cfg, dev, views=cfg.views, width=cfg.res, height=cfg.res, soften=cfg.soften,
+                   real=cfg.real, skipped=skipped)
     rec.config("regions", rcfg)
-    for name in cfg.objects:
-        tm = builtin_object(name)
-        labels = np.asarray(tm.metadata["face_labels"])
-        part_names = list(tm.metadata["part_names"])
-        if cfg.soften:
-            tm, labels = softened(tm, labels, cfg.soften, cfg.soften_edge)
+    for name, load in cases:
+        tm, truths = load()
         obj = load_object(unlabelled(tm), name=name)
         areas = np.asarray(obj.trimesh.area_faces)
-        for part in GEOMETRIC_PARTS[name]:
-            truth = labels == part_names.index(part)
-            t0 = time.perf_counter()
-            seg = default_segmenter(obj, dev)  # what propose_regions picks for an unlabelled mesh
-            try:
-                part_faces = seg.face_mask(part)
-            except SegmenterError:
-                part_faces = np.zeros_like(truth)
-            try:
-                res = propose_regions(obj, part, segmenter=seg, n_views=cfg.views, cfg=rcfg, device=dev)
-                sel = res.face_mask(part)
-                found, used, error = res.parts[part], res.segmenter, None
-            except RegionError as e:
-                sel, found, used, error = np.zeros_like(truth), [], segmenter_kind(seg), str(e)
-            row = {"object": name, "part": part, "area_iou": area_iou(areas, sel, truth),
-                   "part_area_iou": area_iou(areas, part_faces, truth), "matched": found, "segmenter": used,
-                   "parts_found": list(seg.part_names), "faces": int(len(areas)), "seconds": time.perf_counter() - t0}
-            if error:
-                row["error"] = error
-            rec.add(row)
-            print(row, flush=True)
+        for part, truth in truths.items():
+            if len(truth) != len(areas):
+                raise BenchConfigError(f"{name}: the unlabelled load has {len(areas)} faces, its labels {len(truth)}")
+            rec.add(measure(obj, name, part, truth, areas, cfg, rcfg, dev))
+            print(rec.rows[-1], flush=True)
     ious = [r["area_iou"] for r in rec.rows]
+    if not ious:
+        raise BenchConfigError(f"no object to measure (skipped for a missing package: {skipped})")
     out = rec.write(median_area_iou=float(np.median(ious)), mean_area_iou=float(np.mean(ious)),
                     median_part_area_iou=float(np.median([r["part_area_iou"] for r in rec.rows])),
                     parts_at_least_0_9=int(sum(i >= 0.9 for i in ious)), n_parts=len(ious))

@@ -154,6 +154,22 @@ def segment_table(files: list[dict]) -> str:
     return f"CPU{date_note(files[0])}.\n\n" + table(head, out)
 
 
+def segment_real_table(d: dict) -> str:
+    """Per labelled part of the real-mesh set: the prompt, the part it matched, the region's and the part's area IoU
+    and the parts found; the objects skipped for a missing package named below."""
+    out = []
+    for r in rows_of(d):
+        iou = num(r["area_iou"]) + (" (not found)" if r.get("error") else "")
+        out.append([r["object"].replace("_", " "), r["part"], ", ".join(r.get("matched") or []) or "-", iou,
+                    num(r.get("part_area_iou")), ", ".join(r.get("parts_found") or []), f"{r['faces']:,}"])
+    out.append(["**median**", "", "", f"**{d['median_area_iou']:.2f}**", f"**{num(d.get('median_part_area_iou'))}**",
+                "", ""])
+    skipped = d.get("skipped") or []
+    note = f"\n\nSkipped (package not installed): {', '.join(skipped)}.\n" if skipped else "\n"
+    return (f"CPU, {d['views']} views at {d['width']} px{date_note(d)}.\n\n"
+            + table(["object", "prompt", "matched", "region", "part", "parts found", "faces"], out).rstrip("\n") + note)
+
+
 def sim_rows_table(items: list[tuple[str, dict]]) -> str:
     """Simulation throughput rows: (label, file) pairs, every row of each file."""
     out = []
