@@ -26,7 +26,7 @@ def test_bench_help_lists_every_benchmark(capsys):
     out = capsys.readouterr().out
     for name in BENCHMARKS:
         assert name in out, name
-    assert len(BENCHMARKS) == 12
+    assert len(BENCHMARKS) == 13
 
 
 def _run(tmp_path, name: str, *args: str) -> dict:

@@ -18,7 +18,7 @@ from .common import BenchConfigError
 from .tables import (CPU_NAME, agreement_table, card, energy_table, load_jsonl, quality_table, real_quality_table,
                      real_set_table, real_worst_table, regions_table, rerun, rows_of, scene_build_table,
                      segment_real_table, segment_table, sim_rows_table, sim_setup, sim_success_table,
-                     step_profile_tables, throughput_table, date_note)
+                     step_profile_tables, throughput_table, date_note, num)
 
 
 @dataclasses.dataclass
@@ -228,7 +228,7 @@ def render(bench_dir: Path) -> str:
                      "IoU of the part the prompt matched, before any view (the decomposition and the naming alone). "
                      "*softened*: the same objects subdivided to 4 mm edges and smoothed by 10 Taubin rounds, so no "
                      "crease stays sharp: the hard case, where only thickness jumps, waists and steps remain (the "
-                     "pan, spray bottle and drill then stay one part); their 50k-120k faces need 512 px views for the "
+                     "pan's handle and the drill's grip are still missed); their 50k-120k faces need 512 px views for the "
                      "vote. Goal (as built): median region IoU >= 0.9.\n\n" + segment_table([d for _, d in segs])
                      + "\n" + rerun("ifg-warp bench segment --out docs/bench/segment_cpu.json",
                                    "ifg-warp bench segment --soften 10 --res 512 --out docs/bench/segment_soft10_cpu.json"))
