@@ -1,5 +1,6 @@
-"""Command line: ``ifg-warp demo`` (the main job on a built-in object) and ``ifg-warp bench NAME`` (the benchmarks of
-:mod:`ifg_warp.bench`; ``ifg-warp bench --help`` lists them).
+"""Command line: ``ifg-warp demo`` (the main job on a built-in object), the commands on the user's meshes
+(``ifg-warp regions | optimize | evaluate | generate``, :mod:`ifg_warp.commands`, docs/cli.md) and
+``ifg-warp bench NAME`` (the benchmarks of :mod:`ifg_warp.bench`; ``ifg-warp bench --help`` lists them).
 
 The demo runs every pipeline stage on a built-in object (CPU by default) and writes ``grasps.npz``
 (GraspSet, no pickle), ``grasps.png`` (a picture), ``evaluation.npz`` (the simulation's EvalResult of the
@@ -7,7 +8,8 @@ best grasps) and ``summary.json``, and prints the summary.
 
 A mistake in the input (an unknown object or device, a number out of range, an unwritable ``--out``, a file that
 cannot be read) ends the command with exit status 1 and one line on stderr, ``ifg-warp: error: ...``; argument
-syntax errors exit with status 2 (tyro). ``--debug`` (demo) or ``IFG_WARP_DEBUG=1`` shows the traceback instead.
+syntax errors exit with status 2 (tyro). ``--debug`` (demo and the mesh commands) or ``IFG_WARP_DEBUG=1`` shows the
+traceback instead.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+
+from .commands.segmenter_args import check_segmenter_args, make_segmenter
 
 
 @dataclass
@@ -94,41 +98,6 @@ def check_demo(cfg: Demo) -> None:
         raise ValueError(f"--out {str(out)!r} is not a writable folder: {e.strerror or e}") from e
 
 
-def check_segmenter_args(cfg: Demo) -> None:
-    """``--segmenter`` and its folders: transformers needs both existing folders, the others take none."""
-    from .enums import SegmenterKind
-
-    kind = SegmenterKind.parse(cfg.segmenter, "--segmenter")
-    dirs = {"--detector-dir": cfg.detector_dir, "--sam-dir": cfg.sam_dir}
-    if kind != SegmenterKind.TRANSFORMERS:
-        given = [k for k, v in dirs.items() if v is not None]
-        if given:
-            raise ValueError(f"{' and '.join(given)} only go with --segmenter transformers (got --segmenter {kind})")
-        return
-    for flag, d in dirs.items():
-        if d is None:
-            raise ValueError(f"--segmenter transformers needs {flag}: a local folder of saved weights "
-                             "(docs/pipeline.md says which to download)")
-        if not Path(d).is_dir():
-            raise ValueError(f"{flag} {str(d)!r} is not a folder")
-
-
-def make_segmenter(cfg: Demo, obj, device):
-    """The segmenter ``--segmenter`` names for the loaded object (None for auto: the pipeline's default)."""
-    from .enums import SegmenterKind
-    from .regions import GeometricSegmenter, PartLabelSegmenter, TransformersSegmenter
-
-    kind = SegmenterKind.parse(cfg.segmenter, "--segmenter")
-    if kind == SegmenterKind.LABELS:
-        return PartLabelSegmenter(obj)
-    if kind == SegmenterKind.GEOMETRIC:
-        return GeometricSegmenter(obj, device=device)
-    if kind == SegmenterKind.TRANSFORMERS:
-        torch_device = "cuda" if str(device).startswith("cuda") else "cpu"
-        return TransformersSegmenter(str(cfg.detector_dir), str(cfg.sam_dir), device=torch_device)
-    return None
-
-
 def run_demo(cfg: Demo) -> dict:
     from .objects import builtin_object, load_object
     from .pipeline import generate
@@ -190,10 +159,17 @@ def main(argv=None) -> int:
     import tyro
 
     from . import bench
+    from .commands import COMMANDS, parse_command
 
-    cmd = tyro.extras.subcommand_cli_from_dict({"demo": Demo, "bench": bench.command_type()}, args=argv)
-    debug = getattr(cmd, "debug", False) or os.environ.get("IFG_WARP_DEBUG", "0") not in ("", "0")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("IFG_WARP_DEBUG", "0") not in ("", "0")
     try:
+        if argv and argv[0] in COMMANDS:  # a mesh command: its --config is read before the other options
+            cmd = parse_command(argv)
+        else:
+            cmd = tyro.extras.subcommand_cli_from_dict({"demo": Demo, **COMMANDS, "bench": bench.command_type()},
+                                                       args=argv, prog="ifg-warp")
+        debug = debug or getattr(cmd, "debug", False)
         return run_command(cmd)
     except KeyboardInterrupt:
         if debug:
@@ -214,8 +190,13 @@ def error_line(e: BaseException) -> str:
 
 
 def run_command(cmd) -> int:
+    """Run a parsed command (the demo, a mesh command of :mod:`ifg_warp.commands` or a benchmark); exit status 0."""
+    from . import commands
+
     if isinstance(cmd, Demo):
         run_demo(cmd)
+    elif isinstance(cmd, commands.CommandCfg):
+        commands.run_command(cmd)
     else:  # one of the benchmark configs of ``ifg-warp bench NAME``
         from . import bench
 

@@ -130,6 +130,31 @@ def render_grasps(hand, obj, grasps, path: str | Path, *, region_faces=None, con
     return path
 
 
+
+def render_region(obj, path: str | Path, *, region_faces=None, title: str | None = None,
+                  views=((20.0, -60.0), (20.0, 120.0), (89.0, -90.0))) -> Path:
+    """The object from a few views (``(elevation, azimuth)`` [deg] each), the region's faces in orange."""
+    plt = _plt()
+    tm = obj.trimesh if hasattr(obj, "trimesh") else obj
+    fc = np.tile(np.array([0.70, 0.76, 0.86, 1.0]), (len(tm.faces), 1))
+    if region_faces is not None:
+        fc[np.asarray(region_faces, dtype=np.int64)] = [0.95, 0.55, 0.15, 1.0]
+    fig = plt.figure(figsize=(4.0 * len(views), 4.2))
+    for k, (elev, azim) in enumerate(views):
+        ax = fig.add_subplot(1, len(views), k + 1, projection="3d")
+        draw_mesh(ax, tm.vertices, tm.faces, face_colours=fc, alpha=0.8, max_faces=6000)
+        set_equal(ax, np.asarray(tm.vertices), pad=0.005)
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_axis_off()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
 #: colours of labelled parts in :func:`render_parts`, by name (part i takes colour i modulo their count)
 PART_COLOURS = {"orange": "#e4572e", "green": "#29a35a", "blue": "#3f6fd8", "yellow": "#f0b429", "purple": "#8e5ad8",
                 "teal": "#17a2b8"}

@@ -2,7 +2,7 @@
 and the built-in procedural objects."""
 
 # loading and the mesh type
-from .loading import MAX_DIAGONAL_M, MIN_DIAGONAL_M, load_object
+from .loading import MAX_DIAGONAL_M, MIN_DIAGONAL_M, UP_AXIS_ROTATIONS, load_object
 from .mesh import CoarseSDF, MeshReport, ObjectMesh, ObjectMeshError, SDFResult, SurfaceSample, as_trimesh
 
 # shells (open or zero-volume surfaces) and collision geometry for the simulator
@@ -19,7 +19,7 @@ from .builtin import BUILTIN_PARTS, builtin_object, list_builtin_objects
 from .labels import component_labelled_mesh, labelled_mesh
 
 __all__ = [
-    "MAX_DIAGONAL_M", "MIN_DIAGONAL_M", "load_object",
+    "MAX_DIAGONAL_M", "MIN_DIAGONAL_M", "UP_AXIS_ROTATIONS", "load_object",
     "CoarseSDF", "MeshReport", "ObjectMesh", "ObjectMeshError", "SDFResult", "SurfaceSample", "as_trimesh",
     "DEFAULT_SHELL_THICKNESS", "SHELL_HOLE_FRACTION", "hole_area", "shell_reason",
     "DecompositionWarning", "convex_decomposition", "mesh_shell_thickness",

@@ -55,7 +55,17 @@ MAX_DIAGONAL_M = 2.0
 MIN_DIAGONAL_M = 0.005
 """Smallest accepted bounding-box diagonal [m] (5 mm)."""
 
-_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+
+#: ``up_axis`` -> rotation that turns that axis of the input coordinates into +z (the object frame's up)
+UP_AXIS_ROTATIONS = {
+    "+z": np.eye(3),
+    "-z": np.diag([1.0, -1.0, -1.0]),
+    "+y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
+    "-y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
+    "+x": np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
+    "-x": np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),
+}
 
 
 def _read(path_or_trimesh):
@@ -117,6 +127,7 @@ def load_object(
     simplify_to: int | None = None,
     max_faces: int = 200_000,
     units: str = "m",
+    up_axis: str = "+z",
     check_signs: bool = True,
     shell_thickness: float = DEFAULT_SHELL_THICKNESS,
     device=None,
@@ -132,7 +143,10 @@ def load_object(
         simplify_to: decimate to about this many faces (quadric decimation, fast-simplification) when the
             mesh has more.
         max_faces: refuse meshes with more faces (after simplification).
-        units: unit of the input coordinates: "m", "cm" or "mm".
+        units: unit of the input coordinates: "m", "cm", "mm" or "in" (inch, 25.4 mm).
+        up_axis: the input's axis that points up ("+x", "-x", "+y", "-y", "+z", "-z"; many meshes are y-up): the
+            mesh is rotated about the origin so that axis becomes +z, the object frame's up (against gravity in
+            the simulator, the table below); :data:`UP_AXIS_ROTATIONS` holds the rotations.
         shell_thickness: wall thickness [m] a shell stands for (:mod:`ifg_warp.objects.shells`: an open surface
             with large holes or a closed one without volume): points within half of it of the surface are inside.
         device: default Warp device of the returned object (its ``wp.Mesh`` is built there now).
@@ -141,6 +155,8 @@ def load_object(
     """
     if units not in _UNITS:
         raise ObjectMeshError(f"units must be one of {sorted(_UNITS)}, got {units!r}")
+    if up_axis not in UP_AXIS_ROTATIONS:
+        raise ObjectMeshError(f"up_axis must be one of {list(UP_AXIS_ROTATIONS)}, got {up_axis!r}")
     if not (np.isfinite(scale) and scale > 0):
         raise ObjectMeshError(f"scale must be a positive finite number, got {scale!r}")
     if not (isinstance(shell_thickness, (int, float, np.floating, np.integer)) and np.isfinite(shell_thickness)
@@ -200,9 +216,12 @@ def load_object(
         if len(faces) == 0:
             fail(["mesh is empty (no faces) after dropping faces with NaN/inf vertices"])
 
-    mesh = trimesh.Trimesh(vertices=verts * total_scale, faces=faces, process=False, validate=False)
+    rot = UP_AXIS_ROTATIONS[up_axis]
+    mesh = trimesh.Trimesh(vertices=(verts @ rot.T) * total_scale, faces=faces, process=False, validate=False)
     if total_scale != 1.0:
         report.repairs.append(f"scaled by {total_scale:g} (scale={scale:g}, units={units!r})")
+    if up_axis != "+z":
+        report.repairs.append(f"rotated so that the input's {up_axis} axis points up (+z)")
     if bad_v.any():
         nv = len(mesh.vertices)
         mesh.remove_unreferenced_vertices()
