@@ -50,6 +50,8 @@ class CommandCfg(ConfigIO):
     up_axis: Annotated[str, tyro.conf.arg(metavar="{+x,-x,+y,-y,+z,-z}")] = "+z"
     """the mesh file's axis that points up: +x, -x, +y, -y, +z or -z (many meshes are y-up); the mesh is rotated so
     it becomes +z, the simulator's up (gravity and the table follow)"""
+    simplify_to: Annotated[int | None, tyro.conf.arg(metavar="FACES")] = None
+    """decimate a mesh of more faces to about this many (quadric error metrics); meshes over 200000 faces need it"""
     device: Annotated[str | None, tyro.conf.arg(metavar="DEVICE")] = None
     """Warp device: cpu or cuda:0 (default: $IFG_WARP_DEVICE, else cpu)"""
     out: Annotated[str | None, tyro.conf.arg(metavar="DIR")] = None
@@ -108,6 +110,10 @@ def check_mesh_options(cfg: CommandCfg) -> None:
         raise ValueError(f"--up-axis {cfg.up_axis!r}: choose one of {', '.join(UP_AXES)}")
     if not (isinstance(cfg.scale, (int, float)) and np.isfinite(cfg.scale) and cfg.scale > 0):
         raise ValueError(f"--scale must be a finite number > 0, got {cfg.scale!r}")
+    if cfg.simplify_to is not None:
+        from ..runtime.args import check_int
+
+        check_int(cfg.simplify_to, "--simplify-to", minimum=4)
 
 
 def check_device(device):
@@ -139,9 +145,16 @@ def check_out(cfg: CommandCfg) -> Path:
 def load_mesh(cfg: CommandCfg, device=None):
     """The ObjectMesh of ``cfg.mesh`` in the object frame: metres (``--units`` x ``--scale``), ``--up-axis``
     turned to +z. Check the options first (:func:`check_mesh_options`)."""
-    from ..objects import load_object
+    from ..objects import ObjectMeshError, load_object
 
-    return load_object(cfg.mesh, scale=float(cfg.scale), units=cfg.units, up_axis=cfg.up_axis, device=device)
+    try:
+        return load_object(cfg.mesh, scale=float(cfg.scale), units=cfg.units, up_axis=cfg.up_axis,
+                           simplify_to=cfg.simplify_to, device=device)
+    except ObjectMeshError as e:  # the library's hints in the command line's words
+        msg = str(e).replace("pass scale=0.001 (or units='mm')", "pass --units mm")
+        msg = msg.replace("pass scale= to convert the coordinates to metres", "pass --units or --scale to convert the "
+                          "coordinates to metres").replace(", or raise max_faces", "").replace("simplify_to=", "--simplify-to ")
+        raise ObjectMeshError(msg) from e
 
 
 def mesh_fingerprint(obj) -> dict:

@@ -83,8 +83,9 @@ def check_grasps_match(grasps, obj, path: str) -> str:
     if isinstance(theirs, dict) and "sha1" in theirs:
         mine = mesh_fingerprint(obj)
         if theirs["sha1"] != mine["sha1"]:
-            how = ("the same faces but other coordinates (other --units, --scale or --up-axis?)"
-                   if theirs.get("faces") == mine["faces"] else f"{theirs.get('faces')} faces, not {mine['faces']}")
+            how = ("the same faces, other coordinates: other --units, --scale or --up-axis?"
+                   if theirs.get("faces") == mine["faces"]
+                   else f"the file's mesh has {theirs.get('faces')} faces, this one {mine['faces']}")
             raise ValueError(f"GRASPS {path!r} was made for mesh {theirs.get('name')!r}, not for {obj.name!r} as "
                              f"loaded ({how})")
         return "mesh fingerprint"
