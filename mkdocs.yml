@@ -4,6 +4,7 @@ docs_dir: docs
 nav:
   - Home: index.md
   - Pipeline: pipeline.md
+  - Command line: cli.md
   - Simulation: simulation.md
   - LEAP Hand: leap_hand.md
   - Objects: objects.md

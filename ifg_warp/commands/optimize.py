@@ -81,8 +81,9 @@ def render_grasps_picture(obj, res, faces, idx, path, title: str) -> None:
     from ..hand import load_hand
     from ..viz import render_grasps
 
+    idx = np.asarray(idx, dtype=np.int64)
     render_grasps(load_hand(res.grasps.hand), obj, res.grasps, path, region_faces=faces,
-                  contact_points=res.contact_points, order=np.asarray(idx, dtype=np.int64), title=title)
+                  contact_points=res.contact_points, order=idx, max_grasps=min(6, len(idx)), title=title)
 
 
 def best_order(res) -> np.ndarray:
