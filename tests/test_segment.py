@@ -132,7 +132,10 @@ def _bytes_to_unicode():
 
 @pytest.fixture(scope="module")
 def tiny_models(tmp_path_factory):
-    pytest.importorskip("transformers", reason="the 'segment' extra (part of 'dev', so CI runs this)")
+    # import_transformers, not importorskip("transformers"): a plain import run from the repository root finds
+    # this repository's kernels/ in place of the Hugging Face package of that name
+    if importlib.util.find_spec("transformers") is None:
+        pytest.skip("the 'segment' extra (part of 'dev', so CI runs this)")
     torch = pytest.importorskip("torch", reason="the 'segment' extra (part of 'dev', so CI runs this)")
 
     from ifg_warp.regions.segmenters.owl_sam import import_transformers
