@@ -249,3 +249,30 @@ def test_large_meshes_are_decimated_for_coacd(tmp_path, monkeypatch):
     for bad in ({"timeout": 0.0}, {"timeout": float("nan")}, {"max_faces": 3}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             convex_decomposition(torus, cache_dir=tmp_path, **bad)
+
+
+def _bottle():
+    """A closed bottle: a 4 cm body 15 cm tall with a 1.2 cm neck 4 cm tall on top (nearly convex by volume)."""
+    body = trimesh.creation.cylinder(radius=0.04, height=0.15, sections=48)
+    body.apply_translation([0, 0, 0.075])
+    neck = trimesh.creation.cylinder(radius=0.012, height=0.04, sections=32)
+    neck.apply_translation([0, 0, 0.165])
+    return trimesh.boolean.union([body, neck], engine="manifold")
+
+
+def test_grid_cell_fallback_keeps_a_neck_out_of_the_body_hull():
+    """The volume test alone leaves a bottle one hull (its neck adds < 30 % to the hull), which fills the shoulder
+    around the neck where fingers grasp; the overhang bound splits it until no piece reaches more than a grid cell
+    (19 cm / 32 = 6 mm) outside the surface."""
+    from ifg_warp.objects.cells import _WindingQuery, hull_overhang, solid_cell_pieces
+
+    tm = _bottle()
+    assert tm.is_volume
+    q = _WindingQuery(tm)
+    old = solid_cell_pieces(tm, 32, max_overhang=np.inf)
+    assert len(old) == 1 and hull_overhang(old[0], q) > 0.01  # the hull of body and neck: ~1.5 cm off the shoulder
+    new = solid_cell_pieces(tm, 32)
+    cell = float(np.ptp(tm.vertices, axis=0).max()) / 32
+    assert 1 < len(new) <= 32 and all(p.is_convex and p.volume > 0 for p in new)
+    assert max(hull_overhang(p, q) for p in new) <= 1.5 * cell
+    assert sum(p.volume for p in new) == pytest.approx(tm.volume, rel=0.15)

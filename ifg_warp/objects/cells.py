@@ -126,45 +126,84 @@ def shell_pieces(mesh: trimesh.Trimesh, shell_thickness: float, max_pieces: int 
     return pieces
 
 
-def inside_points(mesh: trimesh.Trimesh, n_grid: int = 32) -> np.ndarray:
-    """Nodes of a regular grid over the bounding box (about ``n_grid`` along the longest side) whose generalised
-    winding number is above 1/2 (inside, also for open or self-intersecting meshes) [m]."""
-    import warp as wp
+class _WindingQuery:
+    """Signed distance [m] to a mesh, signed by its generalised winding number (positive outside; also for open or
+    self-intersecting meshes), on the CPU."""
 
-    from ..kernels import sdf as ksdf
-    from ..runtime import init_warp
+    def __init__(self, mesh: trimesh.Trimesh):
+        import warp as wp
 
-    init_warp()
+        from ..runtime import init_warp
+
+        init_warp()
+        self.wp, self.dev = wp, "cpu"
+        self.mesh = wp.Mesh(points=wp.array(np.asarray(mesh.vertices, np.float32), dtype=wp.vec3, device=self.dev),
+                            indices=wp.array(np.asarray(mesh.faces, np.int32).reshape(-1), dtype=wp.int32,
+                                             device=self.dev),
+                            support_winding_number=True)
+
+    def __call__(self, points: np.ndarray, max_dist: float = 1.0e3) -> np.ndarray:
+        from ..kernels import sdf as ksdf
+
+        wp, dev = self.wp, self.dev
+        n = len(points)
+        if n == 0:
+            return np.zeros(0, np.float32)
+        p = wp.array(np.asarray(points, np.float32), dtype=wp.vec3, device=dev)
+        d = wp.empty(n, dtype=wp.float32, device=dev)
+        c, nr, g = (wp.empty(n, dtype=wp.vec3, device=dev) for _ in range(3))
+        f = wp.empty(n, dtype=wp.int32, device=dev)
+        ksdf.launch_mesh_sdf(self.mesh.id, p, float(max_dist), True, 0.0, d, c, nr, g, f)
+        return d.numpy()
+
+
+def _grid_nodes(mesh: trimesh.Trimesh, n_grid: int) -> tuple[np.ndarray, float]:
     lo, hi = np.asarray(mesh.bounds, dtype=np.float64)
     h = max(float((hi - lo).max()) / n_grid, 1e-6)
     axes = [np.arange(lo[i] + 0.5 * h, hi[i], h) if hi[i] - lo[i] > h else np.array([0.5 * (lo[i] + hi[i])])
             for i in range(3)]
-    nodes = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    dev = "cpu"
-    wm = wp.Mesh(points=wp.array(np.asarray(mesh.vertices, np.float32), dtype=wp.vec3, device=dev),
-                 indices=wp.array(np.asarray(mesh.faces, np.int32).reshape(-1), dtype=wp.int32, device=dev),
-                 support_winding_number=True)
-    n = len(nodes)
-    p = wp.array(nodes.astype(np.float32), dtype=wp.vec3, device=dev)
-    d = wp.empty(n, dtype=wp.float32, device=dev)
-    c, nr, g = (wp.empty(n, dtype=wp.vec3, device=dev) for _ in range(3))
-    f = wp.empty(n, dtype=wp.int32, device=dev)
-    ksdf.launch_mesh_sdf(wm.id, p, 1.0e3, True, 0.0, d, c, nr, g, f)
-    return nodes[d.numpy() < 0.0]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3), h
+
+
+def inside_points(mesh: trimesh.Trimesh, n_grid: int = 32) -> np.ndarray:
+    """Nodes of a regular grid over the bounding box (about ``n_grid`` along the longest side) whose generalised
+    winding number is above 1/2 (inside, also for open or self-intersecting meshes) [m]."""
+    nodes, _ = _grid_nodes(mesh, n_grid)
+    return nodes[_WindingQuery(mesh)(nodes) < 0.0]
+
+
+def hull_overhang(piece: trimesh.Trimesh, query, n_samples: int = 256, seed: int = 0) -> float:
+    """How far a convex piece reaches outside the object [m]: the largest outside distance (``query``: signed
+    distance, positive outside) over its face centroids and ``n_samples`` area-weighted points of its surface."""
+    tri = np.asarray(piece.triangles, dtype=np.float64)
+    area = np.asarray(piece.area_faces, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    f = rng.choice(len(tri), n_samples, p=area / area.sum())
+    u, v = rng.random((2, n_samples))
+    flip = u + v > 1.0
+    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
+    pts = tri[f, 0] + u[:, None] * (tri[f, 1] - tri[f, 0]) + v[:, None] * (tri[f, 2] - tri[f, 0])
+    pts = np.concatenate([tri.mean(1), pts])
+    return float(max(query(pts).max(), 0.0))
 
 
 def solid_cell_pieces(mesh: trimesh.Trimesh, max_pieces: int = 32, tol: float = 0.3, seed: int = 0,
-                      n_grid: int = 32) -> list[trimesh.Trimesh]:
+                      n_grid: int = 32, max_overhang: float | None = None) -> list[trimesh.Trimesh]:
     """Convex pieces of a solid: hulls of clusters of its vertices and inside grid points (:func:`inside_points`),
     a cluster split while its hull's volume exceeds its points' share of the solid (grid cells) by more than
-    ``tol`` (relative), up to ``max_pieces`` pieces."""
+    ``tol`` (relative), or while its hull reaches more than ``max_overhang`` [m] outside the mesh
+    (:func:`hull_overhang`; default: one grid cell), up to ``max_pieces`` pieces. The overhang bound keeps a small
+    concave feature of a nearly convex solid (a bottle's neck above its shoulder) out of one large hull."""
     if int(max_pieces) < 1:
         raise ValueError(f"max_pieces must be >= 1, got {max_pieces}")
-    inner = inside_points(mesh, n_grid)
+    query = _WindingQuery(mesh)
+    nodes, h = _grid_nodes(mesh, n_grid)
+    inner = nodes[query(nodes) < 0.0]
+    gap = h if max_overhang is None else float(max_overhang)
     verts = np.asarray(mesh.vertices, dtype=np.float64)
     pts = np.concatenate([inner, verts])
     lo, hi = np.asarray(mesh.bounds, dtype=np.float64)
-    cell = max(float((hi - lo).max()) / n_grid, 1e-6) ** 3
+    cell = h ** 3
     is_inner = np.zeros(len(pts), bool)
     is_inner[: len(inner)] = True
     size = float(np.linalg.norm(hi - lo)) or 1.0
@@ -176,9 +215,10 @@ def solid_cell_pieces(mesh: trimesh.Trimesh, max_pieces: int = 32, tol: float = 
         if piece is None:
             return np.inf
         n_in = int(is_inner[idx].sum())
+        over = float(tol) * hull_overhang(piece, query, seed=seed) / gap if gap > 0 else 0.0
         if n_in == 0:  # a surface patch alone: as a shell of one grid cell
-            return 0.0
-        return piece.volume / (n_in * cell) - 1.0
+            return over
+        return max(piece.volume / (n_in * cell) - 1.0, over)
 
     pieces = _bisect(len(pts), pts / size, piece_of, excess, int(max_pieces), float(tol), seed)
     if not pieces:
@@ -187,4 +227,4 @@ def solid_cell_pieces(mesh: trimesh.Trimesh, max_pieces: int = 32, tol: float = 
     return pieces
 
 
-__all__ = ["hull_piece", "shell_pieces", "solid_cell_pieces", "inside_points", "MAX_FIT_POINTS"]
+__all__ = ["hull_piece", "hull_overhang", "shell_pieces", "solid_cell_pieces", "inside_points", "MAX_FIT_POINTS"]

@@ -56,6 +56,10 @@ class CoacdFailure(RuntimeError):
     """One CoACD run that gave no result: out of time, a crash of its process, or no output."""
 
 
+#: name of the grid-cell fallback's method in its cache key (cells split by volume excess and by overhang)
+FALLBACK_METHOD = "cells-overhang"
+
+
 def default_cache_dir() -> Path:
     """``$IFG_WARP_CACHE/coacd`` or ``~/.cache/ifg_warp/coacd``."""
     root = os.environ.get("IFG_WARP_CACHE")
@@ -272,7 +276,8 @@ def convex_decomposition(
     parts = _load(path) if path.is_file() else None
     if parts:
         return parts
-    fb_path = cdir / f"{cache_key(mesh, {**params, 'fallback': True, 'timeout': timeout})}.npz"
+    # the fallback's entry names its method: a change of the cell decomposition is a new entry, not a stale one
+    fb_path = cdir / f"{cache_key(mesh, {**params, 'fallback': FALLBACK_METHOD, 'timeout': timeout})}.npz"
     entry = _load_entry(fb_path) if fb_path.is_file() else None
     if entry is not None and entry[0]:
         warnings.warn(f"{entry[1]} (cached in {fb_path}: delete it, or give another limit, to try CoACD again)",
