@@ -24,6 +24,7 @@ LAYERS = [
     {"regions", "synthesis", "sim", "formats"},
     {"reference", "viz"},
     {"pipeline"},
+    {"dataset"},
     {"bench", "cli", "commands"},
 ]
 RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}

@@ -4,7 +4,8 @@
 * ``ifg-warp optimize MESH --prompt handle --n-grasps 1024 --device cuda:0``: :class:`OptimizeCommand`,
   :func:`run_optimize`;
 * ``ifg-warp evaluate GRASPS MESH``: :class:`EvaluateCommand`, :func:`run_evaluate`;
-* ``ifg-warp generate MESH --prompt handle``: :class:`GenerateCommand`, :func:`run_generate`.
+* ``ifg-warp generate MESH --prompt handle``: :class:`GenerateCommand`, :func:`run_generate`;
+* ``ifg-warp dataset CONFIG``: :class:`DatasetCommand`, :func:`run_dataset` (the engine: :mod:`ifg_warp.dataset`).
 
 :func:`parse_command` reads a command line (``--config FILE`` first, then the other options over it) and
 :func:`run_command` runs a config (``--print-config`` prints it instead); :data:`COMMANDS` maps the names to the
@@ -16,10 +17,11 @@ from .evaluate import EvaluateCommand, SimOptions, run_evaluate
 from .generate import GenerateCommand, run_generate
 from .optimize import OptimizeCommand, run_optimize
 from .regions import RegionsCommand, read_region, run_regions
+from .dataset import DatasetCommand, run_dataset
 from .dispatch import COMMANDS, parse_command, run_command
 
 __all__ = [
     "MESH_SUFFIXES", "UNITS", "UP_AXES", "CommandCfg", "load_mesh", "mesh_fingerprint", "resolved",
     "EvaluateCommand", "SimOptions", "run_evaluate", "GenerateCommand", "run_generate", "OptimizeCommand",
-    "run_optimize", "RegionsCommand", "read_region", "run_regions", "COMMANDS", "parse_command", "run_command",
+    "run_optimize", "RegionsCommand", "read_region", "run_regions", "DatasetCommand", "run_dataset", "COMMANDS", "parse_command", "run_command",
 ]

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .base import CommandCfg, resolved
+from .dataset import DatasetCommand, run_dataset
 from .evaluate import EvaluateCommand, run_evaluate
 from .generate import GenerateCommand, run_generate
 from .optimize import OptimizeCommand, run_optimize
@@ -12,9 +13,9 @@ from .regions import RegionsCommand, run_regions
 
 #: ``ifg-warp NAME`` -> config class of the mesh command
 COMMANDS = {"regions": RegionsCommand, "optimize": OptimizeCommand, "evaluate": EvaluateCommand,
-            "generate": GenerateCommand}
+            "generate": GenerateCommand, "dataset": DatasetCommand}
 RUNNERS = {RegionsCommand: run_regions, OptimizeCommand: run_optimize, EvaluateCommand: run_evaluate,
-           GenerateCommand: run_generate}
+           GenerateCommand: run_generate, DatasetCommand: run_dataset}
 
 
 def config_file(args: list[str]) -> str | None:
@@ -41,9 +42,11 @@ def parse_command(argv: list[str]) -> CommandCfg:
     return tyro.cli(cls, args=args, prog=f"ifg-warp {name}", **kw)
 
 
-def run_command(cfg: CommandCfg):
+def run_command(cfg: CommandCfg | DatasetCommand):
     """Run the command of ``cfg`` and return its summary; with ``print_config`` print its settings (YAML) instead and
     return that text."""
+    if isinstance(cfg, DatasetCommand):
+        return run_dataset(cfg)
     if cfg.print_config:
         text = resolved(cfg).to_yaml()
         print(text, end="")
