@@ -75,8 +75,8 @@ def status_lines(s: dict) -> list[str]:
 
 
 def run_dataset(cmd: DatasetCommand) -> dict:
-    """Run ``ifg-warp dataset``: ``--print-config``, ``--status`` or the build; prints the summary (JSON) and
-    returns it. Failed units end the command with a ``ValueError`` after the others ran."""
+    """Run ``ifg-warp dataset``: ``--print-config``, ``--status`` or the build; prints the summary (JSON; with the
+    failed units and their errors) and returns it. Failed units end the command with a ``ValueError`` after the others ran."""
     from ..dataset import build_dataset, dataset_status
 
     cfg = dataset_cfg(cmd)
@@ -89,9 +89,10 @@ def run_dataset(cmd: DatasetCommand) -> dict:
         print("\n".join(status_lines(s)))
         return s
     summary = build_dataset(cfg, retry_failed=cmd.retry_failed, progress=cmd.progress)
+    if summary["failed"]:
+        summary["failed_units"] = dataset_status(cfg)["failed_units"]
     print(json.dumps(summary, indent=2))
     if summary["failed"]:
-        print("\n".join(status_lines(dataset_status(cfg))[1:]))
         raise ValueError(f"{summary['failed']} of {summary['units']} units failed (their errors are in "
                          f"{summary['folder']}/manifest.json and in `--status`); `--retry-failed` reruns them")
     return summary
