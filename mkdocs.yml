@@ -5,6 +5,7 @@ nav:
   - Home: index.md
   - Pipeline: pipeline.md
   - Command line: cli.md
+  - Datasets: dataset.md
   - Simulation: simulation.md
   - LEAP Hand: leap_hand.md
   - Objects: objects.md

@@ -206,3 +206,14 @@ def test_the_full_chain_with_simulation(tmp_path):
     assert s.attrs["evaluated"] and s.attrs["tasks"] == ["lift", "pick_shake"] and s.attrs["perturbations"] == 1
     assert s.attrs["mass_kg"] == pytest.approx(0.3) and s.attrs["n_simulated"] == 3
     assert s.attrs["sim_settings"]["object"]["decompose"] == "never"
+
+
+def test_the_format_is_documented_field_by_field():
+    from pathlib import Path
+
+    from ifg_warp.dataset import ATTRS
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "dataset.md").read_text()
+    missing = [k for k in FIELDS if f"`{k}`" not in doc]
+    missing += [a.strip() for k in ATTRS for a in k.split(",") if f"`{a.strip()}`" not in doc]
+    assert not missing, f"docs/dataset.md does not describe {missing}"
