@@ -16,7 +16,7 @@ import time
 import numpy as np
 import yaml
 
-from .config import DatasetCfg, settings_digest
+from .config import UNITS, DatasetCfg, settings_digest
 from .shards import SHARD_FORMAT, Shard
 from .units import BUILTIN, Unit
 
@@ -153,8 +153,7 @@ def compute_unit(cfg: DatasetCfg, unit: Unit, device=None) -> Shard:
     attrs = {"format": SHARD_FORMAT, "unit_id": unit.unit_id, "settings_digest": settings_digest(cfg),
              "object_id": m.object_id, "source": m.source, "file_sha256": m.file_sha256, "units": m.units,
              "up_axis": m.up_axis, "object_scale": float(m.scale), "scale": float(unit.scale),
-             "metres_per_unit": float(np.float64(m.scale) * unit.scale * {"m": 1.0, "cm": 0.01, "mm": 0.001,
-                                                                          "in": 0.0254}[m.units]),
+             "metres_per_unit": float(np.float64(m.scale) * unit.scale * UNITS[m.units]),
              "mass_kg": float(ev.settings.get("object_mass", np.nan)) if ev is not None else
              (np.nan if m.mass is None else float(m.mass)),
              "prompt": unit.prompt, "label": label, "segmenter": segmenter, "seed": int(unit.seed),
