@@ -43,7 +43,7 @@ from .sim import EvalResult, Failure, SimCfg, evaluate, filter_grasps
 # ---------------------------------------------------------------------------------------------------------------------
 # the whole pipeline, pictures and other tools' formats
 from .pipeline import GenerateResult, generate
-from .formats import from_dexgraspbench, to_dexgraspbench
+from .formats import from_dexgraspbench, from_get_a_grip, to_dexgraspbench, to_get_a_grip
 from . import viz  # noqa: E402  (pictures: ifg_warp.viz.render_grasps, render_hand_contacts)
 
 __all__ = [
@@ -62,5 +62,5 @@ __all__ = [
     # simulation check
     "EvalResult", "Failure", "SimCfg", "evaluate", "filter_grasps",
     # pipeline, pictures, formats
-    "GenerateResult", "generate", "from_dexgraspbench", "to_dexgraspbench", "viz",
+    "GenerateResult", "generate", "from_dexgraspbench", "to_dexgraspbench", "from_get_a_grip", "to_get_a_grip", "viz",
 ]
