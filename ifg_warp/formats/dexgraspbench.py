@@ -44,7 +44,8 @@ _KEYS = ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos")
 QUAT_NORM_TOL = 1e-3
 
 
-def _check_joint_order(joint_order) -> list[str]:
+def check_joint_order(joint_order) -> list[str]:
+    """``joint_order`` as a list of distinct non-empty joint names (None = ``MENAGERIE_JOINT_ORDER``)."""
     if joint_order is None:
         return list(MENAGERIE_JOINT_ORDER)
     if isinstance(joint_order, str) or not hasattr(joint_order, "__iter__"):
@@ -85,7 +86,8 @@ def _T_to_pose7(T: np.ndarray) -> np.ndarray:
     return np.concatenate([T[..., :3, 3], matrix_to_quat_wxyz(T[..., :3, :3])], -1)
 
 
-def _check_T(T, name: str) -> np.ndarray:
+def check_transform(T, name: str) -> np.ndarray:
+    """``T`` as a rigid 4x4 float64 transform (None = identity); ``ValueError`` naming ``name`` otherwise."""
     T = np.eye(4) if T is None else np.asarray(T, np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise ValueError(f"{name} must be a finite 4x4 transform")
@@ -109,10 +111,10 @@ def to_dexgraspbench(grasps: GraspSet, obj_path: str, *, joint_order: list[str] 
         raise ValueError(f"grasps must be a GraspSet, got {type(grasps).__name__}")
     if not isinstance(obj_path, (str, os.PathLike)):
         raise ValueError(f"obj_path must be a path (str), got {type(obj_path).__name__}")
-    order = _check_joint_order(joint_order)
+    order = check_joint_order(joint_order)
     g = grasps.reorder_joints(order)
     T_wo = _pose7_to_T(_check_pose7(obj_pose if obj_pose is not None else [0, 0, 0, 1, 0, 0, 0], "obj_pose"))
-    T_rp = _check_T(root_to_palm, "root_to_palm")
+    T_rp = check_transform(root_to_palm, "root_to_palm")
     T_op = np.zeros((len(g), 4, 4))
     T_op[:, :3, :3], T_op[:, :3, 3], T_op[:, 3, 3] = g.wrist_rot, g.wrist_pos, 1.0
     T_wr = T_wo[None] @ T_op @ np.linalg.inv(T_rp)[None]  # root in world
@@ -133,7 +135,7 @@ def from_dexgraspbench(data: dict, *, joint_order: list[str] | None = None, hand
     """
     if not isinstance(data, Mapping):
         raise ValueError(f"data must be a DexGraspBench dict, got {type(data).__name__}")
-    order = _check_joint_order(joint_order)
+    order = check_joint_order(joint_order)
     if not isinstance(hand, str) or not hand:
         raise ValueError(f"hand must be a non-empty hand name, got {hand!r}")
     if pose_tol is not None:
@@ -166,7 +168,7 @@ def from_dexgraspbench(data: dict, *, joint_order: list[str] | None = None, hand
                                  f"pose per grasp (pass pose_tol=None to use the grasp pose)")
     obj_pose = _check_pose7(data.get("obj_pose", [0, 0, 0, 1, 0, 0, 0]), "obj_pose")
     T_wo = _pose7_to_T(obj_pose)
-    T_rp = _check_T(root_to_palm, "root_to_palm")
+    T_rp = check_transform(root_to_palm, "root_to_palm")
     T_wr = _pose7_to_T(rows["grasp_qpos"][:, :7])
     T_op = np.linalg.inv(T_wo)[None] @ T_wr @ T_rp[None]
     scale = np.asarray(data.get("obj_scale", 1.0))

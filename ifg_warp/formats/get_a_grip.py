@@ -45,7 +45,7 @@ import numpy as np
 from ..hand import GraspFileError, GraspSet
 from ..hand.grasp_set import meta_json
 from ..runtime.args import check_float
-from .dexgraspbench import _check_joint_order, _check_T
+from .dexgraspbench import check_joint_order, check_transform
 
 #: Get a Grip's LEAP joint order (``LEAP_HAND_JOINT_NAMES``), official hardware names; equals ifg_warp's URDF order
 GET_A_GRIP_LEAP_JOINT_ORDER = [str(i) for i in (1, 0, 2, 3, 5, 4, 6, 7, 9, 8, 10, 11, 12, 13, 14, 15)]
@@ -160,7 +160,7 @@ def to_get_a_grip(grasps: GraspSet, path=None, *, object_code: str | None = None
     """
     if not isinstance(grasps, GraspSet):
         raise ValueError(f"grasps must be a GraspSet, got {type(grasps).__name__}")
-    order = _check_joint_order(joint_order if joint_order is not None else GET_A_GRIP_LEAP_JOINT_ORDER)
+    order = check_joint_order(joint_order if joint_order is not None else GET_A_GRIP_LEAP_JOINT_ORDER)
     unknown = [n for n in grasps.joint_names if n not in order]
     missing = [n for n in order if n not in grasps.joint_names]
     if unknown or missing:
@@ -180,7 +180,7 @@ def to_get_a_grip(grasps: GraspSet, path=None, *, object_code: str | None = None
         raise ValueError(f"object_code must be a non-empty string, got {object_code!r}")
     meta.pop("labels", None)
     meta.pop("grasp_orientations", None)
-    T_rp = _check_T(root_to_palm, "root_to_palm")
+    T_rp = check_transform(root_to_palm, "root_to_palm")
     T_op = np.zeros((b, 4, 4))
     T_op[:, :3, :3], T_op[:, :3, 3], T_op[:, 3, 3] = g.wrist_rot, g.wrist_pos, 1.0
     T_or = T_op @ np.linalg.inv(T_rp)[None] if root_to_palm is not None else T_op  # hand root in the object frame
@@ -237,9 +237,9 @@ def from_get_a_grip(path_or_dict, *, object_scale: float | None = None, joint_or
         names = np.asarray(data["joint_names"])
         if names.ndim != 1 or names.dtype.kind not in "UO":
             raise ValueError(f"joint_names must be a 1-D list of names, got {names!r}")
-        order = _check_joint_order([str(n) for n in names])
+        order = check_joint_order([str(n) for n in names])
     else:
-        order = _check_joint_order(joint_order if joint_order is not None else GET_A_GRIP_LEAP_JOINT_ORDER)
+        order = check_joint_order(joint_order if joint_order is not None else GET_A_GRIP_LEAP_JOINT_ORDER)
     J = len(order)
     trans = _array(data, "trans", (None, 3), "(N, 3) [m]")
     n = trans.shape[0]
@@ -283,7 +283,7 @@ def from_get_a_grip(path_or_dict, *, object_scale: float | None = None, joint_or
     T_or = np.zeros((n, 4, 4))
     T_or[:, :3, :3], T_or[:, :3, 3], T_or[:, 3, 3] = rot, trans, 1.0
     if root_to_palm is not None:
-        T_or = T_or @ _check_T(root_to_palm, "root_to_palm")[None]
+        T_or = T_or @ check_transform(root_to_palm, "root_to_palm")[None]
     return GraspSet(hand, order, T_or[:, :3, 3].copy(), T_or[:, :3, :3].copy(), q.copy(), np.array(pre),
                     np.array(sq), object_scale, meta)
 
