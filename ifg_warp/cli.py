@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +25,7 @@ from typing import Literal
 
 import numpy as np
 
+from .commands.base import check_out
 from .commands.segmenter_args import check_segmenter_args, make_segmenter
 
 
@@ -90,13 +90,7 @@ def check_demo(cfg: Demo) -> None:
         resolve_device(cfg.device)
     except ValueError as e:
         raise ValueError(f"--device: {e}") from e
-    out = Path(cfg.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as e:
-        raise ValueError(f"--out {str(out)!r} is not a writable folder: {e.strerror or e}") from e
+    check_out(cfg)
 
 
 def run_demo(cfg: Demo) -> dict:

@@ -93,6 +93,19 @@ def render_hand_contacts(hand, path: str | Path, q: np.ndarray | None = None, no
     return path
 
 
+def save_figure(fig, path: str | Path, title: str | None = None) -> Path:
+    """Write a matplotlib figure (with an optional suptitle) to ``path`` at 100 dpi, creating the folder; closes it."""
+    plt = _plt()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def render_grasps(hand, obj, grasps, path: str | Path, *, region_faces=None, contact_points=None, order=None,
                   max_grasps: int = 6, title: str | None = None, elev: float = 20.0, azim: float = -60.0) -> Path:
     """A grid of pictures, one grasp each: object (region highlighted), hand boxes, contacts."""
@@ -120,14 +133,7 @@ def render_grasps(hand, obj, grasps, path: str | Path, *, region_faces=None, con
         ax.view_init(elev=elev, azim=azim)
         ax.set_axis_off()
         ax.set_title(f"grasp {b}", fontsize=9)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, title)
 
 
 
@@ -146,14 +152,7 @@ def render_region(obj, path: str | Path, *, region_faces=None, title: str | None
         set_equal(ax, np.asarray(tm.vertices), pad=0.005)
         ax.view_init(elev=elev, azim=azim)
         ax.set_axis_off()
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, title)
 
 #: colours of labelled parts in :func:`render_parts`, by name (part i takes colour i modulo their count)
 PART_COLOURS = {"orange": "#e4572e", "green": "#29a35a", "blue": "#3f6fd8", "yellow": "#f0b429", "purple": "#8e5ad8",
