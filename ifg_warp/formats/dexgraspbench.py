@@ -30,7 +30,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..hand import GraspFileError, GraspSet
+from ..hand import GraspSet
+from .npy_dict import load_npy_dict, save_npy_dict
 from ..hand.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from ..runtime.args import check_float
 
@@ -182,11 +183,7 @@ def from_dexgraspbench(data: dict, *, joint_order: list[str] | None = None, hand
 
 def save_dexgraspbench(path, data: dict) -> None:
     """Write ``data`` as DexGraspBench does (``np.save`` of a dict: a *pickled* .npy), atomically."""
-    import os
-
-    tmp = f"{path}.tmp.npy"
-    np.save(tmp, {k: v for k, v in data.items()}, allow_pickle=True)
-    os.replace(tmp, path)
+    save_npy_dict(path, data)
 
 
 def load_dexgraspbench(path) -> dict:
@@ -194,21 +191,4 @@ def load_dexgraspbench(path) -> dict:
 
     A file that cannot be read (missing, truncated, not a .npy, not a dict) raises
     :class:`~ifg_warp.hand.GraspFileError` naming the file."""
-    if not isinstance(path, (str, os.PathLike)):
-        raise GraspFileError(f"DexGraspBench path must be a str or os.PathLike, got {type(path).__name__}")
-    if not os.path.isfile(path):
-        raise GraspFileError(f"DexGraspBench file {path} does not exist" if not os.path.exists(path)
-                             else f"DexGraspBench file {path} is not a regular file")
-    try:
-        obj = np.load(path, allow_pickle=True)
-    except Exception as e:  # unpickling a damaged file raises many types
-        raise GraspFileError(f"DexGraspBench file {path} cannot be read (damaged, truncated or not a .npy): "
-                             f"{type(e).__name__}: {e}") from e
-    if not isinstance(obj, np.ndarray) or obj.dtype != object or obj.shape != ():
-        if isinstance(obj, np.lib.npyio.NpzFile):
-            obj.close()
-        raise GraspFileError(f"DexGraspBench file {path} is not a DexGraspBench dict (.npy of a Python dict)")
-    d = obj.item()
-    if not isinstance(d, dict):
-        raise GraspFileError(f"DexGraspBench file {path} does not hold a dict, got {type(d).__name__}")
-    return d
+    return load_npy_dict(path, "DexGraspBench", "")

@@ -42,7 +42,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..hand import GraspFileError, GraspSet
+from ..hand import GraspSet
+from .npy_dict import load_npy_dict, save_npy_dict
 from ..hand.grasp_set import meta_json
 from ..runtime.args import check_float
 from .dexgraspbench import check_joint_order, check_transform
@@ -290,10 +291,7 @@ def from_get_a_grip(path_or_dict, *, object_scale: float | None = None, joint_or
 
 def save_get_a_grip(path, data: dict) -> None:
     """Write ``data`` as Get a Grip does (``np.save`` of a dict: a *pickled* .npy), atomically."""
-    path = os.fspath(path)
-    tmp = f"{path}.tmp.npy"
-    np.save(tmp, dict(data), allow_pickle=True)
-    os.replace(tmp, path)
+    save_npy_dict(path, data)
 
 
 def load_get_a_grip(path) -> dict:
@@ -301,22 +299,4 @@ def load_get_a_grip(path) -> dict:
 
     A file that cannot be read (missing, truncated, not a .npy, not a dict) raises
     :class:`~ifg_warp.hand.GraspFileError` naming the file."""
-    if not isinstance(path, (str, os.PathLike)):
-        raise GraspFileError(f"Get a Grip path must be a str or os.PathLike, got {type(path).__name__}")
-    if not os.path.isfile(path):
-        raise GraspFileError(f"Get a Grip file {path} does not exist" if not os.path.exists(path)
-                             else f"Get a Grip file {path} is not a regular file")
-    try:
-        obj = np.load(path, allow_pickle=True)
-    except Exception as e:  # unpickling a damaged file raises many types
-        raise GraspFileError(f"Get a Grip file {path} cannot be read (damaged, truncated or not a .npy): "
-                             f"{type(e).__name__}: {e}") from e
-    if not isinstance(obj, np.ndarray) or obj.dtype != object or obj.shape != ():
-        if isinstance(obj, np.lib.npyio.NpzFile):
-            obj.close()
-        raise GraspFileError(f"Get a Grip file {path} is not a Get a Grip dict (.npy of a Python dict with trans, "
-                             f"rot, joint_angles)")
-    d = obj.item()
-    if not isinstance(d, dict):
-        raise GraspFileError(f"Get a Grip file {path} does not hold a dict, got {type(d).__name__}")
-    return d
+    return load_npy_dict(path, "Get a Grip", "trans, rot, joint_angles")
