@@ -166,7 +166,8 @@ def test_shells_decompose_into_wall_slabs_at_once(tmp_path, monkeypatch, make):
     t0 = time.perf_counter()
     pieces = object_pieces(obj, threshold=0.02, max_convex_hull=32, cache_dir=str(tmp_path))  # SimCfg's settings
     assert time.perf_counter() - t0 < 10.0
-    assert 1 <= len(pieces) <= 32 and not list(tmp_path.iterdir())
+    assert not list(tmp_path.iterdir())  # a shell's slabs are not cached
+    assert len(pieces) <= 32  # max_convex_hull
     for p in pieces:
         assert p.is_convex and p.is_volume and p.volume > 1e-9
     assert _wall_points_inside(pieces, obj) == 1.0  # every point of the wall is in a piece
@@ -209,7 +210,7 @@ def test_coacd_that_hangs_or_crashes_falls_back_to_grid_cells(tmp_path, monkeypa
         parts = convex_decomposition(mesh, cache_dir=cache, timeout=1.0)
     assert time.perf_counter() - t0 < 15.0  # the limit, the child's start and the grid cells
     assert "SimCfg.object.decompose_timeout" in str(rec[0].message)
-    assert 1 <= len(parts) <= 16
+    assert 2 <= len(parts) <= 16  # an L needs two convex pieces at least; max_convex_hull's default bounds them
     for p in parts:
         assert p.is_convex and p.volume > 0
     pts = _points_inside(mesh, 2000)
@@ -273,6 +274,8 @@ def test_grid_cell_fallback_keeps_a_neck_out_of_the_body_hull():
     assert len(old) == 1 and hull_overhang(old[0], q) > 0.01  # the hull of body and neck: ~1.5 cm off the shoulder
     new = solid_cell_pieces(tm, 32)
     cell = float(np.ptp(tm.vertices, axis=0).max()) / 32
-    assert 1 < len(new) <= 32 and all(p.is_convex and p.volume > 0 for p in new)
+    assert len(new) <= 32 and all(p.is_convex and p.volume > 0 for p in new)
+    neck = [p for p in new if p.contains([[0.0, 0.0, 0.175]])[0]]  # the pieces holding the neck's axis
+    assert neck and all(np.abs(p.vertices[:, :2]).max() < 0.02 for p in neck)  # none reaches out to the body
     assert max(hull_overhang(p, q) for p in new) <= 1.5 * cell
     assert sum(p.volume for p in new) == pytest.approx(tm.volume, rel=0.15)

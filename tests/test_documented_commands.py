@@ -233,6 +233,18 @@ def test_block_follows_the_convention(block):
         f"{block.id}: the marker gives no reason; write <!-- not run: why (e.g. needs a GPU) -->"
 
 
+@pytest.mark.parametrize("block", [b for b in BLOCKS if b.not_run is not None and b.lang in PYTHON | SHELL],
+                         ids=lambda b: b.id)
+def test_block_not_run_still_parses(block):
+    """A block marked not run (it needs a GPU, installs packages, takes minutes) is at least valid code: Python
+    that compiles, a shell script that ``bash -n`` accepts."""
+    if block.lang in PYTHON:
+        compile(block.code, block.id, "exec")
+    else:
+        r = subprocess.run(["bash", "-n", "-c", block.code], capture_output=True, text=True, timeout=30)
+        assert r.returncode == 0, f"{block.id} is not valid shell:\n{block.code}\n{r.stderr}"
+
+
 def _run(cmd: list[str], block: Block, **kw) -> subprocess.CompletedProcess:
     """Run a block's command in its own process group; past ``BLOCK_TIMEOUT_S`` the whole group is killed (the
     block's children too: a build, ctest, pytest) and the test fails with the output so far."""
@@ -255,10 +267,8 @@ def _run_python(block: Block, cwd: Path) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("block", [b for b in BLOCKS if b.lang in PYTHON], ids=lambda b: b.id)
+@pytest.mark.parametrize("block", [b for b in BLOCKS if b.lang in PYTHON and b.not_run is None], ids=lambda b: b.id)
 def test_python_block_runs(block, tmp_path):
-    if block.not_run is not None:
-        pytest.skip(f"not run: {block.not_run}")
     r = _run_python(block, tmp_path)
     assert r.returncode == 0, f"{block.id} failed (exit {r.returncode}):\n{block.code}\n{r.stdout[-3000:]}\n{r.stderr[-6000:]}"
 
@@ -303,10 +313,8 @@ def _sandbox(root: Path) -> tuple[Path, dict]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("block", [b for b in BLOCKS if b.lang in SHELL], ids=lambda b: b.id)
+@pytest.mark.parametrize("block", [b for b in BLOCKS if b.lang in SHELL and b.not_run is None], ids=lambda b: b.id)
 def test_shell_block_runs(block, tmp_path):
-    if block.not_run is not None:
-        pytest.skip(f"not run: {block.not_run}")
     if run_by_ci(block.code, CI_SCRIPT.read_text()):
         pytest.skip("run verbatim by .ci/run")
     if os.environ.get(SANDBOX_ENV):
