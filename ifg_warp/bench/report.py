@@ -64,7 +64,7 @@ FILES = {
     "optimize_throughput": ["optimize_throughput_b4096_h100.json", "optimize_throughput_b4096_refine_off_h100.json"],
     "quality": ["quality_b1024_h100.json", "quality_whole_b1024_h100.json", "quality_b64_cpu.json"],
     "regions": ["regions_h100.json", "regions_h200.json", "regions_cpu.json"],
-    "real": ["real_quality_b64_cpu.json"],
+    "real": ["real_quality_b1024_h200.json", "real_quality_b64_cpu.json"],
     "segment": ["segment_cpu.json", "segment_soft10_cpu.json", "segment_real_cpu.json"],
     "sim_throughput": ["sim_throughput_mug_h200.json"]
     + [f"sim_throughput_box_cage_h100_run{i}.json" for i in range(1, 6)]
@@ -203,9 +203,9 @@ def render(bench_dir: Path) -> str:
             parts.append(f"### {card(d)}: {title}\n\n" + quality_table(d, region) + "\n" + rerun(cmd))
 
     # -- the real-mesh set
-    for name in FILES["real"]:
-        if (d := load(name)) is not None:
-            parts.append(real_section(d, real_command(d, name)))
+    reals = [(n, d) for n in FILES["real"] if (d := load(n)) is not None]
+    for k, (name, d) in enumerate(reals):
+        parts.append(real_section(d, real_command(d, name), intro=k == 0))
 
     # -- regions
     regs = [(n, d) for n in FILES["regions"] if (d := load(n)) is not None]
@@ -361,8 +361,9 @@ def real_command(d: dict, name: str) -> str:
     return cmd + f" {_OUT}{name}"
 
 
-def real_section(d: dict, cmd: str) -> str:
-    """The real-mesh set's section: the meshes, every row (part run against the whole object), the worst five."""
+def real_section(d: dict, cmd: str, intro: bool = True) -> str:
+    """The real-mesh set's section of one run: the meshes, every row (part run against the whole object), the worst
+    five; ``intro`` starts the section (its heading and what the columns mean)."""
     rows = rows_of(d)
     sim = next((r[k]["sim"] for r in rows for k in ("part_run", "whole_run") if (r.get(k) or {}).get("sim")), None)
     sim_text = (f"the {sim['grasps']} raw grasps of lowest energy of each run (validity ignored), one trial each, at the "
@@ -372,14 +373,19 @@ def real_section(d: dict, cmd: str) -> str:
     errors = [f"{r['object']} ({stage}: {msg})" for r in rows for stage, msg in (r.get("errors") or {}).items()]
     notes = (" Not simulated: " + "; ".join(f"{o} ({why})" for o, why in skipped.items()) + "." if skipped else "") + (
         " Failed stages: " + "; ".join(errors) + "." if errors else "")
-    return (f"## Real meshes\n\nThe real-mesh set ([objects.md](objects.md#real-meshes)): {len({r['object'] for r in rows})} "
+    from ifg_warp.objects.real_set import real_object_names
+
+    head = (f"## Real meshes\n\nThe real-mesh set ([objects.md](objects.md#real-meshes)): {len(real_object_names())} "
             "scanned and CAD meshes read from installed packages at their real sizes, with their functional parts "
             "labelled by geometric rules, through the stages at today's defaults (nothing tuned on them). Per object "
             "and part: the first columns = optimised on the labelled part (`region_faces`), `whole:` = the same object "
             "optimised whole (`region_faces=None`) and measured against the same part; `hand touch on part` = share "
             "of the hand's surface samples (4 mm grid on its collision boxes) within 2 mm of the object, or inside it, "
-            f"whose closest object face is a part face, over the valid grasps; Lift / P&S = {sim_text}.{minutes}{notes}\n\n"
-            f"### {card(d)}: B = {rows[0]['batch']}{date_note(d)}\n\nThe meshes and what loading repaired:\n\n"
+            "whose closest object face is a part face, over the valid grasps.\n\n")
+    run_note = f" {d['note'][0].upper()}{d['note'][1:]}." if d.get("note") else ""
+    return ((head if intro else "")
+            + f"### {card(d)}: B = {rows[0]['batch']}{date_note(d)}\n\nLift / P&S = {sim_text}.{minutes}{notes}"
+            f"{run_note}\n\nThe meshes and what loading repaired:\n\n"
             + real_set_table(d) + "\nEvery row:\n\n" + real_quality_table(d)
             + "\nThe five rows with the fewest useful grasps (valid share x hand touch on the part):\n\n"
             + real_worst_table(d) + "\n" + rerun(cmd))
