@@ -128,15 +128,15 @@ def shell_pieces(mesh: trimesh.Trimesh, shell_thickness: float, max_pieces: int 
 
 class _WindingQuery:
     """Signed distance [m] to a mesh, signed by its generalised winding number (positive outside; also for open or
-    self-intersecting meshes), on the CPU."""
+    self-intersecting meshes), on ``device`` (None: ``$IFG_WARP_DEVICE``, else the CPU)."""
 
-    def __init__(self, mesh: trimesh.Trimesh):
+    def __init__(self, mesh: trimesh.Trimesh, device=None):
         import warp as wp
 
-        from ..runtime import init_warp
+        from ..runtime import init_warp, resolve_device
 
         init_warp()
-        self.wp, self.dev = wp, "cpu"
+        self.wp, self.dev = wp, resolve_device(device)
         self.mesh = wp.Mesh(points=wp.array(np.asarray(mesh.vertices, np.float32), dtype=wp.vec3, device=self.dev),
                             indices=wp.array(np.asarray(mesh.faces, np.int32).reshape(-1), dtype=wp.int32,
                                              device=self.dev),
@@ -153,7 +153,7 @@ class _WindingQuery:
         d = wp.empty(n, dtype=wp.float32, device=dev)
         c, nr, g = (wp.empty(n, dtype=wp.vec3, device=dev) for _ in range(3))
         f = wp.empty(n, dtype=wp.int32, device=dev)
-        ksdf.launch_mesh_sdf(self.mesh.id, p, float(max_dist), True, 0.0, d, c, nr, g, f)
+        ksdf.launch_mesh_sdf(self.mesh.id, p, float(max_dist), True, 0.0, d, c, nr, g, f, device=dev)
         return d.numpy()
 
 
