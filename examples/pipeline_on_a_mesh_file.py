@@ -87,9 +87,11 @@ for task in ev.tasks:
           f"{dict(zip(outcomes.tolist(), counts.tolist()))}")
 
 # --- a picture ------------------------------------------------------------------------------------------------
-picture = ifg.viz.render_grasps(ifg.load_hand("leap"), obj, res.grasps, args.out / "grasps.png", region_faces=region,
-                                contact_points=res.contact_points, order=order,
-                                title=f"{path.name} / '{args.prompt}': region (orange), best grasps, contacts (red)")
+picture = ifg.viz.save_grasps_picture(args.out / "grasps.png", obj, res.grasps, region_faces=region,
+                                      contact_points=res.contact_points, order=order, device=args.device,
+                                      captions=ifg.viz.grasp_captions(order[:4], res, ev, best),
+                                      title=f"{path.name} / '{args.prompt}': region (orange), best grasps, "
+                                            "contacts (red)")
 print(f"wrote {picture} and {args.out / 'grasps.npz'}")
 
 # --- the outcome ----------------------------------------------------------------------------------------------

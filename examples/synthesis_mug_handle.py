@@ -36,9 +36,10 @@ res = ifg.optimize(mug, handle, n_grasps=args.grasps, cfg=ifg.OptimizeCfg(n_iter
 print(res.summary())
 order = np.lexsort((res.energy, ~res.valid))  # valid first, then by energy
 args.out.parent.mkdir(parents=True, exist_ok=True)
-picture = ifg.viz.render_grasps(ifg.load_hand("leap"), mug, res.grasps, args.out, region_faces=handle,
-                                contact_points=res.contact_points, order=order,
-                                title="mug handle: best grasps (orange = handle, red = contacts)")
+picture = ifg.viz.save_grasps_picture(args.out, mug, res.grasps, region_faces=handle,
+                                      contact_points=res.contact_points, order=order, device=args.device,
+                                      captions=ifg.viz.grasp_captions(order[:4], res),
+                                      title="mug handle: best grasps (orange = handle, red = contacts)")
 res.grasps.to_npz(args.out.with_suffix(".npz"))
 print(f"wrote {picture} and {args.out.with_suffix('.npz')}")
 

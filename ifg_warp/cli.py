@@ -4,7 +4,8 @@
 ``ifg-warp bench NAME`` (the benchmarks of :mod:`ifg_warp.bench`; ``ifg-warp bench --help`` lists them).
 
 The demo runs every pipeline stage on a built-in object (CPU by default) and writes ``grasps.npz``
-(GraspSet, no pickle), ``grasps.png`` (a picture), ``evaluation.npz`` (the simulation's EvalResult of the
+(GraspSet, no pickle), ``grasps.png`` (a shaded picture of the best four grasps with their energies and
+simulation verdicts), ``evaluation.npz`` (the simulation's EvalResult of the
 best grasps) and ``summary.json``, and prints the summary.
 
 A mistake in the input (an unknown object or device, a number out of range, an unwritable ``--out``, a file that
@@ -121,11 +122,10 @@ def run_demo(cfg: Demo) -> dict:
         stages["region"]["area_iou_vs_true_part"] = float(a[sel & truth].sum() / a[sel | truth].sum())
     stages["optimize"] = res.summary()
     res.grasps.to_npz(out / "grasps.npz")
-    gen.save_picture(out / "grasps.png")
+    ev, order = None, np.lexsort((res.energy, ~res.valid))
     if cfg.sim:
         from .sim import evaluate
 
-        order = np.lexsort((res.energy, ~res.valid))
         k = min(cfg.sim_trials, len(res.grasps))
         print(f"[3/3] Newton simulation check (Lift, Pick & Shake) of the best {k} grasps ...", flush=True)
         ev = evaluate(res.grasps.subset(order[:k]), obj, tasks=("lift", "pick_shake"), perturbations=0, device=dev)
@@ -139,6 +139,8 @@ def run_demo(cfg: Demo) -> dict:
                                         "outcomes": dict(zip(r.tolist(), map(int, c)))}
     else:
         stages["simulate"] = {"status": "skipped (--no-sim)"}
+    gen.save_picture(out / "grasps.png", evaluation=ev, evaluated=None if ev is None else order[: len(ev.label)],
+                     device=dev)
     summary = {"object": cfg.object, "prompt": cfg.prompt, "segmenter": gen.regions.segmenter, "device": str(dev), "stages": stages,
                "outputs": {"grasps": str(out / "grasps.npz"), "picture": str(out / "grasps.png"),
                            "summary": str(out / "summary.json"),

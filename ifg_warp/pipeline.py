@@ -23,17 +23,24 @@ class GenerateResult:
     regions: object
     result: object
 
-    def save_picture(self, path: str | Path, max_grasps: int = 6) -> Path:
-        """Region (orange) on the mesh with the best grasps (valid first, then by energy) and contacts (red)."""
-        from .hand import load_hand
-        from .viz import render_grasps
+    def save_picture(self, path: str | Path, max_grasps: int = 4, *, evaluation=None, evaluated=None,
+                     device=None) -> Path:
+        """A shaded picture (PNG, :func:`ifg_warp.viz.render_grasps`) of the best grasps (valid first, then by
+        energy) on the object, the region orange, contacts red, each captioned with its energy and validity and,
+        given the ``EvalResult`` ``evaluation`` of the grasps ``evaluated`` (indices; default the best
+        ``len(evaluation.label)``), its simulation verdicts. Written atomically; returns the path."""
+        from .viz import grasp_captions, save_grasps_picture
 
         r = self.result
         order = np.lexsort((r.energy, ~r.valid))
-        return render_grasps(load_hand(r.grasps.hand), self.object, r.grasps, path, region_faces=self.region_faces,
-                             contact_points=r.contact_points, order=order, max_grasps=max_grasps,
-                             title=f"{self.object.name} / '{self.label}': region (orange), best grasps, contacts (red)")
-
+        shown = order[:max_grasps]
+        if evaluation is not None and evaluated is None:
+            evaluated = order[: len(evaluation.label)]
+        return save_grasps_picture(path, self.object, r.grasps, region_faces=self.region_faces,
+                                   contact_points=r.contact_points, order=shown, max_grasps=max_grasps,
+                                   captions=grasp_captions(shown, r, evaluation, evaluated), device=device,
+                                   title=f"{self.object.name} / '{self.label}': region (orange), best grasps, "
+                                         "contacts (red)")
 
 def generate(mesh, prompt: str, *, hand="leap", n_grasps: int = 64, segmenter=None, n_views: int = 32,
              cameras="sphere", region_cfg=None, optimize_cfg=None, device=None, seed: int = 0) -> GenerateResult:

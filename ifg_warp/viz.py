@@ -1,4 +1,12 @@
-"""Pictures with no setup: matplotlib (Agg) renderings of hands, contacts, meshes and grasps."""
+"""Pictures with no setup.
+
+* Grasps and regions, ray-cast and shaded with Warp (:mod:`ifg_warp.rendering.shading`): :func:`render_grasps` (an
+  (H, W, 3) uint8 grid of grasps on an object, captioned), :func:`save_grasps_picture` (the same as a PNG),
+  :func:`render_region`; the pieces they are made of: :func:`object_scene`, :func:`grasp_scene`, :func:`hand_mesh`,
+  :func:`grasp_camera`, :func:`draw_markers`, :func:`grasp_captions`, :func:`compose_grid`.
+* Matplotlib (Agg) figures: :func:`render_hand_contacts` (the hand's contact candidates), :func:`render_parts`
+  (labelled parts), and the axes helpers :func:`draw_mesh`, :func:`draw_hand`, :func:`set_equal`.
+"""
 
 from __future__ import annotations
 
@@ -93,66 +101,29 @@ def render_hand_contacts(hand, path: str | Path, q: np.ndarray | None = None, no
     return path
 
 
-def save_figure(fig, path: str | Path, title: str | None = None) -> Path:
-    """Write a matplotlib figure (with an optional suptitle) to ``path`` at 100 dpi, creating the folder; closes it."""
-    plt = _plt()
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
+def render_region(obj, path: str | Path, *, region_faces=None, title: str | None = None,
+                  views=((20.0, -60.0), (20.0, 120.0), (89.0, -90.0)), size: int = 300, cfg=None,
+                  device=None) -> Path:
+    """The object from a few views (``(elevation, azimuth)`` [deg] each, ``size`` px square), ray-cast and shaded
+    (:func:`~ifg_warp.rendering.render_scenes`, ``cfg`` a :class:`~ifg_warp.rendering.ShadeCfg`), the region's
+    faces orange, written to the PNG ``path`` atomically; returns the path."""
+    from .rendering import Cameras, look_at, render_scenes, write_png
+    from .rendering.cameras import bounding_sphere
+
+    scene = object_scene(obj, region_faces)
+    c, r = bounding_sphere(getattr(obj, "trimesh", obj))
+    el, az = np.deg2rad(np.asarray(views, np.float64).reshape(-1, 2)).T
+    dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
+    fov = np.deg2rad(30.0)
+    eye = c + 1.1 * r / np.sin(fov / 2) * dirs
+    f = 0.5 * size / np.tan(fov / 2)
+    cams = Cameras(eye, look_at(eye, c), f, f, (size - 1) / 2, (size - 1) / 2, size, size)
+    img = compose_grid(render_scenes(scene, cams, cfg=cfg, device=device), title=title, cols=len(dirs))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    write_png(path, img)
     return path
 
-
-def render_grasps(hand, obj, grasps, path: str | Path, *, region_faces=None, contact_points=None, order=None,
-                  max_grasps: int = 6, title: str | None = None, elev: float = 20.0, azim: float = -60.0) -> Path:
-    """A grid of pictures, one grasp each: object (region highlighted), hand boxes, contacts."""
-    plt = _plt()
-    n = min(max_grasps, len(grasps))
-    order = np.arange(len(grasps)) if order is None else np.asarray(order)
-    order = order[:n]
-    cols = min(3, n)
-    rows = int(np.ceil(n / cols))
-    fig = plt.figure(figsize=(4.2 * cols, 4.2 * rows))
-    tm = obj.trimesh if hasattr(obj, "trimesh") else obj
-    fc = np.tile(np.array([0.70, 0.76, 0.86, 1.0]), (len(tm.faces), 1))
-    if region_faces is not None:
-        fc[np.asarray(region_faces)] = [0.95, 0.55, 0.15, 1.0]
-    pos, rot = hand.fk_numpy(grasps.wrist_pos[order], grasps.wrist_rot[order], grasps.grasp_q[order])
-    for k, b in enumerate(order):
-        ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
-        draw_mesh(ax, tm.vertices, tm.faces, face_colours=fc, alpha=0.55, max_faces=4000)
-        draw_hand(ax, hand, pos[k], rot[k], alpha=0.25)
-        if contact_points is not None:
-            ax.scatter(*np.asarray(contact_points)[b].T, s=18, c="red", depthshade=False)
-        # frame the hand and the object part it holds (long objects would otherwise shrink the grasp)
-        pts = np.concatenate(hand_box_polys(hand, pos[k], rot[k]))
-        set_equal(ax, pts, pad=0.01)
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_axis_off()
-        ax.set_title(f"grasp {b}", fontsize=9)
-    return save_figure(fig, path, title)
-
-
-
-def render_region(obj, path: str | Path, *, region_faces=None, title: str | None = None,
-                  views=((20.0, -60.0), (20.0, 120.0), (89.0, -90.0))) -> Path:
-    """The object from a few views (``(elevation, azimuth)`` [deg] each), the region's faces in orange."""
-    plt = _plt()
-    tm = obj.trimesh if hasattr(obj, "trimesh") else obj
-    fc = np.tile(np.array([0.70, 0.76, 0.86, 1.0]), (len(tm.faces), 1))
-    if region_faces is not None:
-        fc[np.asarray(region_faces, dtype=np.int64)] = [0.95, 0.55, 0.15, 1.0]
-    fig = plt.figure(figsize=(4.0 * len(views), 4.2))
-    for k, (elev, azim) in enumerate(views):
-        ax = fig.add_subplot(1, len(views), k + 1, projection="3d")
-        draw_mesh(ax, tm.vertices, tm.faces, face_colours=fc, alpha=0.8, max_faces=6000)
-        set_equal(ax, np.asarray(tm.vertices), pad=0.005)
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_axis_off()
-    return save_figure(fig, path, title)
 
 #: colours of labelled parts in :func:`render_parts`, by name (part i takes colour i modulo their count)
 PART_COLOURS = {"orange": "#e4572e", "green": "#29a35a", "blue": "#3f6fd8", "yellow": "#f0b429", "purple": "#8e5ad8",
@@ -207,4 +178,258 @@ def render_parts(mesh, path: str | Path, *, size: int = 240, device=None, title:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
     plt.close(fig)
+    return path
+
+
+
+# -- shaded grasp pictures (the Warp ray caster of ifg_warp.rendering.shading) ------------------------------------
+
+#: RGB colours [0-1] of the grasp pictures (:func:`render_grasps`)
+GRASP_COLOURS = {"object": (0.80, 0.80, 0.82), "region": (0.96, 0.55, 0.15), "hand": (0.60, 0.72, 0.90),
+                 "fingertip": (0.20, 0.38, 0.78), "contact": (0.86, 0.08, 0.10)}
+_TASK_NAMES = {"lift": "Lift", "pick_shake": "Pick & Shake"}
+
+
+def hand_mesh(hand, link_pos: np.ndarray, link_rot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The hand's collision boxes as one triangle mesh in the world frame, for one pose (``link_pos`` (L, 3) and
+    ``link_rot`` (L, 3, 3) from ``hand.fk_numpy``): ``(vertices (24K, 3), faces (12K, 3), box (12K,))``, four
+    vertices per box side, ``box[f]`` the collision box of face ``f``."""
+    quads = hand_box_polys(hand, np.asarray(link_pos, np.float64), np.asarray(link_rot, np.float64))
+    base = 4 * np.arange(len(quads))[:, None]
+    faces = np.stack([base + np.array([0, 1, 2]), base + np.array([0, 2, 3])], axis=1).reshape(-1, 3)
+    return np.concatenate(quads), faces, np.repeat(np.arange(len(quads)) // 6, 2)
+
+
+def object_scene(obj, region_faces=None):
+    """The :class:`~ifg_warp.rendering.Scene` of an object (``ObjectMesh`` or ``trimesh.Trimesh``): grey, the
+    ``region_faces`` orange, part 0."""
+    from .rendering import Scene
+
+    tm = getattr(obj, "trimesh", obj)
+    fc = np.tile(np.array(GRASP_COLOURS["object"]), (len(tm.faces), 1))
+    if region_faces is not None:
+        rf = np.asarray(region_faces, dtype=np.int64).reshape(-1)
+        if rf.size and (rf.min() < 0 or rf.max() >= len(tm.faces)):
+            raise ValueError(f"region_faces out of range for a mesh of {len(tm.faces)} faces")
+        fc[rf] = GRASP_COLOURS["region"]
+    return Scene(tm.vertices, tm.faces, fc, np.zeros(len(tm.faces), np.int64))
+
+
+def grasp_scene(hand, obj_scene, link_pos, link_rot):
+    """A :class:`~ifg_warp.rendering.Scene` of one grasp: ``obj_scene`` (:func:`object_scene`) and the hand's
+    collision boxes at one pose (light blue, fingertip links dark blue). Parts (outlined where they meet): 0 the
+    object, 1 + k box k."""
+    from .rendering import Scene
+
+    hv, hf, box = hand_mesh(hand, link_pos, link_rot)
+    tips = [hand.link_index[f["links"][-1]] for f in hand.cfg["fingers"].values()]
+    is_tip = np.isin(hand.box_link[box], tips)
+    hc = np.where(is_tip[:, None], np.array(GRASP_COLOURS["fingertip"]), np.array(GRASP_COLOURS["hand"]))
+    return Scene.concat([obj_scene, Scene(hv, hf, hc, 1 + box)])
+
+
+def draw_markers(img: np.ndarray, camera, depth: np.ndarray, points, *, radius_px: float = 4.0,
+                 tolerance: float = 0.004, colour=None) -> np.ndarray:
+    """``img`` (h, w, 3) uint8 of ``camera`` (one view) with a dot at each world point (n, 3): filled where the
+    point is in sight, a ring where the scene hides it (``depth`` (h*s, w*s) from
+    :func:`~ifg_warp.rendering.render_scenes`, nearer than the point by more than ``tolerance`` [m])."""
+    import cv2
+
+    img = np.ascontiguousarray(img).copy()
+    h, w = img.shape[:2]
+    s = depth.shape[0] // h
+    rgb = tuple(int(255 * c) for c in (colour or GRASP_COLOURS["contact"]))
+    dark = tuple(int(0.45 * c) for c in rgb)
+    uv, z = camera.project(np.asarray(points, np.float64).reshape(-1, 3))
+    shift = 4  # sub-pixel positions for cv2 (coordinates x 16)
+    for (u, v), zc in zip(uv[0], z[0]):
+        if not (np.isfinite(u) and np.isfinite(v) and zc > 0 and -radius_px <= u < w + radius_px
+                and -radius_px <= v < h + radius_px):
+            continue
+        i = int(np.clip(round((v + 0.5) * s - 0.5), 0, depth.shape[0] - 1))
+        j = int(np.clip(round((u + 0.5) * s - 0.5), 0, depth.shape[1] - 1))
+        hidden = 0.0 < depth[i, j] < zc - tolerance
+        c = (int(round(u * 16)), int(round(v * 16)))
+        r = int(round(radius_px * 16))
+        if hidden:
+            cv2.circle(img, c, r, rgb, 2, cv2.LINE_AA, shift)
+        else:
+            cv2.circle(img, c, r, rgb, -1, cv2.LINE_AA, shift)
+            cv2.circle(img, c, r, dark, 1, cv2.LINE_AA, shift)
+    return img
+
+
+def grasp_camera(hand, wrist_rot, points, *, size: int = 320, view="auto", fov_deg: float = 30.0,
+                 min_elevation_deg: float = 20.0):
+    """``(camera, target, radius)``: one camera framing ``points`` (N, 3) of a grasp (the hand's box corners and
+    contacts) whose wrist rotation is ``wrist_rot`` (3, 3), looking at their bounds' centre ``target`` from where the
+    sphere of ``radius`` around it fits the field of view. ``view="auto"``: from the side of the hand (across its
+    palm normal and finger direction, the side seen more from above) and the open side of the palm, raised to at
+    least ``min_elevation_deg``; or ``(elevation, azimuth)`` [deg]."""
+    from .rendering import Cameras, look_at
+
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    lo, hi = pts.min(0), pts.max(0)
+    target = 0.5 * (lo + hi)
+    radius = max(float(np.linalg.norm(pts - target, axis=1).max()), 1e-3)
+    if isinstance(view, str):
+        if view != "auto":
+            raise ValueError(f"view must be 'auto' or (elevation, azimuth) in degrees, got {view!r}")
+        r = np.asarray(wrist_rot, np.float64).reshape(3, 3)
+        side = np.cross(r @ hand.approach_axis, r @ hand.finger_axis)
+        side /= max(np.linalg.norm(side), 1e-12)
+        d = side if side[2] >= 0 else -side
+        d = d + 0.5 * (r @ hand.approach_axis)  # and from the open side of the palm
+        d /= np.linalg.norm(d)
+    else:
+        elev, azim = np.deg2rad(np.asarray(view, np.float64).reshape(2))
+        d = np.array([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)])
+    s_min = np.sin(np.deg2rad(min_elevation_deg))
+    if d[2] < s_min:
+        h = d.copy()
+        h[2] = 0.0
+        nh = np.linalg.norm(h)
+        h = h / nh if nh > 1e-9 else np.array([1.0, 0.0, 0.0])
+        d = h * np.sqrt(1.0 - s_min ** 2) + np.array([0.0, 0.0, s_min])
+    eye = target + 1.08 * radius / np.sin(np.deg2rad(fov_deg) / 2.0) * d
+    f = 0.5 * size / np.tan(np.deg2rad(fov_deg) / 2.0)
+    return Cameras(eye[None], look_at(eye[None], target), f, f, (size - 1) / 2.0, (size - 1) / 2.0, size, size), \
+        target, radius
+
+
+def grasp_captions(indices, result=None, evaluation=None, evaluated=None) -> list[str]:
+    """Caption lines per grasp ``indices[k]``: ``"grasp i   E = ...   valid"`` from a ``GraspResult`` ``result``
+    and, from an ``EvalResult`` ``evaluation`` whose rows are the grasps ``evaluated`` (default ``indices``), a
+    second line per task: ✓ (every trial held), ✗ (none did) or the share of trials that held."""
+    idx = [int(i) for i in np.asarray(indices).reshape(-1)]
+    rows = {int(g): r for r, g in enumerate(np.asarray(idx if evaluated is None else evaluated).reshape(-1))}
+    out = []
+    for i in idx:
+        line = f"grasp {i}"
+        if result is not None:
+            line += f"   E = {float(result.energy[i]):.3g}   {'valid' if bool(result.valid[i]) else 'invalid'}"
+        if evaluation is not None:
+            if i in rows:
+                ok = np.asarray(evaluation.success)[rows[i]]
+                verdicts = []
+                for t, task in enumerate(evaluation.tasks):
+                    k, n = int(ok[t].sum()), int(ok[t].size)
+                    mark = "✓" if k == n else "✗" if k == 0 else f"{k}/{n}"
+                    verdicts.append(f"{_TASK_NAMES.get(task, task)} {mark}")
+                line += "\n" + "   ".join(verdicts)
+            else:
+                line += "\nnot simulated"
+        out.append(line)
+    return out
+
+
+def _font(px: int):
+    from matplotlib import font_manager
+    from PIL import ImageFont
+
+    return ImageFont.truetype(font_manager.findfont("DejaVu Sans"), px)
+
+
+def compose_grid(images, captions=None, *, title: str | None = None, cols: int | None = None,
+                 font_px: int = 13) -> np.ndarray:
+    """uint8 (H, W, 3) picture of equally sized RGB ``images`` (N, h, w, 3) in a grid of ``cols`` columns (default:
+    all in one row up to 4, else 3), each with its caption (lines split at ``\\n``) below, ``title`` on top."""
+    from PIL import Image, ImageDraw
+
+    images = np.asarray(images)
+    if images.ndim != 4 or images.shape[-1] != 3 or len(images) == 0:
+        raise ValueError(f"compose_grid takes (N, h, w, 3) images, N >= 1; got shape {images.shape}")
+    n, h, w = images.shape[:3]
+    cols = int(cols or (n if n <= 4 else 3))
+    rows = -(-n // cols)
+    captions = list(captions or [""] * n)
+    if len(captions) != n:
+        raise ValueError(f"{len(captions)} captions for {n} images")
+    font, line_h = _font(font_px), int(font_px * 1.35)
+    cap_h = max(1, max(c.count("\n") + 1 for c in captions)) * line_h + 8 if any(captions) else 0
+    top = int(font_px * 2.2) if title else 0
+    canvas = Image.new("RGB", (cols * w, top + rows * (h + cap_h)), (255, 255, 255))
+    draw = ImageDraw.Draw(canvas)
+    if title:
+        tf = _font(int(font_px * 1.15))
+        draw.text((cols * w / 2, top / 2), title, fill=(0, 0, 0), font=tf, anchor="mm")
+    for k in range(n):
+        x, y = (k % cols) * w, top + (k // cols) * (h + cap_h)
+        canvas.paste(Image.fromarray(np.ascontiguousarray(images[k], dtype=np.uint8)), (x, y))
+        for li, line in enumerate(captions[k].split("\n") if captions[k] else []):
+            draw.text((x + w / 2, y + h + 2 + li * line_h), line, fill=(30, 30, 30), font=font, anchor="ma")
+    return np.asarray(canvas)
+
+
+def render_grasps(obj, grasps, *, hand=None, region_faces=None, contact_points=None, order=None, max_grasps: int = 4,
+                  captions=None, title: str | None = None, size: int = 320, cols: int | None = None, view="auto",
+                  cfg=None, device=None) -> np.ndarray:
+    """Shaded pictures of grasps on ``obj``, one panel per grasp in a grid: uint8 (H, W, 3) RGB.
+
+    Each panel is ray-cast with Warp (:func:`~ifg_warp.rendering.render_scenes`: key light and shadows on a floor,
+    outlines, ``cfg.samples``\\ :sup:`2` rays per pixel): the object grey with ``region_faces`` orange, the hand's
+    collision boxes posed by forward kinematics (fingertips dark blue), ``contact_points`` (B, n, 3) as red dots.
+
+    Args:
+        obj: ``ObjectMesh`` or ``trimesh.Trimesh`` (the grasps' object frame).
+        grasps: ``GraspSet`` (wrist pose, grasp joints).
+        hand: ``HandModel`` (default: ``load_hand(grasps.hand)``).
+        order: grasp indices to draw, first ``max_grasps`` of them (default: ``0..B-1``).
+        captions: one string per drawn grasp (default ``"grasp i"``; :func:`grasp_captions` writes energies,
+            validity and simulation verdicts); title: a line above the grid.
+        size: panel width and height [px]; cols: grid columns (default: one row up to 4 panels, else 3).
+        view: ``"auto"`` (each grasp from the side of its hand) or ``(elevation, azimuth)`` [deg] for all.
+        cfg: :class:`~ifg_warp.rendering.ShadeCfg`; device: Warp device (None: ``resolve_device``).
+    """
+    from .hand import load_hand
+    from .rendering import Cameras, ShadeCfg, render_scenes
+
+    hand = load_hand(grasps.hand) if hand is None else (load_hand(hand) if isinstance(hand, str) else hand)
+    order = np.arange(len(grasps)) if order is None else np.asarray(order, dtype=np.int64).reshape(-1)
+    if isinstance(max_grasps, bool) or not isinstance(max_grasps, (int, np.integer)) or max_grasps < 1:
+        raise ValueError(f"max_grasps must be a positive integer, got {max_grasps!r}")
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or not 16 <= size <= 4096:
+        raise ValueError(f"size must be an integer number of pixels in [16, 4096], got {size!r}")
+    idx = order[: int(max_grasps)]
+    if len(idx) == 0:
+        raise ValueError("no grasp to draw (empty order or grasp set)")
+    if idx.min() < 0 or idx.max() >= len(grasps):
+        raise ValueError(f"grasp indices {idx.tolist()} out of range for {len(grasps)} grasps")
+    if captions is None:
+        captions = [f"grasp {i}" for i in idx]
+    elif len(captions) != len(idx):
+        raise ValueError(f"{len(captions)} captions for {len(idx)} drawn grasps")
+    pos, rot = hand.fk_numpy(grasps.wrist_pos[idx], grasps.wrist_rot[idx], grasps.grasp_q[idx])
+    cp = None if contact_points is None else np.asarray(contact_points, np.float64)
+    tm = getattr(obj, "trimesh", obj)
+    lowest = float(np.asarray(tm.vertices)[:, 2].min())
+    if cp is not None and (cp.ndim != 3 or cp.shape[0] != len(grasps) or cp.shape[2] != 3):
+        raise ValueError(f"contact_points must be (B={len(grasps)}, n, 3), got shape {cp.shape}")
+    obj_sc = object_scene(obj, region_faces)
+    scenes, cams, floors = [], [], []
+    for k, b in enumerate(idx):
+        sc = grasp_scene(hand, obj_sc, pos[k], rot[k])
+        corners = np.concatenate(hand_box_polys(hand, pos[k], rot[k]))
+        pts = corners if cp is None else np.concatenate([corners, cp[b]])
+        cam, target, radius = grasp_camera(hand, grasps.wrist_rot[b], pts, size=size, view=view)
+        scenes.append(sc)
+        cams.append(cam)
+        floors.append((min(lowest, float(corners[:, 2].min())) - 1e-3, target[0], target[1], 3.0 * radius))
+    cameras = Cameras(np.concatenate([c.positions for c in cams]), np.concatenate([c.rotations for c in cams]),
+                      cams[0].fx, cams[0].fy, cams[0].cx, cams[0].cy, size, size)
+    imgs, _, depth = render_scenes(scenes, cameras, floors=np.array(floors), cfg=cfg or ShadeCfg(), device=device,
+                                   return_buffers=True)
+    if cp is not None:
+        imgs = np.stack([draw_markers(imgs[k], cams[k], depth[k], cp[b], radius_px=size / 80.0)
+                         for k, b in enumerate(idx)])
+    return compose_grid(imgs, captions, title=title, cols=cols)
+
+
+def save_grasps_picture(path: str | Path, obj, grasps, **kwargs) -> Path:
+    """:func:`render_grasps` (same keyword arguments) written to the PNG ``path`` atomically; returns the path."""
+    from .rendering import write_png
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_png(path, render_grasps(obj, grasps, **kwargs))
     return path

@@ -7,7 +7,8 @@
   :mod:`~ifg_warp.kernels.force_closure` (E_fc), :mod:`~ifg_warp.kernels.penetration` (E_pen, E_table,
   E_scene), :mod:`~ifg_warp.kernels.self_collision` (E_spen, E_joints), :mod:`~ifg_warp.kernels.energy_total`;
 * :mod:`~ifg_warp.kernels.optimizer_steps`: Adam, annealing, Metropolis, contact resampling;
-* :mod:`~ifg_warp.kernels.raycast`: the renderer; :mod:`~ifg_warp.kernels.votes`: part masks, connected
+* :mod:`~ifg_warp.kernels.raycast`: the renderer; :mod:`~ifg_warp.kernels.shade`: shaded pictures (key light,
+  shadows, floor); :mod:`~ifg_warp.kernels.votes`: part masks, connected
   components, per-face votes; :mod:`~ifg_warp.kernels.thickness`: inward rays of the shape diameter function;
 * :mod:`~ifg_warp.kernels.sim_schedule`: the simulation's per-step targets and tracking;
   :mod:`~ifg_warp.kernels.sim_start_check`: the start-collision check.

@@ -215,19 +215,6 @@ def json_default(x):
     return str(x)
 
 
-def save_picture(draw, path: Path) -> Path:
-    """``draw(tmp_path)`` renders a picture; it lands at ``path`` atomically."""
-    path = Path(path)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    try:
-        draw(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
 def finish(cfg: CommandCfg, out: Path, summary: dict) -> dict:
     """Write ``config.yaml`` (the settings that reproduce the run) and ``summary.json`` to ``out``, print the
     summary (stdout) and return it."""

@@ -11,8 +11,7 @@ from typing import Annotated
 import numpy as np
 import tyro
 
-from .base import check_device, check_mesh_options, check_out, finish, load_mesh, mesh_record, save_picture, stage, \
-    write_json
+from .base import check_device, check_mesh_options, check_out, finish, load_mesh, mesh_record, stage, write_json
 from .evaluate import SimOptions, check_sim_options, sim_cfg, simulate
 from .optimize import OptimizeCommand, best_order, check_optimize_options, region_and_grasps, render_grasps_picture
 
@@ -79,8 +78,8 @@ def run_generate(cfg: GenerateCommand) -> dict:
     ev.to_npz(out / "evaluation.npz")
     shown = kept if len(kept) else chosen
     what = "grasps that passed the simulation" if len(kept) else "no grasp passed the simulation; the best grasps"
-    save_picture(lambda p: render_grasps_picture(obj, res, faces, shown, p, f"{obj.name} / '{doc['label']}': {what}"),
-                 out / "grasps.png")
+    render_grasps_picture(obj, res, faces, shown, out / "grasps.png", f"{obj.name} / '{doc['label']}': {what}",
+                          evaluation=ev, evaluated=chosen, device=dev)
     entry.update(grasp_indices=chosen.tolist(), min_success=float(cfg.min_success), n_passed=int(len(kept)))
     summary = {"command": cfg.command, "mesh": mesh_record(cfg, obj), "prompt": cfg.prompt, "device": str(dev),
                "region": {k: v for k, v in doc.items() if k not in ("faces", "mesh", "format")},

@@ -12,7 +12,7 @@ import tyro
 
 from ..synthesis import OptimizeCfg
 from .base import check_device, check_mesh_options, check_out, finish, load_mesh, mesh_fingerprint, mesh_record, \
-    save_picture, stage, write_json
+    stage, write_json
 from .regions import RegionsCommand, check_region_options, propose, read_region, region_document
 
 
@@ -76,15 +76,16 @@ def region_and_grasps(cfg: OptimizeCommand, obj, dev, n_stages: int):
     return doc, res
 
 
-def render_grasps_picture(obj, res, faces, idx, path, title: str) -> None:
-    """The grasps ``idx`` of the GraspResult ``res`` (at most 6) on the object, region in orange, contacts red."""
-    from ..hand import load_hand
-    from ..viz import render_grasps
+def render_grasps_picture(obj, res, faces, idx, path, title: str, *, evaluation=None, evaluated=None,
+                          device=None) -> None:
+    """A shaded picture of the grasps ``idx`` of the GraspResult ``res`` (the first 4) on the object, region orange,
+    contacts red, captioned with energy, validity and, given the ``EvalResult`` ``evaluation`` of the grasps
+    ``evaluated``, the simulation verdicts; written to ``path`` atomically."""
+    from ..viz import grasp_captions, save_grasps_picture
 
-    idx = np.asarray(idx, dtype=np.int64)
-    render_grasps(load_hand(res.grasps.hand), obj, res.grasps, path, region_faces=faces,
-                  contact_points=res.contact_points, order=idx, max_grasps=min(6, len(idx)), title=title)
-
+    idx = np.asarray(idx, dtype=np.int64)[:4]
+    save_grasps_picture(path, obj, res.grasps, region_faces=faces, contact_points=res.contact_points, order=idx,
+                        captions=grasp_captions(idx, res, evaluation, evaluated), title=title, device=device)
 
 def best_order(res) -> np.ndarray:
     """Grasp indices, valid grasps first, then by energy."""
@@ -107,9 +108,8 @@ def run_optimize(cfg: OptimizeCommand) -> dict:
     faces = np.asarray(doc["faces"], dtype=np.int64)
     write_json(out / "region.json", doc)
     res.grasps.to_npz(out / "grasps.npz")
-    save_picture(lambda p: render_grasps_picture(obj, res, faces, best_order(res), p,
-                                                 f"{obj.name} / '{doc['label']}': best grasps, region (orange), "
-                                                 "contacts (red)"), out / "grasps.png")
+    render_grasps_picture(obj, res, faces, best_order(res), out / "grasps.png",
+                          f"{obj.name} / '{doc['label']}': best grasps, region (orange), contacts (red)", device=dev)
     summary = {"command": cfg.command, "mesh": mesh_record(cfg, obj), "prompt": cfg.prompt, "device": str(dev),
                "region": {k: v for k, v in doc.items() if k not in ("faces", "mesh", "format")},
                "optimize": res.summary(),

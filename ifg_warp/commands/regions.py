@@ -14,7 +14,7 @@ import tyro
 
 from ..regions import RegionCfg
 from .base import (CommandCfg, MeshArg, check_device, check_mesh_options, check_out, finish, load_mesh,
-                   mesh_fingerprint, mesh_record, save_picture, stage, write_json)
+                   mesh_fingerprint, mesh_record, stage, write_json)
 from .segmenter_args import check_segmenter_args, make_segmenter
 
 #: format tag of ``region.json``
@@ -120,7 +120,7 @@ def run_regions(cfg: RegionsCommand) -> dict:
     regions, label, faces = propose(cfg, obj, dev)
     doc = region_document(cfg, obj, regions, label, faces)
     write_json(out / "region.json", doc)
-    save_picture(lambda p: render_region_picture(obj, faces, label, p), out / "region.png")
+    render_region_picture(obj, faces, label, out / "region.png", device=dev)
     summary = {"command": cfg.command, "mesh": mesh_record(cfg, obj), "prompt": cfg.prompt, "device": str(dev),
                "region": {k: v for k, v in doc.items() if k not in ("faces", "mesh", "format")},
                "outputs": {"region": str(out / "region.json"), "picture": str(out / "region.png")},
@@ -128,8 +128,9 @@ def run_regions(cfg: RegionsCommand) -> dict:
     return finish(cfg, out, summary)
 
 
-def render_region_picture(obj, faces, label: str, path) -> None:
-    """The region (orange) on the object from three views."""
+def render_region_picture(obj, faces, label: str, path, device=None) -> None:
+    """The region (orange) on the object from three views, shaded; written to ``path`` atomically."""
     from ..viz import render_region
 
-    render_region(obj, path, region_faces=faces, title=f"{obj.name} / '{label}': region (orange), +z up")
+    render_region(obj, path, region_faces=faces, title=f"{obj.name} / '{label}': region (orange), +z up",
+                  device=device)

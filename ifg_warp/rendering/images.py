@@ -8,15 +8,27 @@ import os
 from .raycast import RenderResult
 
 
-def _imwrite(path: str, img: np.ndarray) -> None:
+def write_png(path, img: np.ndarray) -> str:
+    """Write ``img`` (uint8 (H, W, 3) RGB, or (H, W) uint8 / uint16 grey) to the PNG ``path`` atomically (a
+    temporary file next to it, then ``os.replace``); returns the path."""
     import cv2
 
+    path = os.fspath(path)
+    img = np.asarray(img)
+    if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3) or img.dtype not in (np.uint8, np.uint16):
+        raise ValueError(f"write_png takes uint8 (H, W, 3) RGB or (H, W) uint8/uint16 images, got {img.dtype} "
+                         f"{img.shape}")
     tmp = path + ".tmp.png"
     if img.ndim == 3:
         img = img[..., ::-1]  # RGB -> BGR for OpenCV
-    if not cv2.imwrite(tmp, np.ascontiguousarray(img)):
-        raise OSError(f"could not write {path}")
-    os.replace(tmp, path)
+    try:
+        if not cv2.imwrite(tmp, np.ascontiguousarray(img), [cv2.IMWRITE_PNG_COMPRESSION, 6]):
+            raise OSError(f"could not write {path}")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
 
 
 def face_id_colors(face_ids: np.ndarray) -> np.ndarray:
@@ -41,15 +53,15 @@ def save_pngs(result: RenderResult, out_dir: str, *, masks: np.ndarray | None = 
     fid_rgb = face_id_colors(result.face_ids)
     for v in range(result.n_views):
         base = os.path.join(out_dir, f"{prefix}_{v:03d}")
-        _imwrite(base + "_rgb.png", result.rgb[v])
+        write_png(base + "_rgb.png", result.rgb[v])
         d = np.clip(np.round(result.depth[v] * 1000.0), 0, 65535).astype(np.uint16)
-        _imwrite(base + "_depth.png", d)
-        _imwrite(base + "_faces.png", fid_rgb[v])
+        write_png(base + "_depth.png", d)
+        write_png(base + "_faces.png", fid_rgb[v])
         paths += [base + "_rgb.png", base + "_depth.png", base + "_faces.png"]
         if masks is not None:
             tint = result.rgb[v].astype(np.float32)
             m = masks[v]
             tint[m] = 0.5 * tint[m] + 0.5 * np.array([255.0, 0.0, 0.0])
-            _imwrite(base + "_mask.png", tint.astype(np.uint8))
+            write_png(base + "_mask.png", tint.astype(np.uint8))
             paths.append(base + "_mask.png")
     return paths
