@@ -281,16 +281,19 @@ def grasp_camera(hand, wrist_rot, points, *, size: int = 320, view="auto", fov_d
         d = side if side[2] >= 0 else -side
         d = d + 0.5 * (r @ hand.approach_axis)  # and from the open side of the palm
         d /= np.linalg.norm(d)
+        s_min = np.sin(np.deg2rad(min_elevation_deg))
+        if d[2] < s_min:
+            h = d.copy()
+            h[2] = 0.0
+            nh = np.linalg.norm(h)
+            h = h / nh if nh > 1e-9 else np.array([1.0, 0.0, 0.0])
+            d = h * np.sqrt(1.0 - s_min ** 2) + np.array([0.0, 0.0, s_min])
     else:
-        elev, azim = np.deg2rad(np.asarray(view, np.float64).reshape(2))
+        ea = np.asarray(view, dtype=np.float64).reshape(-1)
+        if ea.shape != (2,) or not np.isfinite(ea).all():
+            raise ValueError(f"view must be 'auto' or (elevation, azimuth) in degrees, got {view!r}")
+        elev, azim = np.deg2rad(ea)
         d = np.array([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)])
-    s_min = np.sin(np.deg2rad(min_elevation_deg))
-    if d[2] < s_min:
-        h = d.copy()
-        h[2] = 0.0
-        nh = np.linalg.norm(h)
-        h = h / nh if nh > 1e-9 else np.array([1.0, 0.0, 0.0])
-        d = h * np.sqrt(1.0 - s_min ** 2) + np.array([0.0, 0.0, s_min])
     eye = target + 1.08 * radius / np.sin(np.deg2rad(fov_deg) / 2.0) * d
     f = 0.5 * size / np.tan(np.deg2rad(fov_deg) / 2.0)
     return Cameras(eye[None], look_at(eye[None], target), f, f, (size - 1) / 2.0, (size - 1) / 2.0, size, size), \

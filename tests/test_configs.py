@@ -15,10 +15,11 @@ from ifg_warp.config_io import ConfigError, parse_overrides
 from ifg_warp.enums import (Backend, ContactScheme, ContactSet, Failure, FaceScore, OptimizerMethod, OptionEnum,
                             Protocol, RollMode, SampleMethod)
 from ifg_warp.regions.segmenters import MaskCorruption
+from ifg_warp.rendering import ShadeCfg
 from ifg_warp.sim import BackendCfg, ContactCfg, DriveCfg, ObjectCfg, PhysicsCfg, ProtocolCfg, SuccessCfg
 
 ALL = [EnergyCfg, InitCfg, ValidityCfg, OptimizeCfg, RegionCfg, RenderCfg, SimCfg, PhysicsCfg, ContactCfg, ObjectCfg,
-       DriveCfg, ProtocolCfg, SuccessCfg, BackendCfg, LabelProposalCfg, MaskCorruption]
+       DriveCfg, ProtocolCfg, SuccessCfg, BackendCfg, LabelProposalCfg, MaskCorruption, ShadeCfg]
 
 # one Cfg per class with every kind of value changed from its default: enums, tuples, nested Cfgs, None, inf, dicts
 NON_DEFAULT = [
@@ -41,6 +42,7 @@ NON_DEFAULT = [
            backend=BackendCfg(name="mujoco_warp", nconmax=100, gpu_jacobian="dense", graph_steps=4)),
     LabelProposalCfg(url="http://localhost:9000/v1", model="local-vlm", max_images=2, temperature=0.7),
     MaskCorruption(erode_px=2, occluder_prob=0.3, occluder_frac=(0.2, 0.4), drop_prob=0.1, seed=5),
+    ShadeCfg(ambient=0.2, samples=3, outline=0.0, background=(0.0, 0.1, 0.2), floor=False, cpu_threads=1),
 ]
 
 
@@ -189,6 +191,8 @@ BAD = [
     (RegionCfg, "smooth_iters", -1), (RegionCfg, "min_votes", 0), (RegionCfg, "render", "bright"),
     (RenderCfg, "ambient", 1.5), (RenderCfg, "background", (1.0, 1.0)), (RenderCfg, "background", (0.0, 0.0, 2.0)),
     (RenderCfg, "max_depth", 0.0), (RenderCfg, "cpu_threads", 0),
+    (ShadeCfg, "key", 1.5), (ShadeCfg, "samples", 0), (ShadeCfg, "samples", 2.5), (ShadeCfg, "floor", "yes"),
+    (ShadeCfg, "floor_color", (1.0, 1.0)), (ShadeCfg, "outline", -0.1),
     (PhysicsCfg, "dt", NAN), (PhysicsCfg, "iterations", 0), (PhysicsCfg, "solver", "pgs"),
     (PhysicsCfg, "integrator", "verlet"), (PhysicsCfg, "tolerance", 0.0),
     (ContactCfg, "condim", 5), (ContactCfg, "gap", -1.0), (ContactCfg, "impratio", INF),

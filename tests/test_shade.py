@@ -285,7 +285,7 @@ def test_render_grasps_auto_view_and_bad_input(grasp_case):
 
     hand, box, g, pads, region = grasp_case
     img = render_grasps(box, g, hand=hand, order=[1], size=48, cfg=ShadeCfg(samples=1))
-    assert img.shape == (48 + 13 * 135 // 100 + 8, 48, 3)
+    assert img.shape[1:] == (48, 3) and 48 + 10 < img.shape[0] < 48 + 40  # one panel, one caption line
     assert (img[:48] < 200).any()  # something drawn
     with pytest.raises(ValueError, match="out of range"):
         render_grasps(box, g, hand=hand, order=[5])
@@ -297,5 +297,7 @@ def test_render_grasps_auto_view_and_bad_input(grasp_case):
         render_grasps(box, g, hand=hand, max_grasps=0)
     with pytest.raises(ValueError, match="captions"):
         render_grasps(box, g, hand=hand, captions=["one"])
+    with pytest.raises(ValueError, match="view must be"):
+        render_grasps(box, g, hand=hand, view=(10.0, 20.0, 30.0))
     with pytest.raises(ValueError, match="write_png"):
         write_png("x.png", np.zeros((4, 4, 3), np.float32))

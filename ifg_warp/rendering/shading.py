@@ -109,9 +109,9 @@ def default_light(cameras: Cameras) -> np.ndarray:
     return l / np.linalg.norm(l, axis=1, keepdims=True)
 
 
-def default_floors(scenes, cameras: Cameras) -> np.ndarray:
-    """(V, 4) floors under each scene: (lowest z, centre x, centre y, radius = 1.5 x the horizontal half-diagonal of
-    the scene's bounds, at least the camera target's distance to the bounds' centre)."""
+def default_floors(scenes) -> np.ndarray:
+    """(V, 4) floors under each scene: (lowest z, centre x, centre y of the bounds, radius = 1.5 x the horizontal
+    half-diagonal of the bounds, at least 1.5 mm) [m]."""
     out = np.zeros((len(scenes), 4))
     for v, s in enumerate(scenes):
         lo, hi = s.vertices.min(0), s.vertices.max(0)
@@ -165,7 +165,7 @@ def render_scenes(scenes, cameras: Cameras, *, light_dirs=None, floors=None, cfg
         raise ValueError("light_dirs must be finite nonzero directions")
     light /= nl
     if cfg.floor:
-        fl = default_floors(scenes, cameras) if floors is None else np.asarray(floors, dtype=np.float64).reshape(V, 4)
+        fl = default_floors(scenes) if floors is None else np.asarray(floors, dtype=np.float64).reshape(V, 4)
         if not np.isfinite(fl).all() or (fl[:, 3] < 0).any():
             raise ValueError("floors must be finite (z, x, y, radius >= 0) rows")
     else:
