@@ -1,7 +1,8 @@
 """Command line: ``ifg-warp demo`` (the main job on a built-in object), the commands on the user's meshes
 (``ifg-warp regions | optimize | evaluate | generate``, :mod:`ifg_warp.commands`, docs/cli.md), the dataset engine
-(``ifg-warp dataset CONFIG``, :mod:`ifg_warp.dataset`, docs/dataset.md) and
-``ifg-warp bench NAME`` (the benchmarks of :mod:`ifg_warp.bench`; ``ifg-warp bench --help`` lists them).
+(``ifg-warp dataset CONFIG``, :mod:`ifg_warp.dataset`, docs/dataset.md), the viewer (``ifg-warp view PATH``,
+:mod:`ifg_warp.viewer`, docs/viewer.md) and ``ifg-warp bench NAME`` (the benchmarks of :mod:`ifg_warp.bench`;
+``ifg-warp bench --help`` lists them).
 
 The demo runs every pipeline stage on a built-in object (CPU by default) and writes ``grasps.npz``
 (GraspSet, no pickle), ``grasps.png`` (a picture), ``evaluation.npz`` (the simulation's EvalResult of the
@@ -155,6 +156,7 @@ def main(argv=None) -> int:
 
     from . import bench
     from .commands import COMMANDS, parse_command
+    from .viewer.command import ViewCommand
 
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("IFG_WARP_DEBUG", "0") not in ("", "0")
@@ -162,7 +164,8 @@ def main(argv=None) -> int:
         if argv and argv[0] in COMMANDS:  # a mesh command: its --config is read before the other options
             cmd = parse_command(argv)
         else:
-            cmd = tyro.extras.subcommand_cli_from_dict({"demo": Demo, **COMMANDS, "bench": bench.command_type()},
+            cmd = tyro.extras.subcommand_cli_from_dict({"demo": Demo, **COMMANDS, "view": ViewCommand,
+                                                        "bench": bench.command_type()},
                                                        args=argv, prog="ifg-warp")
         debug = debug or getattr(cmd, "debug", False)
         return run_command(cmd)
@@ -185,11 +188,15 @@ def error_line(e: BaseException) -> str:
 
 
 def run_command(cmd) -> int:
-    """Run a parsed command (the demo, a mesh command of :mod:`ifg_warp.commands` or a benchmark); exit status 0."""
+    """Run a parsed command (the demo, a mesh command of :mod:`ifg_warp.commands`, the viewer or a benchmark); exit
+    status 0."""
     from . import commands
+    from .viewer.command import ViewCommand, run_view
 
     if isinstance(cmd, Demo):
         run_demo(cmd)
+    elif isinstance(cmd, ViewCommand):
+        run_view(cmd)
     elif isinstance(cmd, (commands.CommandCfg, commands.DatasetCommand)):
         commands.run_command(cmd)
     else:  # one of the benchmark configs of ``ifg-warp bench NAME``

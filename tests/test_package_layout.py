@@ -25,7 +25,7 @@ LAYERS = [
     {"reference", "viz"},
     {"pipeline"},
     {"dataset"},
-    {"bench", "cli", "commands"},
+    {"bench", "cli", "commands", "viewer"},
 ]
 RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}
 
