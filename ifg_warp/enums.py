@@ -196,8 +196,19 @@ class Failure(OptionEnum):
     SLIPPED_ROT = "slipped_rot"
 
 
+# ---------------------------------------------------------------------------------------------------------------------
+# datasets
+
+
+class DatasetBackend(OptionEnum):
+    """Where the units of a dataset run (``ifg-warp dataset --backend``)."""
+
+    LOCAL = "local"  #: in the running process, one unit after the other
+    RAY = "ray"  #: each unit a Ray task, on a local Ray instance or a cluster
+
+
 __all__ = [
     "OptionEnum", "SignMode", "SampleMethod", "ContactSet", "SegmenterKind", "CameraLayout", "FaceScore", "FaceSelection",
     "OptimizerMethod", "RollMode", "ContactScheme", "Task", "Protocol", "Backend", "Decompose", "FrictionCone",
-    "ConstraintSolver", "Integrator", "JacobianLayout", "Failure",
+    "ConstraintSolver", "Integrator", "JacobianLayout", "Failure", "DatasetBackend",
 ]

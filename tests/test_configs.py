@@ -12,13 +12,14 @@ import trimesh
 from ifg_warp import (EnergyCfg, InitCfg, LabelProposalCfg, OptimizeCfg, RegionCfg, RegionError, RenderCfg, SimCfg,
                       ValidityCfg)
 from ifg_warp.config_io import ConfigError, parse_overrides
+from ifg_warp.dataset import RayCfg
 from ifg_warp.enums import (Backend, ContactScheme, ContactSet, Failure, FaceScore, OptimizerMethod, OptionEnum,
                             Protocol, RollMode, SampleMethod)
 from ifg_warp.regions.segmenters import MaskCorruption
 from ifg_warp.sim import BackendCfg, ContactCfg, DriveCfg, ObjectCfg, PhysicsCfg, ProtocolCfg, SuccessCfg
 
 ALL = [EnergyCfg, InitCfg, ValidityCfg, OptimizeCfg, RegionCfg, RenderCfg, SimCfg, PhysicsCfg, ContactCfg, ObjectCfg,
-       DriveCfg, ProtocolCfg, SuccessCfg, BackendCfg, LabelProposalCfg, MaskCorruption]
+       DriveCfg, ProtocolCfg, SuccessCfg, BackendCfg, LabelProposalCfg, MaskCorruption, RayCfg]
 
 # one Cfg per class with every kind of value changed from its default: enums, tuples, nested Cfgs, None, inf, dicts
 NON_DEFAULT = [
@@ -41,6 +42,7 @@ NON_DEFAULT = [
            backend=BackendCfg(name="mujoco_warp", nconmax=100, gpu_jacobian="dense", graph_steps=4)),
     LabelProposalCfg(url="http://localhost:9000/v1", model="local-vlm", max_images=2, temperature=0.7),
     MaskCorruption(erode_px=2, occluder_prob=0.3, occluder_frac=(0.2, 0.4), drop_prob=0.1, seed=5),
+    RayCfg(address="ray://head:10001", cpus_per_task=2.0, gpus_per_task=0.5, max_retries=0),
 ]
 
 

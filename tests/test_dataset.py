@@ -13,8 +13,8 @@ import yaml
 
 from dataset_helpers import assert_same_dataset, tiny_cfg, write_config
 from ifg_warp.cli import main
-from ifg_warp.dataset import (FIELDS, DatasetCfg, DatasetCfgError, DatasetError, build_dataset, dataset_status,
-                              plan_units, read_shard)
+from ifg_warp.dataset import (FIELDS, DatasetCfg, DatasetCfgError, DatasetError, RayCfg, build_dataset,
+                              dataset_status, plan_units, read_shard)
 
 
 @pytest.fixture(scope="module")
@@ -156,6 +156,27 @@ def test_one_line_errors(tmp_path, capsys):
     assert "no such file or folder" in one_error_line(capsys)
     with pytest.raises(DatasetCfgError, match="scales"):
         tiny_cfg(tmp_path, scales=[1.0, -1.0])
+
+
+def test_backend_errors_are_one_line_before_anything_is_written(tmp_path, capsys, monkeypatch):
+    import sys
+
+    cfg_file = write_config(tmp_path / "ds.yaml", tmp_path / "ds")
+    assert main(["dataset", str(cfg_file), "--address", "auto"]) == 1
+    assert one_error_line(capsys) == ("ifg-warp: error: --address needs --backend ray (the units run in this "
+                                      "process with --backend local)")
+    assert main(["dataset", str(cfg_file), "--num-cpus", "2", "--gpus-per-task", "0"]) == 1
+    assert "--num-cpus, --gpus-per-task needs --backend ray" in one_error_line(capsys)
+    with pytest.raises(DatasetError, match=r"build_dataset backend must be one of \['local', 'ray'\], got 'spark'"):
+        build_dataset(tiny_cfg(tmp_path / "ds"), backend="spark")
+    with pytest.raises(DatasetError, match="need backend 'ray'"):
+        build_dataset(tiny_cfg(tmp_path / "ds"), ray=RayCfg(address="auto"))
+    with pytest.raises(DatasetCfgError, match=r"RayCfg\.num_cpus must be None with an address"):
+        RayCfg(address="auto", num_cpus=2)
+    monkeypatch.setitem(sys.modules, "ray", None)  # Ray not installed
+    assert main(["dataset", str(cfg_file), "--backend", "ray"]) == 1
+    assert one_error_line(capsys) == 'ifg-warp: error: the ray backend needs Ray: pip install "ifg-warp[ray]"'
+    assert not (tmp_path / "ds" / "manifest.json").exists()
 
 
 def test_status_before_any_run_and_print_config(tmp_path, capsys):

@@ -1,12 +1,13 @@
 """``ifg-warp dataset CONFIG``: build (or resume) the dataset a config file describes; ``--status`` reports its
-progress, ``--retry-failed`` reruns the failed units (docs/dataset.md)."""
+progress, ``--retry-failed`` reruns the failed units, ``--backend ray [--address ADDR]`` runs the units as Ray tasks
+(docs/dataset.md)."""
 
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 
@@ -30,6 +31,18 @@ class DatasetCommand:
     """report the dataset's progress (units done / failed / pending, their errors) and exit"""
     retry_failed: tyro.conf.FlagCreatePairsOff[bool] = False
     """rerun the units that failed before (they are skipped otherwise)"""
+    backend: Literal["local", "ray"] = "local"
+    """where the units run: local (this process, one after the other) or ray (Ray tasks; pip install "ifg-warp[ray]")"""
+    address: Annotated[str | None, tyro.conf.arg(metavar="ADDR")] = None
+    """--backend ray: the Ray cluster (auto, HOST:6379 of `ray start --head`, ray://HOST:10001; None: a local Ray
+    instance for this run)"""
+    num_cpus: Annotated[int | None, tyro.conf.arg(metavar="N")] = None
+    """--backend ray without --address: CPUs of the local Ray instance (None: all of the machine's)"""
+    cpus_per_task: Annotated[float, tyro.conf.arg(metavar="N")] = 1.0
+    """--backend ray: CPUs each unit's task holds"""
+    gpus_per_task: Annotated[float | None, tyro.conf.arg(metavar="N")] = None
+    """--backend ray: GPUs each unit's task holds (None: 1 where the cluster has GPUs and the device is not cpu,
+    else 0; a fraction shares a GPU)"""
     progress: bool = True
     """a progress bar over the units (on stderr)"""
     print_config: tyro.conf.FlagCreatePairsOff[bool] = False
@@ -58,6 +71,21 @@ def dataset_cfg(cmd: DatasetCommand):
     return cfg
 
 
+def ray_cfg(cmd: DatasetCommand):
+    """The RayCfg of the command's Ray options (None for the local backend); a ValueError for Ray options given
+    with ``--backend local``."""
+    from ..dataset import RayCfg
+
+    given = {k: getattr(cmd, k) for k in ("address", "num_cpus", "cpus_per_task", "gpus_per_task")
+             if getattr(cmd, k) != getattr(DatasetCommand, k)}
+    if cmd.backend == "local":
+        if given:
+            names = ", ".join("--" + k.replace("_", "-") for k in given)
+            raise ValueError(f"{names} needs --backend ray (the units run in this process with --backend local)")
+        return None
+    return RayCfg(**given)
+
+
 def status_lines(s: dict) -> list[str]:
     """The ``--status`` report of :func:`~ifg_warp.dataset.dataset_status` as text lines."""
     lines = [f"dataset {s['folder']}: {s['done']}/{s['units']} units done, {s['failed']} failed, {s['pending']} "
@@ -75,11 +103,13 @@ def status_lines(s: dict) -> list[str]:
 
 
 def run_dataset(cmd: DatasetCommand) -> dict:
-    """Run ``ifg-warp dataset``: ``--print-config``, ``--status`` or the build; prints the summary (JSON; with the
-    failed units and their errors) and returns it. Failed units end the command with a ``ValueError`` after the others ran."""
+    """Run ``ifg-warp dataset``: ``--print-config``, ``--status`` or the build (on ``--backend``); prints the summary
+    (JSON; with the failed units and their errors) and returns it. Failed units end the command with a
+    ``ValueError`` after the others ran."""
     from ..dataset import build_dataset, dataset_status
 
     cfg = dataset_cfg(cmd)
+    rcfg = ray_cfg(cmd)
     if cmd.print_config:
         text = cfg.to_yaml()
         print(text, end="")
@@ -88,7 +118,7 @@ def run_dataset(cmd: DatasetCommand) -> dict:
         s = dataset_status(cfg)
         print("\n".join(status_lines(s)))
         return s
-    summary = build_dataset(cfg, retry_failed=cmd.retry_failed, progress=cmd.progress)
+    summary = build_dataset(cfg, retry_failed=cmd.retry_failed, progress=cmd.progress, backend=cmd.backend, ray=rcfg)
     if summary["failed"]:
         summary["failed_units"] = dataset_status(cfg)["failed_units"]
     print(json.dumps(summary, indent=2))

@@ -5,19 +5,22 @@ shard per unit of work, with a manifest of the units and their state (docs/datas
 * :func:`plan_units` / :class:`Unit`: the units of work and their stable ids;
 * :func:`compute_unit`: one unit, (config, unit) -> :class:`Shard`, a pure function;
 * :func:`build_dataset` / :func:`dataset_status`: the driver (resumable, crash-safe) and its progress report;
+  :class:`RayCfg`: where the ``ray`` backend runs the units (a local Ray instance or a cluster);
 * :func:`read_shard` / :data:`FIELDS`: the shard format; :class:`Manifest`: the manifest;
 * ``ifg_warp.dataset.torch_dataset.GraspDataset``: a lazy torch ``Dataset`` over the shards (imports torch).
 """
 
-from .config import DatasetCfg, DatasetCfgError, settings_digest
+from .config import DatasetCfg, DatasetCfgError, DatasetError, settings_digest
 from .manifest import DONE, FAILED, PENDING, Manifest, ManifestError
-from .run import DatasetError, build_dataset, dataset_status
+from .ray_backend import RayBackendError, RayCfg
+from .run import build_dataset, dataset_status
 from .shards import ATTRS, FIELDS, SHARD_FORMAT, Shard, ShardError, read_shard, shard_path, write_shard
 from .units import MeshSource, Unit, plan_units
 from .work import UnitError, compute_unit
 
 __all__ = [
-    "DatasetCfg", "DatasetCfgError", "settings_digest", "DONE", "FAILED", "PENDING", "Manifest", "ManifestError",
-    "DatasetError", "build_dataset", "dataset_status", "ATTRS", "FIELDS", "SHARD_FORMAT", "Shard", "ShardError",
-    "read_shard", "shard_path", "write_shard", "MeshSource", "Unit", "plan_units", "UnitError", "compute_unit",
+    "DatasetCfg", "DatasetCfgError", "DatasetError", "settings_digest", "DONE", "FAILED", "PENDING", "Manifest",
+    "ManifestError", "RayBackendError", "RayCfg", "build_dataset", "dataset_status", "ATTRS", "FIELDS",
+    "SHARD_FORMAT", "Shard", "ShardError", "read_shard", "shard_path", "write_shard", "MeshSource", "Unit",
+    "plan_units", "UnitError", "compute_unit",
 ]

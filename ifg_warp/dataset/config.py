@@ -48,6 +48,10 @@ class DatasetCfgError(ConfigError):
     """A :class:`DatasetCfg` field that is unknown, of the wrong type or out of range."""
 
 
+class DatasetError(ValueError):
+    """A dataset run that cannot start: an unwritable folder, a folder of other settings, a second run on it."""
+
+
 @dataclass
 class DatasetCfg(ConfigIO):
     """What a dataset is made of and how each unit of work is computed.

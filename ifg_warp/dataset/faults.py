@@ -1,15 +1,18 @@
-"""The crash-test hook of the dataset writer: with ``IFG_WARP_DATASET_KILL_AT=K`` in the environment the process
+"""The crash-test hooks of the dataset engine. With ``IFG_WARP_DATASET_KILL_AT=K`` in the environment the process
 kills itself (SIGKILL, no clean-up) at its K-th write step (:func:`write_step`), so a test can stop a run at a
-chosen point between writing a shard, renaming it and updating the manifest. Unset (the normal case) it does
-nothing."""
+chosen point between writing a shard, renaming it and updating the manifest; with
+``IFG_WARP_DATASET_CRASH_UNIT=<unit_id>`` the process that starts computing that unit kills itself
+(:func:`unit_start`), so a test can lose a worker mid-run. Unset (the normal case) they do nothing."""
 
 from __future__ import annotations
 
 import os
 import signal
 
-#: the environment variable that arms the hook
+#: the environment variable that arms the write-step hook
 KILL_AT_ENV = "IFG_WARP_DATASET_KILL_AT"
+#: the environment variable that arms the unit hook (a unit id)
+CRASH_UNIT_ENV = "IFG_WARP_DATASET_CRASH_UNIT"
 
 #: write steps taken so far in this process
 _steps = [0]
@@ -23,4 +26,10 @@ def write_step(name: str) -> None:
         return
     _steps[0] += 1
     if _steps[0] == int(at):
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def unit_start(unit_id: str) -> None:
+    """A unit starts computing; SIGKILL this process when it is the armed unit."""
+    if os.environ.get(CRASH_UNIT_ENV) == unit_id:
         os.kill(os.getpid(), signal.SIGKILL)

@@ -1,41 +1,32 @@
 """Building a dataset (:func:`build_dataset`) and reporting its progress (:func:`dataset_status`).
 
-The driver plans the units of the config, reconciles the manifest with the shards on disk, runs every pending unit
-(:func:`~ifg_warp.dataset.work.compute_unit`, then :func:`~ifg_warp.dataset.shards.write_shard`) and rewrites the
-manifest after each. A unit that raises is recorded as failed with its error and the run goes on; a rerun skips the
-finished units (``retry_failed`` reruns the failed ones), so an interrupted run resumed gives the same dataset as an
-uninterrupted one.
+The driver plans the units of the config, reconciles the manifest with the shards on disk, has every pending unit
+computed (:func:`~ifg_warp.dataset.work.compute_unit`: in this process, or as Ray tasks by
+:mod:`~ifg_warp.dataset.ray_backend`), writes each shard it gets back (:func:`~ifg_warp.dataset.shards.write_shard`)
+and rewrites the manifest after each. A unit that raises is recorded as failed with its error and the run goes on; a
+rerun skips the finished units (``retry_failed`` reruns the failed ones), so an interrupted run resumed gives the
+same dataset as an uninterrupted one.
 """
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from .config import DatasetCfg, settings_digest
+from ..enums import DatasetBackend
+from .config import DatasetCfg, DatasetError, settings_digest
 from .manifest import DONE, FAILED, PENDING, Manifest
 from .shards import TMP_SUFFIX, ShardError, read_shard, shard_path, write_shard
 from .units import Unit, plan_units
+from .work import device_record, error_line
 
 #: manifest record fields copied from a shard's attributes
 COUNTS = ("n_optimised", "n_valid", "n_simulated")
-
-
-class DatasetError(ValueError):
-    """A dataset run that cannot start: an unwritable folder, a folder of other settings, a second run on it."""
-
-
-def error_line(e: BaseException) -> str:
-    """An exception as one line (the stage prefix of a unit error kept; whitespace runs collapsed)."""
-    from .work import UnitError
-
-    msg = " ".join(str(e).split())
-    if isinstance(e, UnitError):
-        return msg
-    return f"{type(e).__name__}: {msg}" if msg else type(e).__name__
 
 
 def prepare_folder(out: str) -> Path:
@@ -108,61 +99,120 @@ def reconcile(man: Manifest, units: list[Unit]) -> int:
     return adopted
 
 
-def run_unit(cfg: DatasetCfg, unit: Unit, folder: Path, device) -> object:
-    """Compute the unit's shard and write it into ``folder`` (the worker's part); returns the shard."""
-    from .work import UnitError, compute_unit
+def build_dataset(cfg: DatasetCfg, *, retry_failed: bool = False, progress: bool = False,
+                  backend: str = "local", ray=None) -> dict:
+    """Build (or resume) the dataset of ``cfg`` in ``cfg.out``; returns the run's summary (units per state, units
+    run / adopted / failed now, grasps stored, where they ran, seconds). Finished units are skipped, failed ones too
+    unless ``retry_failed``.
 
-    shard = compute_unit(cfg, unit, device)
+    ``backend``: ``local`` runs the units in this process, one after the other; ``ray`` runs each as a Ray task
+    (:mod:`~ifg_warp.dataset.ray_backend`), where ``ray`` (a :class:`~ifg_warp.dataset.ray_backend.RayCfg`, default
+    ``RayCfg()``: a local Ray instance) says where and with what resources. Either way only this process writes the
+    shards and the manifest, and the same config gives the same shards."""
+    from .ray_backend import RayCfg
+
+    backend = DatasetBackend.parse(backend, "build_dataset backend", DatasetError)
+    if ray is not None and not isinstance(ray, RayCfg):
+        raise DatasetError(f"build_dataset ray must be a RayCfg, got {ray!r}")
+    if backend is DatasetBackend.LOCAL and ray is not None and ray != RayCfg():
+        raise DatasetError(f"Ray settings ({ray}) need backend 'ray', not 'local'")
+    t0 = time.perf_counter()
+    folder = prepare_folder(cfg.out)
+    with contextlib.ExitStack() as stack:
+        stack.callback(lock_folder(folder).close)
+        units = plan_units(cfg)
+        man = merged_manifest(folder, cfg, units)
+        runner = None
+        if backend is DatasetBackend.RAY:  # connected before the folder is written: an unreachable cluster stops here
+            from .ray_backend import RayRunner
+
+            # Ray prints its notes (a worker that died, ...) on stdout: they go to stderr, stdout stays the caller's
+            stack.enter_context(contextlib.redirect_stdout(sys.stderr))
+            runner = RayRunner(cfg, ray or RayCfg())
+            stack.callback(runner.close)
+        return run_units(cfg, folder, man, units, retry_failed, progress, runner, t0)
+
+
+def run_units(cfg: DatasetCfg, folder: Path, man: Manifest, units: list[Unit], retry_failed: bool, progress: bool,
+              runner, t0: float) -> dict:
+    """The driver of :func:`build_dataset` on its locked folder: the manifest reconciled and saved, the pending
+    units run (in this process, or by ``runner``, a :class:`~ifg_warp.dataset.ray_backend.RayRunner`), each outcome
+    written as it comes; the summary."""
+    from tqdm.auto import tqdm
+
+    from ..runtime import resolve_device
+
+    dev = resolve_device(cfg.device) if runner is None else None
+    adopted = reconcile(man, units)
+    tmp = folder / "config.yaml.tmp"
+    tmp.write_text(cfg.to_yaml())
+    os.replace(tmp, folder / "config.yaml")
+    man.save()
+    todo = [u for u in units if man.units[u.unit_id]["state"] == PENDING
+            or (retry_failed and man.units[u.unit_id]["state"] == FAILED)]
+    failed_now = [0]
+    bar = tqdm(total=len(todo), desc="ifg-warp dataset", unit="unit", disable=not progress, dynamic_ncols=True)
+
+    def finish(u: Unit, shard, error: str | None) -> None:
+        """Record one unit's outcome: its shard written, or its error; then the manifest."""
+        rec = man.units[u.unit_id]
+        rec["attempts"] = int(rec.get("attempts", 0)) + 1
+        if shard is not None:
+            try:
+                save_shard(folder, u, shard)
+                mark_done(rec, shard)
+            except Exception as e:  # the unit fails, the run goes on
+                error = error_line(e)
+        if error is not None:
+            rec.update(state=FAILED, error=error)
+            failed_now[0] += 1
+        man.save()
+        bar.set_postfix_str(unit_note(u), refresh=False)
+        bar.update()
+
+    try:
+        if runner is None:
+            run_local(cfg, todo, dev, finish, bar)
+            where = {"backend": "local", **device_record(dev)}
+        else:
+            where = runner.run(todo, finish)
+    finally:
+        bar.close()
+    planned = [u.unit_id for u in units]
+    states = man.states(planned)
+    return {"folder": str(folder), "units": len(units), **states, "ran": len(todo), "adopted": adopted,
+            "failed_now": failed_now[0], "grasps": sum(int(man.units[u].get("n_grasps", 0)) for u in planned
+                                                      if man.units[u]["state"] == DONE),
+            **where, "seconds": time.perf_counter() - t0}
+
+
+def unit_note(u: Unit) -> str:
+    """A unit in a few words (the progress bar's note)."""
+    return f"{u.mesh.object_id} / {u.prompt} / x{u.scale:g} / seed {u.seed}"
+
+
+def run_local(cfg: DatasetCfg, units: list[Unit], dev, finish, bar) -> None:
+    """The local backend: each unit computed in this process, in plan order, and handed to ``finish``."""
+    from . import work
+
+    for u in units:
+        bar.set_postfix_str(unit_note(u), refresh=False)
+        try:
+            shard = work.compute_unit(cfg, u, dev)
+        except Exception as e:  # the unit fails, the run goes on
+            finish(u, None, error_line(e))
+            continue
+        finish(u, shard, None)
+
+
+def save_shard(folder: Path, unit: Unit, shard) -> None:
+    """Write the unit's shard into ``folder`` (atomically); an OSError becomes a unit error of stage ``write``."""
+    from .work import UnitError
+
     try:
         write_shard(shard_path(folder, unit.unit_id), shard)
     except OSError as e:
         raise UnitError("write", f"{type(e).__name__}: {e.strerror or e}") from e
-    return shard
-
-
-def build_dataset(cfg: DatasetCfg, *, retry_failed: bool = False, progress: bool = False) -> dict:
-    """Build (or resume) the dataset of ``cfg`` in ``cfg.out``; returns the run's summary (units per state, units
-    run / adopted / failed now, grasps stored, seconds). Finished units are skipped, failed ones too unless
-    ``retry_failed``."""
-    from tqdm.auto import tqdm
-
-    from ..runtime import resolve_device
-    from .work import device_record
-
-    t0 = time.perf_counter()
-    folder = prepare_folder(cfg.out)
-    lock = lock_folder(folder)
-    try:
-        units = plan_units(cfg)
-        dev = resolve_device(cfg.device)
-        man = merged_manifest(folder, cfg, units)
-        adopted = reconcile(man, units)
-        tmp = folder / "config.yaml.tmp"
-        tmp.write_text(cfg.to_yaml())
-        os.replace(tmp, folder / "config.yaml")
-        man.save()
-        todo = [u for u in units if man.units[u.unit_id]["state"] == PENDING
-                or (retry_failed and man.units[u.unit_id]["state"] == FAILED)]
-        failed_now = 0
-        bar = tqdm(todo, desc="ifg-warp dataset", unit="unit", disable=not progress, dynamic_ncols=True)
-        for u in bar:
-            bar.set_postfix_str(f"{u.mesh.object_id} / {u.prompt} / x{u.scale:g} / seed {u.seed}", refresh=False)
-            rec = man.units[u.unit_id]
-            rec["attempts"] = int(rec.get("attempts", 0)) + 1
-            try:
-                mark_done(rec, run_unit(cfg, u, folder, dev))
-            except Exception as e:  # the unit fails, the run goes on
-                rec.update(state=FAILED, error=error_line(e))
-                failed_now += 1
-            man.save()
-        planned = [u.unit_id for u in units]
-        states = man.states(planned)
-        return {"folder": str(folder), "units": len(units), **states, "ran": len(todo), "adopted": adopted,
-                "failed_now": failed_now, "grasps": sum(int(man.units[u].get("n_grasps", 0)) for u in planned
-                                                       if man.units[u]["state"] == DONE),
-                **device_record(dev), "seconds": time.perf_counter() - t0}
-    finally:
-        lock.close()
 
 
 def dataset_status(cfg: DatasetCfg) -> dict:

@@ -3,8 +3,8 @@
 The stages run in order: load the mesh, propose the region of the prompt, optimise ``n_grasps`` grasps with the
 unit's seed, keep the valid ones (all with ``keep_invalid``), simulate them (Lift and Pick & Shake, d
 perturbations; unless ``evaluate`` is False) and keep those whose smooth labels reach ``min_label``. A stage that
-fails raises :class:`UnitError` naming the stage. Nothing here writes the manifest: a worker of another backend runs
-the same function and hands the shard back.
+fails raises :class:`UnitError` naming the stage. Nothing here writes the manifest: a Ray worker
+(:mod:`~ifg_warp.dataset.ray_backend`) runs the same function and hands the shard back.
 """
 
 from __future__ import annotations
@@ -38,6 +38,15 @@ class UnitError(RuntimeError):
     def __init__(self, stage: str, message: str):
         super().__init__(f"{stage}: {message}")
         self.stage = stage
+
+
+def error_line(e: BaseException) -> str:
+    """An exception as one line (the stage prefix of a unit error kept; whitespace runs collapsed): the ``error``
+    of a failed unit in the manifest."""
+    msg = " ".join(str(e).split())
+    if isinstance(e, UnitError):
+        return msg
+    return f"{type(e).__name__}: {msg}" if msg else type(e).__name__
 
 
 def package_versions() -> dict:
@@ -106,7 +115,9 @@ def compute_unit(cfg: DatasetCfg, unit: Unit, device=None) -> Shard:
     outcomes, the region, and the records (object, file hash, config, versions, device). The same config, unit
     and device give the same arrays; a failure is a :class:`UnitError`."""
     from ..runtime import resolve_device
+    from .faults import unit_start
 
+    unit_start(unit.unit_id)
     dev = resolve_device(cfg.device if device is None else device)
     t = {}
     t0 = time.perf_counter()
