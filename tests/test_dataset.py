@@ -238,3 +238,34 @@ def test_the_format_is_documented_field_by_field():
     missing = [k for k in FIELDS if f"`{k}`" not in doc]
     missing += [a.strip() for k in ATTRS for a in k.split(",") if f"`{a.strip()}`" not in doc]
     assert not missing, f"docs/dataset.md does not describe {missing}"
+
+
+def test_ray_tasks_take_a_gpu_where_the_cluster_has_them():
+    from ifg_warp.dataset.ray_backend import RayBackendError, task_gpus
+
+    auto, cpu_tasks, half = RayCfg(), RayCfg(gpus_per_task=0), RayCfg(gpus_per_task=0.5)
+    assert task_gpus(auto, None, 0) == 0 and task_gpus(auto, None, 4) == 1  # where the cluster has GPUs
+    assert task_gpus(auto, "cuda:3", 2) == 1 and task_gpus(auto, "cpu", 2) == 0  # the device decides
+    assert task_gpus(half, None, 1) == 0.5 and task_gpus(cpu_tasks, None, 8) == 0
+    for rcfg, device, gpus, match in [(auto, "cuda:0", 0, "the Ray cluster has no GPUs"),
+                                      (cpu_tasks, "cuda:0", 2, "gpus_per_task is 0"),
+                                      (half, "cpu", 2, "give one or the other"),
+                                      (RayCfg(gpus_per_task=2), None, 1, "has 1 GPUs")]:
+        with pytest.raises(RayBackendError, match=match):
+            task_gpus(rcfg, device, gpus)
+
+
+def test_a_process_computing_units_of_two_configs_keeps_them_apart(tmp_path):
+    """A Ray worker (or a Python program) computes units of several configs in one process: the object and region
+    it keeps from the last unit are reused only for the same settings."""
+    from ifg_warp.dataset import compute_unit
+
+    a, b = tiny_cfg(tmp_path, n_views=4), tiny_cfg(tmp_path, n_views=8)
+    (handle, body) = (next(u for u in plan_units(b) if u.prompt == p and u.scale == 1.0 and u.seed == 0)
+                      for p in ("handle", "body"))
+    compute_unit(a, handle)
+    after_a = compute_unit(b, handle)  # the same unit, the last region made with n_views=4
+    compute_unit(b, body)
+    fresh = compute_unit(b, handle)
+    assert len(after_a.arrays["region_faces"]) > 0
+    assert all(np.array_equal(after_a.arrays[k], fresh.arrays[k]) for k in ("region_faces", "wrist_pos", "grasp_q"))

@@ -145,9 +145,10 @@ def forwarded_env() -> dict[str, str]:
     return {k: v for k, v in os.environ.items() if k.startswith(FORWARDED_ENV_PREFIXES)}
 
 
-def unit_task(cfg, unit: Unit, gpu: bool) -> tuple[str, object, str | None]:
-    """One unit on a Ray worker: ``(unit_id, shard, None)``, or ``(unit_id, None, error line)`` when it raises. A
-    GPU task makes its GPUs the process's only CUDA devices before Warp starts and computes on ``cuda:0``."""
+def unit_task(cfg, unit: Unit, gpu: bool) -> tuple[object, str | None]:
+    """One unit on a Ray worker: ``(shard, None)``, or ``(None, error line)`` when it raises (the line the local
+    backend records). A GPU task makes its GPUs the process's only CUDA devices before Warp starts and computes on
+    ``cuda:0``."""
     from .work import compute_unit, error_line
 
     if gpu:
@@ -155,15 +156,15 @@ def unit_task(cfg, unit: Unit, gpu: bool) -> tuple[str, object, str | None]:
 
         os.environ["CUDA_VISIBLE_DEVICES"] = ",".join(str(i) for i in ray.get_gpu_ids())
     try:
-        return unit.unit_id, compute_unit(cfg, unit, "cuda:0" if gpu else "cpu"), None
+        return compute_unit(cfg, unit, "cuda:0" if gpu else "cpu"), None
     except Exception as e:  # the unit fails, the run goes on
-        return unit.unit_id, None, error_line(e)
+        return None, error_line(e)
 
 
 def sigterm_exits():
     """Make SIGTERM end this process through ``SystemExit(143)`` (clean-up runs: the tasks in flight are cancelled,
     Ray is shut down) rather than Ray's handler, which aborts; returns the handler it replaced (None off the main
-    thread, where nothing changes)."""
+    thread, where nothing changes, and where that handler was not Python's: the new one then stays)."""
     if threading.current_thread() is not threading.main_thread():
         return None
 
@@ -212,9 +213,9 @@ class RayRunner:
                 ready, pending = ray.wait(pending, num_returns=1)
                 u = refs.pop(ready[0])
                 try:
-                    uid, shard, error = ray.get(ready[0])
+                    shard, error = ray.get(ready[0])
                 except ray.exceptions.RayError as e:  # the worker died, the node was lost, ...
-                    uid, shard, error = u.unit_id, None, ray_error_line(e)
+                    shard, error = None, ray_error_line(e)
                 finish(u, shard, error)
         finally:
             for ref in refs:  # interrupted: stop what is still running

@@ -28,7 +28,8 @@ FRAMES = ("object frame: the mesh as loaded, in metres (file units x objects sca
           "the palm frame (palm_lower link) in the object frame [m], rotation columns = palm axes; joints [rad] in "
           "the order of joint_names")
 
-#: the last loaded object and region, reused by the next unit of the same object and scale (or prompt)
+#: the last loaded object and region, reused by the next unit of the same object, scale and device (and prompt and
+#: settings, for the region)
 _cache: dict = {}
 
 
@@ -76,7 +77,7 @@ def load_unit_object(unit: Unit, device):
     from ..objects import builtin_object, load_object
 
     m = unit.mesh
-    key = ("mesh", m, unit.scale)
+    key = ("mesh", m, unit.scale, str(device))
     if _cache.get("mesh_key") == key:
         return _cache["mesh"]
     src = builtin_object(m.source[len(BUILTIN):]) if m.source.startswith(BUILTIN) else m.source
@@ -91,7 +92,8 @@ def unit_region(cfg: DatasetCfg, unit: Unit, obj, dev):
     """(label, segmenter name, face indices) of the unit's prompt on ``obj``."""
     from ..regions import GeometricSegmenter, PartLabelSegmenter, RegionError, propose_regions
 
-    key = ("region", unit.mesh, unit.scale, unit.prompt)
+    # the config is part of the key: a process (a Ray worker, a Python program) may compute units of several configs
+    key = ("region", unit.mesh, unit.scale, unit.prompt, str(dev), settings_digest(cfg))
     if _cache.get("region_key") == key:
         return _cache["region"]
     seg = {"labels": lambda: PartLabelSegmenter(obj), "geometric": lambda: GeometricSegmenter(obj, device=dev),
