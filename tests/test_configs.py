@@ -12,6 +12,7 @@ import trimesh
 from ifg_warp import (EnergyCfg, InitCfg, LabelProposalCfg, OptimizeCfg, RegionCfg, RegionError, RenderCfg, SimCfg,
                       ValidityCfg)
 from ifg_warp.config_io import ConfigError, parse_overrides
+from ifg_warp.dataset import RayCfg
 from ifg_warp.enums import (Backend, ContactScheme, ContactSet, Failure, FaceScore, OptimizerMethod, OptionEnum,
                             Protocol, RollMode, SampleMethod)
 from ifg_warp.regions.segmenters import MaskCorruption
@@ -19,7 +20,7 @@ from ifg_warp.rendering import ShadeCfg
 from ifg_warp.sim import BackendCfg, ContactCfg, DriveCfg, ObjectCfg, PhysicsCfg, ProtocolCfg, SuccessCfg
 
 ALL = [EnergyCfg, InitCfg, ValidityCfg, OptimizeCfg, RegionCfg, RenderCfg, SimCfg, PhysicsCfg, ContactCfg, ObjectCfg,
-       DriveCfg, ProtocolCfg, SuccessCfg, BackendCfg, LabelProposalCfg, MaskCorruption, ShadeCfg]
+       DriveCfg, ProtocolCfg, SuccessCfg, BackendCfg, LabelProposalCfg, MaskCorruption, ShadeCfg, RayCfg]
 
 # one Cfg per class with every kind of value changed from its default: enums, tuples, nested Cfgs, None, inf, dicts
 NON_DEFAULT = [
@@ -43,6 +44,7 @@ NON_DEFAULT = [
     LabelProposalCfg(url="http://localhost:9000/v1", model="local-vlm", max_images=2, temperature=0.7),
     MaskCorruption(erode_px=2, occluder_prob=0.3, occluder_frac=(0.2, 0.4), drop_prob=0.1, seed=5),
     ShadeCfg(ambient=0.2, samples=3, outline=0.0, background=(0.0, 0.1, 0.2), floor=False, cpu_threads=1),
+    RayCfg(address="ray://head:10001", cpus_per_task=2.0, gpus_per_task=0.5, max_retries=0),
 ]
 
 

@@ -13,8 +13,8 @@ import yaml
 
 from dataset_helpers import assert_same_dataset, tiny_cfg, write_config
 from ifg_warp.cli import main
-from ifg_warp.dataset import (FIELDS, DatasetCfg, DatasetCfgError, DatasetError, build_dataset, dataset_status,
-                              plan_units, read_shard)
+from ifg_warp.dataset import (FIELDS, DatasetCfg, DatasetCfgError, DatasetError, RayCfg, build_dataset,
+                              dataset_status, plan_units, read_shard)
 
 
 @pytest.fixture(scope="module")
@@ -158,6 +158,27 @@ def test_one_line_errors(tmp_path, capsys):
         tiny_cfg(tmp_path, scales=[1.0, -1.0])
 
 
+def test_backend_errors_are_one_line_before_anything_is_written(tmp_path, capsys, monkeypatch):
+    import sys
+
+    cfg_file = write_config(tmp_path / "ds.yaml", tmp_path / "ds")
+    assert main(["dataset", str(cfg_file), "--address", "auto"]) == 1
+    assert one_error_line(capsys) == ("ifg-warp: error: --address needs --backend ray (the units run in this "
+                                      "process with --backend local)")
+    assert main(["dataset", str(cfg_file), "--num-cpus", "2", "--gpus-per-task", "0"]) == 1
+    assert "--num-cpus, --gpus-per-task needs --backend ray" in one_error_line(capsys)
+    with pytest.raises(DatasetError, match=r"build_dataset backend must be one of \['local', 'ray'\], got 'spark'"):
+        build_dataset(tiny_cfg(tmp_path / "ds"), backend="spark")
+    with pytest.raises(DatasetError, match="need backend 'ray'"):
+        build_dataset(tiny_cfg(tmp_path / "ds"), ray=RayCfg(address="auto"))
+    with pytest.raises(DatasetCfgError, match=r"RayCfg\.num_cpus must be None with an address"):
+        RayCfg(address="auto", num_cpus=2)
+    monkeypatch.setitem(sys.modules, "ray", None)  # Ray not installed
+    assert main(["dataset", str(cfg_file), "--backend", "ray"]) == 1
+    assert one_error_line(capsys) == 'ifg-warp: error: the ray backend needs Ray: pip install "ifg-warp[ray]"'
+    assert not (tmp_path / "ds" / "manifest.json").exists()
+
+
 def test_status_before_any_run_and_print_config(tmp_path, capsys):
     cfg_file = write_config(tmp_path / "ds.yaml", tmp_path / "ds")
     assert main(["dataset", str(cfg_file), "--status"]) == 0
@@ -217,3 +238,34 @@ def test_the_format_is_documented_field_by_field():
     missing = [k for k in FIELDS if f"`{k}`" not in doc]
     missing += [a.strip() for k in ATTRS for a in k.split(",") if f"`{a.strip()}`" not in doc]
     assert not missing, f"docs/dataset.md does not describe {missing}"
+
+
+def test_ray_tasks_take_a_gpu_where_the_cluster_has_them():
+    from ifg_warp.dataset.ray_backend import RayBackendError, task_gpus
+
+    auto, cpu_tasks, half = RayCfg(), RayCfg(gpus_per_task=0), RayCfg(gpus_per_task=0.5)
+    assert task_gpus(auto, None, 0) == 0 and task_gpus(auto, None, 4) == 1  # where the cluster has GPUs
+    assert task_gpus(auto, "cuda:3", 2) == 1 and task_gpus(auto, "cpu", 2) == 0  # the device decides
+    assert task_gpus(half, None, 1) == 0.5 and task_gpus(cpu_tasks, None, 8) == 0
+    for rcfg, device, gpus, match in [(auto, "cuda:0", 0, "the Ray cluster has no GPUs"),
+                                      (cpu_tasks, "cuda:0", 2, "gpus_per_task is 0"),
+                                      (half, "cpu", 2, "give one or the other"),
+                                      (RayCfg(gpus_per_task=2), None, 1, "has 1 GPUs")]:
+        with pytest.raises(RayBackendError, match=match):
+            task_gpus(rcfg, device, gpus)
+
+
+def test_a_process_computing_units_of_two_configs_keeps_them_apart(tmp_path):
+    """A Ray worker (or a Python program) computes units of several configs in one process: the object and region
+    it keeps from the last unit are reused only for the same settings."""
+    from ifg_warp.dataset import compute_unit
+
+    a, b = tiny_cfg(tmp_path, n_views=4), tiny_cfg(tmp_path, n_views=8)
+    (handle, body) = (next(u for u in plan_units(b) if u.prompt == p and u.scale == 1.0 and u.seed == 0)
+                      for p in ("handle", "body"))
+    compute_unit(a, handle)
+    after_a = compute_unit(b, handle)  # the same unit, the last region made with n_views=4
+    compute_unit(b, body)
+    fresh = compute_unit(b, handle)
+    assert len(after_a.arrays["region_faces"]) > 0
+    assert all(np.array_equal(after_a.arrays[k], fresh.arrays[k]) for k in ("region_faces", "wrist_pos", "grasp_q"))

@@ -3,8 +3,8 @@
 The stages run in order: load the mesh, propose the region of the prompt, optimise ``n_grasps`` grasps with the
 unit's seed, keep the valid ones (all with ``keep_invalid``), simulate them (Lift and Pick & Shake, d
 perturbations; unless ``evaluate`` is False) and keep those whose smooth labels reach ``min_label``. A stage that
-fails raises :class:`UnitError` naming the stage. Nothing here writes the manifest: a worker of another backend runs
-the same function and hands the shard back.
+fails raises :class:`UnitError` naming the stage. Nothing here writes the manifest: a Ray worker
+(:mod:`~ifg_warp.dataset.ray_backend`) runs the same function and hands the shard back.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ FRAMES = ("object frame: the mesh as loaded, in metres (file units x objects sca
           "the palm frame (palm_lower link) in the object frame [m], rotation columns = palm axes; joints [rad] in "
           "the order of joint_names")
 
-#: the last loaded object and region, reused by the next unit of the same object and scale (or prompt)
+#: the last loaded object and region, reused by the next unit of the same object, scale and device (and prompt and
+#: settings, for the region)
 _cache: dict = {}
 
 
@@ -38,6 +39,15 @@ class UnitError(RuntimeError):
     def __init__(self, stage: str, message: str):
         super().__init__(f"{stage}: {message}")
         self.stage = stage
+
+
+def error_line(e: BaseException) -> str:
+    """An exception as one line (the stage prefix of a unit error kept; whitespace runs collapsed): the ``error``
+    of a failed unit in the manifest."""
+    msg = " ".join(str(e).split())
+    if isinstance(e, UnitError):
+        return msg
+    return f"{type(e).__name__}: {msg}" if msg else type(e).__name__
 
 
 def package_versions() -> dict:
@@ -67,7 +77,7 @@ def load_unit_object(unit: Unit, device):
     from ..objects import builtin_object, load_object
 
     m = unit.mesh
-    key = ("mesh", m, unit.scale)
+    key = ("mesh", m, unit.scale, str(device))
     if _cache.get("mesh_key") == key:
         return _cache["mesh"]
     src = builtin_object(m.source[len(BUILTIN):]) if m.source.startswith(BUILTIN) else m.source
@@ -82,7 +92,8 @@ def unit_region(cfg: DatasetCfg, unit: Unit, obj, dev):
     """(label, segmenter name, face indices) of the unit's prompt on ``obj``."""
     from ..regions import GeometricSegmenter, PartLabelSegmenter, RegionError, propose_regions
 
-    key = ("region", unit.mesh, unit.scale, unit.prompt)
+    # the config is part of the key: a process (a Ray worker, a Python program) may compute units of several configs
+    key = ("region", unit.mesh, unit.scale, unit.prompt, str(dev), settings_digest(cfg))
     if _cache.get("region_key") == key:
         return _cache["region"]
     seg = {"labels": lambda: PartLabelSegmenter(obj), "geometric": lambda: GeometricSegmenter(obj, device=dev),
@@ -106,7 +117,9 @@ def compute_unit(cfg: DatasetCfg, unit: Unit, device=None) -> Shard:
     outcomes, the region, and the records (object, file hash, config, versions, device). The same config, unit
     and device give the same arrays; a failure is a :class:`UnitError`."""
     from ..runtime import resolve_device
+    from .faults import unit_start
 
+    unit_start(unit.unit_id)
     dev = resolve_device(cfg.device if device is None else device)
     t = {}
     t0 = time.perf_counter()
