@@ -26,7 +26,7 @@ def test_bench_help_lists_every_benchmark(capsys):
     out = capsys.readouterr().out
     for name in BENCHMARKS:
         assert name in out, name
-    assert len(BENCHMARKS) == 13
+    assert len(BENCHMARKS) == 14
 
 
 def _run(tmp_path, name: str, *args: str) -> dict:
@@ -114,6 +114,39 @@ def test_scene_build_and_sim_agreement(tmp_path):
     assert set(d["mean"]) == {"ref", "dt2ms"}
 
 
+def test_throughput_times_whole_dataset_units(tmp_path):
+    """``bench throughput`` on one tiny unit (every grasp simulated): the stages sum to the unit's wall time, the
+    simulation's own split sums to its total, and the validated count is the shard's trial-0 Lift successes."""
+    import numpy as np
+
+    from ifg_warp.dataset import read_shard
+    from ifg_warp.sim.evaluation import SCENE_BUILD_STAGES, TIMING_STAGES
+
+    shards = tmp_path / "units"
+    d = _run(tmp_path, "throughput", "--batch", "3", "--perturbations", "1", "--objects", "mug", "--shards", str(shards),
+             "--set", "optimize.n_iters=8", "optimize.refine_iters=0", "n_views=4", "keep_invalid=True",
+             "sim.object.decompose=never")
+    (r,) = d["rows"]
+    assert (r["object"], r["part"], r["grasps"], r["simulated"], r["trials"]) == ("mug", "handle", 3, 3, 3 * 2 * 2)
+    assert d["grasps"] == 3 and d["perturbations"] == 1 and d["config"]["dataset"]["keep_invalid"] is True
+    assert set(d["warmup"]) == {"unit_s", "unit_object", "decompose_s"} and d["warmup"]["unit_s"] > 0
+    stages = ("load_s", "region_s", "optimize_s", "scene_build_s", "simulate_s", "write_s")
+    assert all(r[k] >= 0 for k in stages)
+    assert abs(sum(r[k] for k in stages) - r["wall_s"]) <= 0.02 * r["wall_s"] + 0.05  # nothing left out
+    sim = r["simulation"]
+    assert sum(sim[k] for k in TIMING_STAGES) == pytest.approx(sim["total_s"], rel=1e-9)
+    assert sim["scene_build_s"] == pytest.approx(sum(sim[k] for k in SCENE_BUILD_STAGES), rel=1e-9)
+    assert sim["scene_build_s"] == pytest.approx(r["scene_build_s"], rel=1e-9) and sim["model_s"] > 0
+    assert r["scene_build_s"] + r["simulate_s"] == pytest.approx(sim["total_s"], abs=0.05)
+    shard = read_shard(shards / "shards" / f"{r['unit_id']}.h5", r["unit_id"])
+    lift = shard.attrs["tasks"].index("lift")
+    assert r["validated"] == int(np.count_nonzero(shard.arrays["eval/success"][:, lift, 0]))
+    assert r["validated_per_s"] == pytest.approx(r["validated"] / r["wall_s"])
+    m = d["mean"]
+    assert m["objects"] == 1 and m["validated_per_s"] == pytest.approx(r["validated_per_s"])
+    assert sum(m["share"].values()) == pytest.approx(r["stage_sum_s"] / r["wall_s"])
+
+
 def lookup_cfg(cfg: dict, leaf: str):
     """A leaf field of a recorded (possibly nested) config dict."""
     if leaf in cfg:
@@ -143,7 +176,9 @@ def test_bad_options_fail_before_any_work(tmp_path, capsys):
                        (["bench", "quality", "--objects", "teapot"], "--objects"),
                        (["bench", "sim-throughput", "--grasps", "0"], "--grasps"),
                        (["bench", "sim-throughput", "--set", "dt=-1"], "dt"),
-                       (["bench", "sim-agreement", "--settings", "{not json"], "--settings")):
+                       (["bench", "sim-agreement", "--settings", "{not json"], "--settings"),
+                       (["bench", "throughput", "--batch", "0"], "--batch"),
+                       (["bench", "throughput", "--set", "perturbations=-1"], "perturbations")):
         assert main([*argv, "--out", str(out)]) == 1, argv
         err = [line for line in capsys.readouterr().err.splitlines() if not line.startswith("Warp CUDA warning")]
         assert len(err) == 1 and err[0].startswith("ifg-warp: error: ") and what in err[0], (argv, err)

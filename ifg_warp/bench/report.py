@@ -14,11 +14,12 @@ import json
 import statistics
 from pathlib import Path
 
-from .common import BenchConfigError
+from .common import TASK_PARTS, BenchConfigError
 from .tables import (CPU_NAME, agreement_table, card, energy_table, load_jsonl, quality_table, real_quality_table,
                      real_set_table, real_worst_table, regions_table, rerun, rows_of, scene_build_table,
                      segment_real_table, segment_table, sim_rows_table, sim_setup, sim_success_table,
-                     step_profile_tables, throughput_table, date_note, num)
+                     step_profile_tables, throughput_table, unit_throughput_notes, unit_throughput_table, date_note,
+                     num)
 
 
 @dataclasses.dataclass
@@ -60,6 +61,7 @@ Penetrations are the dense check of the final grasps (4 mm hand-surface grid, 16
 
 #: Every file the page reads, in ``docs/bench/``.
 FILES = {
+    "throughput": ["throughput_b1024_h100.json", "throughput_b16_cpu.json"],
     "energy": ["energy_h200.json", "energy_h100.json", "energy_cpu.json"],
     "optimize_throughput": ["optimize_throughput_b4096_h100.json", "optimize_throughput_b4096_refine_off_h100.json"],
     "quality": ["quality_b1024_h100.json", "quality_whole_b1024_h100.json", "quality_b64_cpu.json"],
@@ -162,6 +164,19 @@ def render(bench_dir: Path) -> str:
         return load_jsonl(p) if name.endswith(".jsonl") else json.loads(p.read_text())
 
     parts = [PREAMBLE]
+
+    # -- dataset throughput, end to end
+    tp = [(n, d) for n in FILES["throughput"] if (d := load(n)) is not None]
+    if tp:
+        parts.append("## Dataset throughput, end to end\n\nSim-validated grasps (trial 0 of the Lift task held) per "
+                     "second of wall time for whole units of the dataset engine (`compute_unit` and the shard's write: "
+                     "load, region, optimise, scene build, simulate, write), one unit per built-in object on its task "
+                     "part; seconds per stage, the scene build (convex pieces, template, models and solvers) split "
+                     "from the simulation, and the mean over the objects with each stage's share of the wall time. "
+                     "Goal: >= 500 validated grasps/s on one H100, averaged over the objects.\n")
+        for n, d in tp:
+            parts.append(f"### {card(d)}\n\n" + unit_throughput_notes(d) + "\n" + unit_throughput_table(d) + "\n"
+                         + rerun(throughput_command(d, n)))
 
     # -- energy
     parts.append("## Energy + gradient: Warp kernels vs the torch reference\n\nMedian wall time of each stage after one "
@@ -346,6 +361,20 @@ def render(bench_dir: Path) -> str:
         if (d := load(name)) is not None:
             parts.append(f"### {title}, {card(d)}\n\n{what} {result}\n\n" + agreement_table(d) + "\n" + rerun(cmd))
     return "\n".join(p.rstrip("\n") + "\n" for p in parts)
+
+
+def throughput_command(d: dict, name: str) -> str:
+    """The ``bench throughput`` command that reruns the file ``name``, from the options it recorded."""
+    import shlex
+
+    c = d["config"]["benchmark"]
+    cmd = "ifg-warp bench throughput" + ("" if c["device"] == "cpu" else f" --device {c['device']}")
+    cmd += f" --batch {d['grasps']}" + ("" if c["perturbations"] == 5 else f" --perturbations {c['perturbations']}")
+    if list(c["objects"]) != list(TASK_PARTS):
+        cmd += " --objects " + " ".join(c["objects"])
+    if c.get("set"):
+        cmd += " --set " + " ".join(shlex.quote(str(v)) for v in c["set"])
+    return cmd + f" {_OUT}{name}"
 
 
 def real_command(d: dict, name: str) -> str:

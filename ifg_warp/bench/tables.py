@@ -364,3 +364,46 @@ def real_worst_table(d: dict, n: int = 5) -> str:
     worst = sorted(rows_of(d), key=useful)[:n]
     return table(["object", "part", "useful share", "what held it back"],
                  [[r["object"], r["part"] or "(none)", pct(useful(r)), real_failure(r)] for r in worst])
+
+
+#: the stages of a ``throughput`` row and their column names
+UNIT_STAGES = {"load_s": "load", "region_s": "region", "optimize_s": "optimise", "scene_build_s": "scene build",
+               "simulate_s": "simulate", "write_s": "write"}
+
+
+def unit_throughput_table(d: dict) -> str:
+    """Per object of a ``throughput`` file: the unit's counts, wall time, validated grasps/s and seconds per stage;
+    then the mean over the objects with each stage's share of the mean wall time."""
+    out = []
+    for r in rows_of(d):
+        out.append([r["object"], r["part"], r["grasps"], r["valid"], r["trials"], r["validated"], num(r["wall_s"], ".1f"),
+                    f"**{r['validated_per_s']:.2f}**", *(num(r[k], ".2f") for k in UNIT_STAGES)])
+    m = d.get("mean") or {}
+    if m:
+        out.append(["**mean**", "", "", "", "", num(m["validated"], ".1f"), num(m["wall_s"], ".1f"),
+                    f"**{m['validated_per_s']:.2f}**",
+                    *(f"{m['stages_s'][k]:.2f} ({m['share'][k]:.0%})" for k in UNIT_STAGES)])
+    head = ["object", "part", "grasps", "valid", "trials", "validated", "wall [s]", "**validated/s**",
+            *(f"{v} [s]" for v in UNIT_STAGES.values())]
+    return table(head, out)
+
+
+def unit_throughput_notes(d: dict) -> str:
+    """The run's settings, its warm-up and the mean split of the simulation stage, in words."""
+    m, w = d.get("mean") or {}, d.get("warmup") or {}
+    ds = d["config"].get("dataset", {})
+    text = (f"{d['grasps']} grasps per unit, d = {d['perturbations']} perturbations, tasks {' + '.join(d['tasks'])}, "
+            f"{ds.get('n_views', '?')} views, the dataset defaults otherwise"
+            + (f"; overrides `{' '.join(d['overrides'])}`" if d.get("overrides") else "") + date_note(d) + ".")
+    if w:
+        dec = w.get("decompose_s") or {}
+        text += (f" Warm-up, not in the figures: one unit of the {w['unit_object']} {w['unit_s']:.1f} s (kernel "
+                 f"JIT and module loads), the convex decompositions {sum(dec.values()):.1f} s over {len(dec)} "
+                 "objects (disk cache: near 0 once filled).")
+    sim = m.get("simulation_s") or {}
+    if sim:
+        text += (f" Mean scene build: convex pieces {sim.get('decompose_s', 0):.2f} s, template "
+                 f"{sim.get('template_s', 0):.2f} s, models and solvers {sim.get('model_s', 0):.2f} s; mean simulate: "
+                 f"steps {sim.get('step_s', 0):.2f} s, graph captures {sim.get('capture_s', 0):.2f} s, start check "
+                 f"{sim.get('start_check_s', 0):.2f} s, verdicts and the rest {sim.get('results_s', 0):.2f} s.")
+    return text + "\n"

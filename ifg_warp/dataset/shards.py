@@ -74,7 +74,9 @@ ATTRS = {
     "versions": "JSON: versions of Python, ifg-warp, warp-lang, newton, mujoco, numpy, h5py, ...",
     "device, device_name, platform": "the Warp device, its model, the OS",
     "sim_settings": "JSON: the SimCfg groups as run",
-    "timings": "JSON: seconds per stage (not part of the data: differs between runs)",
+    "timings": "JSON: seconds per stage (load_s, region_s, optimize_s, scene_build_s, simulate_s, assemble_s: "
+               "they sum to the unit's compute time; evaluate: the simulation's own split) (not part of the data: "
+               "differs between runs)",
 }
 #: attributes stored as JSON text
 JSON_ATTRS = ("versions", "timings", "tasks", "sim_settings")

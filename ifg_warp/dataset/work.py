@@ -30,6 +30,15 @@ FRAMES = ("object frame: the mesh as loaded, in metres (file units x objects sca
 
 #: the last loaded object and region, reused by the next unit of the same object and scale (or prompt)
 _cache: dict = {}
+#: the stages of a shard's ``timings`` attribute, in the order they run; they sum to the wall time of
+#: :func:`compute_unit` (``timings["evaluate"]`` adds ``evaluate``'s own split, ``EvalResult.settings["timings"]``)
+STAGES = ("load_s", "region_s", "optimize_s", "scene_build_s", "simulate_s", "assemble_s")
+
+
+def clear_cache() -> None:
+    """Forget the object and region kept for the next unit (the next unit loads its mesh and proposes its
+    region afresh)."""
+    _cache.clear()
 
 
 class UnitError(RuntimeError):
@@ -143,7 +152,9 @@ def compute_unit(cfg: DatasetCfg, unit: Unit, device=None) -> Shard:
         keep = np.all(np.asarray(ev.label) >= cfg.min_label - 1e-12, axis=1)
     else:
         keep = np.ones(len(idx), bool)
-    t["simulate_s"] = time.perf_counter() - t0 - sum(t.values())
+    sim_s = time.perf_counter() - t0 - sum(t.values())
+    t["scene_build_s"] = 0.0 if ev is None else min(float(ev.settings["timings"]["scene_build_s"]), sim_s)
+    t["simulate_s"] = sim_s - t["scene_build_s"]
     arrays = grasp_arrays(res, idx, keep)
     if cfg.evaluate:
         arrays.update(eval_arrays(cfg, ev, keep, len(res.grasps.joint_names)))
@@ -166,6 +177,9 @@ def compute_unit(cfg: DatasetCfg, unit: Unit, device=None) -> Shard:
                      sim_settings={} if ev is None else {k: ev.settings[k] for k in
                                                          ("physics", "contact", "object", "drives", "protocol",
                                                           "success", "backend")})
+    t["assemble_s"] = time.perf_counter() - t0 - sum(t.values())
+    if ev is not None:
+        t["evaluate"] = dict(ev.settings["timings"])
     return Shard(attrs=attrs, arrays=arrays)
 
 

@@ -43,7 +43,7 @@ from .evaluation import evaluate, filter_grasps
 from .result import EvalResult
 
 # its parts
-from .collision import object_pieces
+from .collision import object_pieces, object_pieces_for
 from .known_cases import box_cage_grasp
 from .scene import HandObjectTemplate, SceneLayout
 from .timeline import TASKS, schedule, task_runs
@@ -52,6 +52,6 @@ from .verdicts import trial_verdicts
 __all__ = [
     "SimCfg", "PhysicsCfg", "ContactCfg", "ObjectCfg", "DriveCfg", "ProtocolCfg", "SuccessCfg", "BackendCfg",
     "evaluate", "filter_grasps", "EvalResult", "Failure",
-    "object_pieces", "box_cage_grasp", "HandObjectTemplate", "SceneLayout", "TASKS", "schedule", "task_runs",
+    "object_pieces", "object_pieces_for", "box_cage_grasp", "HandObjectTemplate", "SceneLayout", "TASKS", "schedule", "task_runs",
     "trial_verdicts",
 ]

@@ -65,3 +65,12 @@ def object_pieces(mesh, *, scale: float = 1.0, decompose: Decompose | str = Deco
         raise ValueError("object mesh yields no convex collision piece with positive volume (a flat or degenerate "
                          "mesh: load it with load_object, which treats it as a shell of shell_thickness)")
     return pieces
+
+
+def object_pieces_for(mesh, object_cfg, scale: float = 1.0) -> list[trimesh.Trimesh]:
+    """:func:`object_pieces` with the decomposition settings of ``object_cfg`` (a ``SimCfg.object``): the pieces
+    :func:`~ifg_warp.sim.evaluate` simulates for ``mesh`` at ``scale``."""
+    o = object_cfg
+    return object_pieces(mesh, scale=scale, decompose=o.decompose, threshold=o.decompose_threshold,
+                         max_convex_hull=o.decompose_max_hulls, timeout=o.decompose_timeout,
+                         max_faces=o.decompose_max_faces)

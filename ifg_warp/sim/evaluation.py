@@ -12,7 +12,7 @@ from ..hand import load_hand
 from ..objects.mesh import as_trimesh
 from ..runtime.args import check_cfg, check_float, check_int
 from .batch import TrialBatch
-from .collision import object_pieces
+from .collision import object_pieces_for
 from .scene import HAND_NAME, SIM_HAND_NAMES, HandObjectTemplate
 from .start_check import hull_planes, piece_check_points, start_penetration
 from .config import SimCfg
@@ -21,6 +21,25 @@ from .result import EvalResult
 from .timeline import TASKS, task_runs
 from .solver import capacity_overflow_mask
 from .verdicts import perturbed_targets, trial_verdicts
+
+
+#: the stages of ``EvalResult.settings["timings"]``, in the order they run; scene build = the first three
+TIMING_STAGES = ("decompose_s", "template_s", "model_s", "start_check_s", "step_s", "capture_s", "results_s")
+#: the stages of the scene build (the object's convex pieces, the per-trial template, the models and solvers)
+SCENE_BUILD_STAGES = TIMING_STAGES[:3]
+
+
+def eval_timings(**seconds) -> dict:
+    """``EvalResult.settings["timings"]`` from the seconds of each stage but the last (:data:`TIMING_STAGES`
+    without ``_s``) and of the whole call (``total``): the stages, ``results_s`` the rest of the call (so that the
+    stages sum to ``total_s``), ``scene_build_s`` (the sum of :data:`SCENE_BUILD_STAGES`), ``simulate_s``
+    (``total_s - scene_build_s``) and ``total_s``."""
+    out = {f"{k}_s": float(seconds[k]) for k in (s[:-2] for s in TIMING_STAGES[:-1])}
+    out["results_s"] = float(seconds["total"]) - sum(out.values())
+    out["scene_build_s"] = float(sum(out[k] for k in SCENE_BUILD_STAGES))
+    out["total_s"] = float(seconds["total"])
+    out["simulate_s"] = out["total_s"] - out["scene_build_s"]
+    return out
 
 
 def _evaluate_chunk(args):
@@ -55,6 +74,9 @@ def _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq) -> EvalR
     settings = dict(parts[0].settings, n_trials=int(sum(p.settings["n_trials"] for p in parts)),
                     sim_s=float(sum(p.settings["sim_s"] for p in parts)), wall_s=wall)
     settings["trials_per_s"] = settings["n_trials"] / max(wall, 1e-9)
+    # the workers run side by side: each stage their mean, the rest of the wall time (process start, merge) results
+    settings["timings"] = eval_timings(**{k[:-2]: float(np.mean([p.settings["timings"][k] for p in parts]))
+                                          for k in TIMING_STAGES[:-1]}, total=wall)
     settings["backend"] = dict(settings["backend"], cpu_workers=len(jobs))
     return EvalResult(parts[0].tasks, cat("success"), cat("reason"), cat("label"), cat("pos_change"), cat("rot_change"),
                       cat("start_penetration"), cat("palm_rise"), cat("trial_grasp_q"), cat("trial_squeeze_q"),
@@ -136,9 +158,8 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                                    hand.upper[order], cfg.protocol.seed)
         return _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq)
     t0 = time.perf_counter()
-    pieces = object_pieces(mesh, scale=grasps.object_scale, decompose=cfg.object.decompose,
-                           threshold=cfg.object.decompose_threshold, max_convex_hull=cfg.object.decompose_max_hulls,
-                           timeout=cfg.object.decompose_timeout, max_faces=cfg.object.decompose_max_faces)
+    pieces = object_pieces_for(mesh, cfg.object, scale=grasps.object_scale)
+    t_decompose = time.perf_counter() - t0
     planes = hull_planes(pieces)
     check_points = piece_check_points(pieces, cfg.success.start_check_spacing)
     template = HandObjectTemplate(pieces, cfg, list(grasps.joint_names))
@@ -274,6 +295,9 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                     graph_errors=graph_errors, solver_iterations=solver_iters[0] if solver_iters else None,
                     solver_ls_iterations=solver_iters[1] if solver_iters else None,
                     overflow_bits=overflow_bits, capacity_overflow_runs=capacity_overflows, **capacity)
+    settings["timings"] = eval_timings(decompose=t_decompose, template=t_build - t_decompose, model=t_batch_build,
+                                       start_check=t_pen, step=t_step, capture=t_capture,
+                                       total=time.perf_counter() - t0)
     return EvalResult(tasks, success, reason.astype(str), label, pos_change, rot_change, start_pen, palm_rise, gq, sq,
                       list(grasps.joint_names), settings)
 

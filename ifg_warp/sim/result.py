@@ -34,7 +34,14 @@ class EvalResult:
             ``capacity_overflow_runs`` (trial runs in which MuJoCo Warp dropped contacts or constraint rows: their
             verdicts are unreliable and ``evaluate`` warns; raise ``SimCfg.backend.nconmax`` / ``njmax``),
             ``overflow_bits`` (``mujoco_warp.OverflowType`` flags OR-ed over every step and trial, iteration limits
-            included) and the ``naconmax`` / ``njmax`` used.
+            included) and the ``naconmax`` / ``njmax`` used. ``settings["timings"]``: seconds of the call per
+            stage, summing to ``total_s`` (``ifg_warp.sim.evaluation.TIMING_STAGES``): ``decompose_s`` (the
+            object's convex pieces: CoACD, or its disk cache), ``template_s`` (the per-trial hand + object
+            builder and the start-check geometry), ``model_s`` (every batch's model and solver, or the reload of
+            the first one's, and the task resets), ``start_check_s``, ``step_s`` (the simulation steps),
+            ``capture_s`` (CUDA graph captures) and ``results_s`` (verdicts, copies and the rest of the call);
+            ``scene_build_s`` = decompose + template + model, ``simulate_s`` = ``total_s - scene_build_s``. With
+            ``backend.cpu_workers > 1`` each stage is the workers' mean and ``results_s`` includes starting them.
     """
 
     tasks: tuple
