@@ -45,10 +45,17 @@ class TrialBatch:
             ls_iters = (cfg.physics.ls_iterations if cfg.backend.gpu_ls_iterations is None
                         else cfg.backend.gpu_ls_iterations)
         self.iterations, self.ls_iterations = int(iters), int(ls_iters)
+        kw = solver_options(cfg, len(template.pieces), use_cpu=use_cpu, n_dofs=m.joint_dof_count)
         with lean_put_data():
-            self.solver = newton.solvers.SolverMuJoCo(
-                m, iterations=self.iterations, ls_iterations=self.ls_iterations,
-                **solver_options(cfg, len(template.pieces), use_cpu=use_cpu))
+            try:
+                self.solver = newton.solvers.SolverMuJoCo(m, iterations=self.iterations,
+                                                          ls_iterations=self.ls_iterations, **kw)
+            except ValueError as e:  # the CPU mirror's capacity below the start state's Jacobian: its default
+                if "njmax_nnz" not in kw or "njmax_nnz" not in str(e):
+                    raise
+                kw.pop("njmax_nnz")
+                self.solver = newton.solvers.SolverMuJoCo(m, iterations=self.iterations,
+                                                          ls_iterations=self.ls_iterations, **kw)
         if not use_cpu and not cfg.backend.gpu_iteration_warnings:
             quiet_iteration_warnings(self.solver)
         self.ctl = m.control()

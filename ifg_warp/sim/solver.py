@@ -42,10 +42,26 @@ def capacity_overflow_mask() -> int:
 
 
 
-def solver_options(cfg: SimCfg, n_pieces: int, *, use_cpu: bool) -> dict:
+#: constraint rows per world of the MuJoCo Warp mirror that Newton builds beside MuJoCo C (its default there)
+CPU_MIRROR_ROWS = 64
+
+
+def cpu_mirror_capacity(n_dofs: int) -> dict:
+    """``njmax_nnz`` of the MuJoCo Warp mirror of a MuJoCo C solver with ``n_dofs`` degrees of freedom.
+
+    On MuJoCo C Newton still builds a MuJoCo Warp model and Data of the scene (it writes model changes there and
+    copies them to MuJoCo C), never stepped. Left to its default, the mirror's sparse-Jacobian capacity comes from a
+    Python loop over every pair of geoms, which takes seconds at the 24-32 packed copies of a CPU batch (about a
+    fifth of the build). The dense bound of :data:`CPU_MIRROR_ROWS` rows stands in: a few hundred kB, and MuJoCo
+    C's model and data, hence every outcome, stay the same."""
+    return {"njmax_nnz": CPU_MIRROR_ROWS * max(1, int(n_dofs))}
+
+
+def solver_options(cfg: SimCfg, n_pieces: int, *, use_cpu: bool, n_dofs: int | None = None) -> dict:
     """Keyword arguments of ``newton.solvers.SolverMuJoCo`` besides the iteration counts, for one backend:
     contact model and integrator from ``cfg``; on MuJoCo Warp also the buffer sizes (:func:`gpu_capacity`) and
-    the Jacobian layout (``backend.gpu_jacobian``)."""
+    the Jacobian layout (``backend.gpu_jacobian``); on MuJoCo C, given the model's ``n_dofs``, the capacity of
+    Newton's MuJoCo Warp mirror (:func:`cpu_mirror_capacity`)."""
     ph = cfg.physics
     kw = dict(use_mujoco_cpu=use_cpu, separate_worlds=not use_cpu, solver=str(ph.solver),
               integrator=str(ph.integrator), cone=str(cfg.contact.cone), impratio=cfg.contact.impratio,
@@ -57,6 +73,8 @@ def solver_options(cfg: SimCfg, n_pieces: int, *, use_cpu: bool) -> dict:
     if not use_cpu:
         kw.update(gpu_capacity(cfg, n_pieces))
         kw["jacobian"] = str(cfg.backend.gpu_jacobian)
+    elif n_dofs is not None:
+        kw.update(cpu_mirror_capacity(n_dofs))
     return kw
 
 
