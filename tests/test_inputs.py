@@ -403,13 +403,14 @@ def test_resolve_device_lists_the_devices():
 @pytest.fixture
 def no_scene(monkeypatch):
     """Any scene work fails the test: evaluate's refusals must come first."""
-    import ifg_warp.sim.evaluation as ev
+    import ifg_warp.sim.scene_cache as sc
 
     def fail(*a, **k):
         pytest.fail("evaluate started building a scene for a bad input")
 
-    monkeypatch.setattr(ev, "object_pieces", fail)
-    monkeypatch.setattr(ev, "HandObjectTemplate", fail)
+    monkeypatch.setattr(sc, "scene_key", fail)  # the first step of every scene, kept or built
+    monkeypatch.setattr(sc, "object_pieces_for", fail)
+    monkeypatch.setattr(sc, "HandObjectTemplate", fail)
 
 
 def _cage_with(cage, **override):

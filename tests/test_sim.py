@@ -108,6 +108,54 @@ def test_determinism_and_copies_do_not_interact(cases):
     np.testing.assert_allclose(a.pos_change[0], res.pos_change[0, :1], atol=2e-3)
 
 
+def _same_outcomes(a, b):
+    for k in ("success", "reason", "pos_change", "rot_change", "palm_rise", "start_penetration", "label"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+
+
+def test_a_kept_scene_gives_the_outcomes_of_a_fresh_one(cases):
+    """The next call on the same mesh and settings reuses the last call's pieces and template (``scene_reused``),
+    even after other grasps: the outcomes of a fresh scene, bit for bit; other settings or another mesh build their
+    own scene."""
+    from ifg_warp.sim import clear_scene_cache
+
+    box, gs, _ = cases
+    a, b = gs.subset([1, 2]), gs.subset([0, 3])
+    clear_scene_cache()
+    fresh = evaluate(b, box, tasks=("lift",), perturbations=1)
+    other = evaluate(a, box, tasks=("lift",), perturbations=1)
+    kept = evaluate(b, box, tasks=("lift",), perturbations=1)
+    assert not fresh.settings["scene_reused"] and other.settings["scene_reused"] and kept.settings["scene_reused"]
+    assert kept.settings["timings"]["template_s"] < fresh.settings["timings"]["template_s"]
+    _same_outcomes(fresh, kept)
+    assert not evaluate(b, box, tasks=("lift",), perturbations=0,
+                        cfg=SimCfg(contact={"object_friction": 0.9})).settings["scene_reused"]
+    moved = trimesh.Trimesh(box.vertices + [0.0, 0.0, 1e-4], box.faces, process=False)
+    assert not evaluate(b, moved, tasks=("lift",), perturbations=0).settings["scene_reused"]
+
+
+def test_the_cpu_mirror_capacity_leaves_the_outcomes_alone(cases, monkeypatch):
+    """MuJoCo C: Newton's MuJoCo Warp mirror sized by ``cpu_mirror_capacity`` (the default) gives the outcomes of
+    the mirror sized by MuJoCo Warp's own loop over the geom pairs; a capacity below the start state's Jacobian
+    falls back to that sizing."""
+    import ifg_warp.sim.batch as batch
+    import ifg_warp.sim.solver as solver
+    from ifg_warp.sim import HandObjectTemplate
+
+    box, gs, res = cases
+    sub = gs.subset([0, 1])  # two copies: 56 dofs, a sparse Jacobian (the mirror's capacity counts)
+    t = HandObjectTemplate(object_pieces(box), SimCfg(), list(sub.joint_names))
+    trials = (sub.wrist_pos, sub.wrist_rot, sub.pregrasp_q, sub.grasp_q, sub.squeeze_q)
+    run = batch.TrialBatch(t, *trials, SimCfg(), "cpu", True)
+    nv = run.model.joint_dof_count
+    assert bool(run.solver.mjw_model.is_sparse) and run.solver.mjw_data.njmax_nnz == solver.CPU_MIRROR_ROWS * nv
+    monkeypatch.setattr(solver, "CPU_MIRROR_ROWS", 0)  # below any Jacobian: Newton refuses it, the default sizes it
+    assert 0 < batch.TrialBatch(t, *trials, SimCfg(), "cpu", True).solver.mjw_data.njmax_nnz != solver.CPU_MIRROR_ROWS
+    own = solver.solver_options
+    monkeypatch.setattr(batch, "solver_options", lambda cfg, n, *, use_cpu, n_dofs=None: own(cfg, n, use_cpu=use_cpu))
+    _same_outcomes(evaluate(gs, box, tasks=("lift", "pick_shake"), perturbations=1), res)
+
+
 def test_cpu_worker_processes_give_the_same_results(cases):
     """backend.cpu_workers=2 splits the grasps over two spawned processes: same trials, same outcomes."""
     import dataclasses

@@ -370,6 +370,7 @@ def throughput_command(d: dict, name: str) -> str:
     c = d["config"]["benchmark"]
     cmd = "ifg-warp bench throughput" + ("" if c["device"] == "cpu" else f" --device {c['device']}")
     cmd += f" --batch {d['grasps']}" + ("" if c["perturbations"] == 5 else f" --perturbations {c['perturbations']}")
+    cmd += "" if c.get("units_per_object", 1) == 1 else f" --units-per-object {c['units_per_object']}"
     if list(c["objects"]) != list(TASK_PARTS):
         cmd += " --objects " + " ".join(c["objects"])
     if c.get("set"):

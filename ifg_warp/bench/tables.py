@@ -374,17 +374,22 @@ UNIT_STAGES = {"load_s": "load", "region_s": "region", "optimize_s": "optimise",
 def unit_throughput_table(d: dict) -> str:
     """Per object of a ``throughput`` file: the unit's counts, wall time, validated grasps/s and seconds per stage;
     then the mean over the objects with each stage's share of the mean wall time."""
+    seeds = any(r.get("seed", 0) for r in rows_of(d))  # several units per object: a seed column
     out = []
     for r in rows_of(d):
-        out.append([r["object"], r["part"], r["grasps"], r["valid"], r["trials"], r["validated"], num(r["wall_s"], ".1f"),
-                    f"**{r['validated_per_s']:.2f}**", *(num(r[k], ".2f") for k in UNIT_STAGES)])
-    m = d.get("mean") or {}
-    if m:
-        out.append(["**mean**", "", "", "", "", num(m["validated"], ".1f"), num(m["wall_s"], ".1f"),
-                    f"**{m['validated_per_s']:.2f}**",
-                    *(f"{m['stages_s'][k]:.2f} ({m['share'][k]:.0%})" for k in UNIT_STAGES)])
-    head = ["object", "part", "grasps", "valid", "trials", "validated", "wall [s]", "**validated/s**",
-            *(f"{v} [s]" for v in UNIT_STAGES.values())]
+        out.append([r["object"], r["part"], *([r["seed"]] if seeds else []), r["grasps"], r["valid"], r["trials"],
+                    r["validated"], num(r["wall_s"], ".1f"), f"**{r['validated_per_s']:.2f}**",
+                    *(num(r[k], ".2f") for k in UNIT_STAGES)])
+    means = [("**mean**", d.get("mean") or {})]
+    if seeds:
+        means += [(f"mean, seed {k}", m) for k, m in enumerate(d.get("mean_by_unit") or [])]
+    for label, m in means:
+        if m:
+            out.append([label, "", *([""] if seeds else []), "", "", "", num(m["validated"], ".1f"),
+                        num(m["wall_s"], ".1f"), f"**{m['validated_per_s']:.2f}**",
+                        *(f"{m['stages_s'][k]:.2f} ({m['share'][k]:.0%})" for k in UNIT_STAGES)])
+    head = ["object", "part", *(["seed"] if seeds else []), "grasps", "valid", "trials", "validated", "wall [s]",
+            "**validated/s**", *(f"{v} [s]" for v in UNIT_STAGES.values())]
     return table(head, out)
 
 

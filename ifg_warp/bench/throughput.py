@@ -5,7 +5,9 @@ Per built-in object, one unit (its task part as the prompt, scale 1, seed 0) at 
 build, simulate, assemble) and :func:`~ifg_warp.dataset.write_shard`, timed per stage. *Validated* grasps are the
 shard's trial-0 Lift successes (the grasp itself held in the Lift task); per row their count per second of the
 unit's wall time, and over the objects the mean rate, the mean seconds of each stage and its share of the wall
-time. The simulate stage's scene build (convex pieces, template, models and solvers) is its own stage.
+time. The simulate stage's scene build (convex pieces, template, models and solvers) is its own stage. With
+``--units-per-object`` above 1 the later units of an object (seeds 1, 2, ...) reuse its loaded mesh, region and
+simulator scene, as a dataset's units of one object do (``mean_by_unit``: the means of the first, second, ... units).
 
 The warm-up (not timed, reported under ``warmup``) runs a whole unit of the first object (kernel JIT, module
 loads) and fills the convex-decomposition cache of every object (decomposed once per object and scale in a
@@ -41,6 +43,9 @@ class ThroughputBench:
     """d, perturbed copies of each grasp simulated besides the grasp itself (DatasetCfg.perturbations)"""
     objects: tuple[str, ...] = tuple(TASK_PARTS)
     """built-in objects, each with its task part as the prompt"""
+    units_per_object: int = 1
+    """units per object (seeds 0, 1, ...): the first loads the object, proposes its region and builds its scene, the
+    later ones reuse them as a dataset's next units of an object do"""
     warmup: bool = True
     """run one unit of the first object first and fill every object's decomposition cache (not timed)"""
     set: tuple[str, ...] = ()
@@ -57,7 +62,7 @@ def unit_config(cfg: ThroughputBench, name: str, n_grasps: int, folder: Path):
     from ifg_warp.dataset import DatasetCfg
 
     base = DatasetCfg(out=str(folder), objects=(f"builtin:{name}",), prompts=(TASK_PARTS[name],), n_grasps=n_grasps,
-                      perturbations=cfg.perturbations, device=cfg.device)
+                      seeds=tuple(range(cfg.units_per_object)), perturbations=cfg.perturbations, device=cfg.device)
     return apply_overrides(base, cfg.set)
 
 
@@ -75,17 +80,16 @@ def run_unit_timed(dcfg, unit, folder: Path, dev) -> tuple[dict, object]:
     """One unit as the dataset engine runs it (compute, then write), timed. Returns (row, shard): wall time, the
     stages of :data:`STAGES`, the counts and the simulation's own split."""
     from ifg_warp.dataset import compute_unit, shard_path, write_shard
-    from ifg_warp.dataset.work import clear_cache
 
-    clear_cache()  # every timed unit loads its object and proposes its region (the first unit of an object)
     t0 = time.perf_counter()
     shard = compute_unit(dcfg, unit, dev)
     t1 = time.perf_counter()
     write_shard(shard_path(folder, unit.unit_id), shard)
     t2 = time.perf_counter()
     tm, a = shard.attrs["timings"], shard.attrs
-    row = {"object": a["object_id"], "part": a["prompt"], "label": a["label"], "grasps": a["n_optimised"],
-           "valid": a["n_valid"], "simulated": a["n_simulated"], "kept": a["n_kept"], "validated": validated(shard),
+    row = {"object": a["object_id"], "part": a["prompt"], "seed": a["seed"], "label": a["label"],
+           "grasps": a["n_optimised"], "valid": a["n_valid"], "simulated": a["n_simulated"], "kept": a["n_kept"],
+           "validated": validated(shard),
            "trials": a["n_simulated"] * (1 + dcfg.perturbations) * len(dcfg.tasks), "wall_s": t2 - t0,
            "compute_s": t1 - t0, **{k: float(tm[k]) for k in STAGES[:-1]},
            "write_s": float(tm["assemble_s"]) + (t2 - t1), "assemble_s": float(tm["assemble_s"]),
@@ -112,6 +116,16 @@ def summary(rows: list[dict]) -> dict:
             "simulation_s": {k: float(np.mean([r["simulation"].get(k, 0.0) for r in rows])) for k in sim_keys}}
 
 
+def summaries(rows: list[dict]) -> dict:
+    """``mean``: the :func:`summary` of every row; with several units per object also ``mean_by_unit``: one per
+    unit index (the first units, the second units, ...)."""
+    seeds = sorted({r["seed"] for r in rows})
+    out = {"mean": summary(rows)}
+    if len(seeds) > 1:
+        out["mean_by_unit"] = [summary([r for r in rows if r["seed"] == k]) for k in seeds]
+    return out
+
+
 def run(cfg: ThroughputBench) -> dict:
     """Run the benchmark; writes ``cfg.out`` after every object and returns the JSON document."""
     from ifg_warp.dataset import DatasetCfgError, compute_unit, plan_units
@@ -122,8 +136,7 @@ def run(cfg: ThroughputBench) -> dict:
     check_objects(cfg.objects)
     if not cfg.objects:
         raise BenchConfigError("--objects: name at least one built-in object")
-    if cfg.batch is not None:
-        check_positive(batch=cfg.batch)
+    check_positive(units_per_object=cfg.units_per_object, **({} if cfg.batch is None else {"batch": cfg.batch}))
     dev = resolve_device(cfg.device)
     n_grasps = cfg.batch if cfg.batch is not None else (1024 if dev.is_cuda else 64)
     tmp = None
@@ -138,28 +151,30 @@ def run(cfg: ThroughputBench) -> dict:
         rec = Recorder("throughput", cfg, dev, grasps=n_grasps, perturbations=first.perturbations,
                        tasks=list(first.tasks), objects=list(cfg.objects), overrides=list(cfg.set))
         rec.config("dataset", {k: v for k, v in first.to_dict().items() if k not in ("out", "objects", "prompts")})
-        units = {name: plan_units(d)[0] for name, d in dcfgs.items()}
+        units = {name: plan_units(d) for name, d in dcfgs.items()}
         warm = {}
         if cfg.warmup:
             t = time.perf_counter()
             name = cfg.objects[0]
-            compute_unit(dcfgs[name], units[name], dev)
+            compute_unit(dcfgs[name], units[name][0], dev)
             warm["unit_s"] = time.perf_counter() - t
             warm["unit_object"] = name
             warm["decompose_s"] = {}
             for name, d in dcfgs.items():
                 clear_cache()
-                obj = load_unit_object(units[name], dev)
+                obj = load_unit_object(units[name][0], dev)
                 t = time.perf_counter()
                 object_pieces_for(obj, d.sim.object)
                 warm["decompose_s"][name] = time.perf_counter() - t
             rec.write(warmup=warm)
         for name in cfg.objects:
-            row, _ = run_unit_timed(dcfgs[name], units[name], folder, dev)
-            rec.add(row, mean=summary(rec.rows))
-            print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items() if k != "simulation"},
-                  flush=True)
-        out = rec.write(mean=summary(rec.rows))
+            clear_cache()  # the object's first unit loads it, proposes its region and builds its scene
+            for unit in units[name]:
+                row, _ = run_unit_timed(dcfgs[name], unit, folder, dev)
+                rec.add(row, **summaries(rec.rows))
+                print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items() if k != "simulation"},
+                      flush=True)
+        out = rec.write(**summaries(rec.rows))
         m = out["mean"]
         print(f"validated grasps/s, mean over {m['objects']} objects: {m['validated_per_s']:.2f}; share of the wall "
               "time: " + ", ".join(f"{k[:-2]} {v:.0%}" for k, v in m["share"].items()), flush=True)

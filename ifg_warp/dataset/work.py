@@ -36,9 +36,12 @@ STAGES = ("load_s", "region_s", "optimize_s", "scene_build_s", "simulate_s", "as
 
 
 def clear_cache() -> None:
-    """Forget the object and region kept for the next unit (the next unit loads its mesh and proposes its
-    region afresh)."""
+    """Forget what is kept for the next unit: the loaded object, its region and the simulator's scene
+    (``ifg_warp.sim.clear_scene_cache``); the next unit loads, proposes and builds afresh."""
+    from ..sim import clear_scene_cache
+
     _cache.clear()
+    clear_scene_cache()
 
 
 class UnitError(RuntimeError):

@@ -12,9 +12,9 @@ from ..hand import load_hand
 from ..objects.mesh import as_trimesh
 from ..runtime.args import check_cfg, check_float, check_int
 from .batch import TrialBatch
-from .collision import object_pieces_for
-from .scene import HAND_NAME, SIM_HAND_NAMES, HandObjectTemplate
-from .start_check import hull_planes, piece_check_points, start_penetration
+from .scene import HAND_NAME, SIM_HAND_NAMES
+from .scene_cache import SCENES
+from .start_check import start_penetration
 from .config import SimCfg
 from ..enums import Backend, Failure
 from .result import EvalResult
@@ -158,11 +158,8 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                                    hand.upper[order], cfg.protocol.seed)
         return _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq)
     t0 = time.perf_counter()
-    pieces = object_pieces_for(mesh, cfg.object, scale=grasps.object_scale)
-    t_decompose = time.perf_counter() - t0
-    planes = hull_planes(pieces)
-    check_points = piece_check_points(pieces, cfg.success.start_check_spacing)
-    template = HandObjectTemplate(pieces, cfg, list(grasps.joint_names))
+    scene = SCENES.scene_for(mesh, grasps.object_scale, cfg, grasps.joint_names)  # kept from the last call, or built
+    pieces, planes, check_points, template = scene.pieces, scene.planes, scene.check_points, scene.template
     if _targets is None:
         gq, sq = perturbed_targets(grasps, perturbations, cfg.protocol.joint_noise_std, template.lower, template.upper,
                                    cfg.protocol.seed)
@@ -294,8 +291,10 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                     graph_captures=n_captures,
                     graph_errors=graph_errors, solver_iterations=solver_iters[0] if solver_iters else None,
                     solver_ls_iterations=solver_iters[1] if solver_iters else None,
-                    overflow_bits=overflow_bits, capacity_overflow_runs=capacity_overflows, **capacity)
-    settings["timings"] = eval_timings(decompose=t_decompose, template=t_build - t_decompose, model=t_batch_build,
+                    overflow_bits=overflow_bits, capacity_overflow_runs=capacity_overflows, **capacity,
+                    scene_reused=scene.reused)
+    settings["timings"] = eval_timings(decompose=scene.decompose_s, template=t_build - scene.decompose_s,
+                                       model=t_batch_build,
                                        start_check=t_pen, step=t_step, capture=t_capture,
                                        total=time.perf_counter() - t0)
     return EvalResult(tasks, success, reason.astype(str), label, pos_change, rot_change, start_pen, palm_rise, gq, sq,

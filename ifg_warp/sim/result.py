@@ -42,6 +42,8 @@ class EvalResult:
             ``capture_s`` (CUDA graph captures) and ``results_s`` (verdicts, copies and the rest of the call);
             ``scene_build_s`` = decompose + template + model, ``simulate_s`` = ``total_s - scene_build_s``. With
             ``backend.cpu_workers > 1`` each stage is the workers' mean and ``results_s`` includes starting them.
+            ``settings["scene_reused"]``: the object's pieces and template came from the previous call on the same
+            mesh and settings (``ifg_warp.sim.scene_cache``; the same outcomes as a fresh scene).
     """
 
     tasks: tuple
