@@ -143,7 +143,7 @@ def test_throughput_times_whole_dataset_units(tmp_path):
     assert r["validated"] == int(np.count_nonzero(shard.arrays["eval/success"][:, lift, 0]))
     assert r["validated_per_s"] == pytest.approx(r["validated"] / r["wall_s"])
     m = d["mean"]
-    assert m["objects"] == 1 and m["validated_per_s"] == pytest.approx(r["validated_per_s"])
+    assert m["units"] == m["objects"] == 1 and m["validated_per_s"] == pytest.approx(r["validated_per_s"])
     assert sum(m["share"].values()) == pytest.approx(r["stage_sum_s"] / r["wall_s"])
 
 

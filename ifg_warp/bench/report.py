@@ -61,7 +61,7 @@ Penetrations are the dense check of the final grasps (4 mm hand-surface grid, 16
 
 #: Every file the page reads, in ``docs/bench/``.
 FILES = {
-    "throughput": ["throughput_b1024_h100.json", "throughput_b16_cpu.json"],
+    "throughput": ["throughput_b16_cpu.json", "throughput_b16_units2_cpu.json"],
     "energy": ["energy_h200.json", "energy_h100.json", "energy_cpu.json"],
     "optimize_throughput": ["optimize_throughput_b4096_h100.json", "optimize_throughput_b4096_refine_off_h100.json"],
     "quality": ["quality_b1024_h100.json", "quality_whole_b1024_h100.json", "quality_b64_cpu.json"],
@@ -170,13 +170,15 @@ def render(bench_dir: Path) -> str:
     if tp:
         parts.append("## Dataset throughput, end to end\n\nSim-validated grasps (trial 0 of the Lift task held) per "
                      "second of wall time for whole units of the dataset engine (`compute_unit` and the shard's write: "
-                     "load, region, optimise, scene build, simulate, write), one unit per built-in object on its task "
-                     "part; seconds per stage, the scene build (convex pieces, template, models and solvers) split "
+                     "load, region, optimise, scene build, simulate, write), on every built-in object's task part; "
+                     "seconds per stage, the scene build (convex pieces, template, models and solvers) split "
                      "from the simulation, and the mean over the objects with each stage's share of the wall time. "
                      "Goal: >= 500 validated grasps/s on one H100, averaged over the objects.\n")
         for n, d in tp:
-            parts.append(f"### {card(d)}\n\n" + unit_throughput_notes(d) + "\n" + unit_throughput_table(d) + "\n"
-                         + rerun(throughput_command(d, n)))
+            units = d["config"]["benchmark"].get("units_per_object", 1)
+            title = f"B = {d['grasps']}, " + ("one unit per object" if units == 1 else f"{units} units per object")
+            parts.append(f"### {card(d)}: {title}\n\n" + unit_throughput_notes(d) + "\n" + unit_throughput_table(d)
+                         + "\n" + rerun(throughput_command(d, n)))
 
     # -- energy
     parts.append("## Energy + gradient: Warp kernels vs the torch reference\n\nMedian wall time of each stage after one "

@@ -397,7 +397,11 @@ def unit_throughput_notes(d: dict) -> str:
     """The run's settings, its warm-up and the mean split of the simulation stage, in words."""
     m, w = d.get("mean") or {}, d.get("warmup") or {}
     ds = d["config"].get("dataset", {})
-    text = (f"{d['grasps']} grasps per unit, d = {d['perturbations']} perturbations, tasks {' + '.join(d['tasks'])}, "
+    units = d["config"]["benchmark"].get("units_per_object", 1)
+    text = ("One unit per object" if units == 1 else
+            f"{units} units per object (seeds 0-{units - 1}: the later ones reuse the object's mesh, region and "
+            "simulator scene)")
+    text += (f", {d['grasps']} grasps per unit, d = {d['perturbations']} perturbations, tasks {' + '.join(d['tasks'])}, "
             f"{ds.get('n_views', '?')} views, the dataset defaults otherwise"
             + (f"; overrides `{' '.join(d['overrides'])}`" if d.get("overrides") else "") + date_note(d) + ".")
     if w:

@@ -100,8 +100,9 @@ def run_unit_timed(dcfg, unit, folder: Path, dev) -> tuple[dict, object]:
 
 
 def summary(rows: list[dict]) -> dict:
-    """Over the rows: the mean validated grasps per second (of the per-object rates, and pooled: all validated
-    over all wall time), the mean seconds of each stage and each stage's share of the mean wall time."""
+    """Over the rows (units): their count and objects, the mean validated grasps per second (of the per-unit rates,
+    and pooled: all validated over all wall time), the mean seconds of each stage and each stage's share of the mean
+    wall time."""
     import numpy as np
 
     if not rows:
@@ -109,7 +110,8 @@ def summary(rows: list[dict]) -> dict:
     wall = float(np.mean([r["wall_s"] for r in rows]))
     stages = {k: float(np.mean([r[k] for r in rows])) for k in STAGES}
     sim_keys = sorted({k for r in rows for k in r["simulation"]})
-    return {"objects": len(rows), "validated_per_s": float(np.mean([r["validated_per_s"] for r in rows])),
+    return {"units": len(rows), "objects": len({r["object"] for r in rows}),
+            "validated_per_s": float(np.mean([r["validated_per_s"] for r in rows])),
             "validated_per_s_pooled": float(sum(r["validated"] for r in rows) / sum(r["wall_s"] for r in rows)),
             "validated": float(np.mean([r["validated"] for r in rows])), "wall_s": wall, "stages_s": stages,
             "share": {k: v / wall for k, v in stages.items()},
@@ -176,8 +178,9 @@ def run(cfg: ThroughputBench) -> dict:
                       flush=True)
         out = rec.write(**summaries(rec.rows))
         m = out["mean"]
-        print(f"validated grasps/s, mean over {m['objects']} objects: {m['validated_per_s']:.2f}; share of the wall "
-              "time: " + ", ".join(f"{k[:-2]} {v:.0%}" for k, v in m["share"].items()), flush=True)
+        print(f"validated grasps/s, mean over {m['units']} units of {m['objects']} objects: "
+              f"{m['validated_per_s']:.2f}; share of the wall time: "
+              + ", ".join(f"{k[:-2]} {v:.0%}" for k, v in m["share"].items()), flush=True)
         return out
     finally:
         clear_cache()

@@ -52,8 +52,8 @@ def cpu_mirror_capacity(n_dofs: int) -> dict:
     On MuJoCo C Newton still builds a MuJoCo Warp model and Data of the scene (it writes model changes there and
     copies them to MuJoCo C), never stepped. Left to its default, the mirror's sparse-Jacobian capacity comes from a
     Python loop over every pair of geoms, which takes seconds at the 24-32 packed copies of a CPU batch (about a
-    fifth of the build). The dense bound of :data:`CPU_MIRROR_ROWS` rows stands in: a few hundred kB, and MuJoCo
-    C's model and data, hence every outcome, stay the same."""
+    fifth of the build). The dense bound of :data:`CPU_MIRROR_ROWS` rows stands in (about a MB at 32 copies), and
+    MuJoCo C's model and data, hence every outcome, stay the same."""
     return {"njmax_nnz": CPU_MIRROR_ROWS * max(1, int(n_dofs))}
 
 
