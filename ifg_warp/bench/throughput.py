@@ -154,21 +154,19 @@ def run(cfg: ThroughputBench) -> dict:
                        tasks=list(first.tasks), objects=list(cfg.objects), overrides=list(cfg.set))
         rec.config("dataset", {k: v for k, v in first.to_dict().items() if k not in ("out", "objects", "prompts")})
         units = {name: plan_units(d) for name, d in dcfgs.items()}
-        warm = {}
+        rec.write()  # the header before the warm-up (on a fresh machine: kernel compiles, convex decompositions)
         if cfg.warmup:
             t = time.perf_counter()
             name = cfg.objects[0]
             compute_unit(dcfgs[name], units[name][0], dev)
-            warm["unit_s"] = time.perf_counter() - t
-            warm["unit_object"] = name
-            warm["decompose_s"] = {}
+            warm = {"unit_s": time.perf_counter() - t, "unit_object": name, "decompose_s": {}}
             for name, d in dcfgs.items():
                 clear_cache()
                 obj = load_unit_object(units[name][0], dev)
                 t = time.perf_counter()
                 object_pieces_for(obj, d.sim.object)
                 warm["decompose_s"][name] = time.perf_counter() - t
-            rec.write(warmup=warm)
+                rec.write(warmup=warm)
         for name in cfg.objects:
             clear_cache()  # the object's first unit loads it, proposes its region and builds its scene
             for unit in units[name]:
