@@ -30,6 +30,20 @@ from __future__ import annotations
 import warp as wp
 
 
+@wp.func
+def mesh_face_normal(mesh: wp.uint64, face: int) -> wp.vec3:
+    """Unit geometric normal of ``face`` of ``mesh``, oriented by its winding (zero for a degenerate face)."""
+    # mesh_get_point takes a face-vertex index (3 * face + k), like mesh_get_index
+    p0 = wp.mesh_get_point(mesh, face * 3 + 0)
+    p1 = wp.mesh_get_point(mesh, face * 3 + 1)
+    p2 = wp.mesh_get_point(mesh, face * 3 + 2)
+    cr = wp.cross(p1 - p0, p2 - p0)
+    ln = wp.length(cr)
+    if ln > 0.0:
+        return cr / ln
+    return wp.vec3(0.0, 0.0, 0.0)
+
+
 @wp.kernel
 def _raycast_kernel(
     mesh_in: wp.uint64,
@@ -69,14 +83,7 @@ def _raycast_kernel(
         depth = q.t
         face = q.face
         if write_rgb_in != 0 or write_normal_in != 0:
-            # mesh_get_point takes a face-vertex index (3 * face + k), like mesh_get_index
-            p0 = wp.mesh_get_point(mesh_in, face * 3 + 0)
-            p1 = wp.mesh_get_point(mesh_in, face * 3 + 1)
-            p2 = wp.mesh_get_point(mesh_in, face * 3 + 2)
-            cr = wp.cross(p1 - p0, p2 - p0)
-            ln = wp.length(cr)
-            if ln > 0.0:
-                n = cr / ln
+            n = mesh_face_normal(mesh_in, face)
             if write_rgb_in != 0:
                 base = wp.vec3(0.7, 0.7, 0.7)
                 if color_mode_in == 1:

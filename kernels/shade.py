@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from .raycast import mesh_face_normal
+
 
 @wp.kernel
 def _shade_kernel(
@@ -71,13 +73,7 @@ def _shade_kernel(
         face = q.face
         depth = q.t
         p = o + d * q.t
-        p0 = wp.mesh_get_point(mesh, face * 3 + 0)
-        p1 = wp.mesh_get_point(mesh, face * 3 + 1)
-        p2 = wp.mesh_get_point(mesh, face * 3 + 2)
-        n = wp.cross(p1 - p0, p2 - p0)
-        ln = wp.length(n)
-        if ln > 0.0:
-            n = n / ln
+        n = mesh_face_normal(mesh, face)
         if wp.dot(n, e) < 0.0:
             n = -n
         lam = wp.max(wp.dot(n, l_dir), 0.0)
