@@ -269,10 +269,7 @@ class OptimizeCfg(ConfigIO):
             grasp the largest of (1, 2/3, 1/3, 0) x this opening whose dense penetration check passes
             ``validity.max_penetration`` is used (opening can swing fingers into the object, e.g. into a pan
             body under its handle, and a simulator then starts in collision).
-        squeeze: squeeze = grasp closed by this angle [rad] (the fingers press when driven there); 0.3 = about
-            0.9 N*m per joint at the simulated drive gain (3 N*m/rad), under the LEAP drives' 0.95 N*m: more grip
-            than 0.2 for the same grasps (calibration: docs/pipeline.md, *Refinement, validity, pregrasp and
-            squeeze*).
+        squeeze: squeeze = grasp closed by this angle [rad] (the fingers press when driven there).
         energy: EnergyCfg; init: InitCfg; validity: ValidityCfg.
         refine_iters: extra Adam steps after the optimisation with dense penetration samples (0 = off), on the
             grasps selected by ``refine_min_penetration``, keeping the better state (``refine_keep_better``).
@@ -309,7 +306,7 @@ class OptimizeCfg(ConfigIO):
     anneal_step: tuple = (0.005, 0.95, 50)
     anneal_temperature: tuple = (18.0, 0.95, 30)
     pregrasp_open: float = 0.3
-    squeeze: float = 0.3
+    squeeze: float = 0.2
     energy: EnergyCfg = field(default_factory=EnergyCfg)
     init: InitCfg = field(default_factory=InitCfg)
     validity: ValidityCfg = field(default_factory=ValidityCfg)
