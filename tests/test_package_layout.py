@@ -25,6 +25,7 @@ LAYERS = [
     {"reference", "viz"},
     {"pipeline"},
     {"dataset"},
+    {"sampler"},
     {"bench", "cli", "commands"},
 ]
 RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}
