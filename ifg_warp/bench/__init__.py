@@ -19,6 +19,7 @@ stopped early keeps what it measured. ``ifg-warp bench report`` renders ``docs/b
 ``profile-optimize``        optimiser wall-clock split and top GPU kernels
 ``profile-sim-step``        MuJoCo Warp step: eager vs captured per solver effort, top kernels
 ``real``                    the real-mesh set: labelled part vs whole object, quality and simulated success
+``bps``                     BPS features of depth clouds: the Warp kernel against a k-d tree
 ``report``                  docs/benchmarks.md from the JSON files
 ==========================  =====================================================================================
 """
@@ -44,6 +45,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "profile-optimize": ("profile_optimize", "ProfileOptimizeBench"),
     "profile-sim-step": ("profile_sim_step", "ProfileSimStepBench"),
     "real": ("real", "RealBench"),
+    "bps": ("bps", "BpsBench"),
     "report": ("report", "ReportCfg"),
 }
 

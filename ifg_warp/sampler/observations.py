@@ -66,8 +66,8 @@ class ObservationCfg(ConfigIO):
     """
 
     n_views: int = 1
-    width: int = 160
-    height: int = 120
+    width: int = 320
+    height: int = 240
     fov_deg: float = 45.0
     distance: float | None = 0.6
     elevation_deg: tuple[float, float] = (20.0, 60.0)
