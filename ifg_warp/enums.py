@@ -196,8 +196,20 @@ class Failure(OptionEnum):
     SLIPPED_ROT = "slipped_rot"
 
 
+# ---------------------------------------------------------------------------------------------------------------------
+# learned sampler
+
+
+class SamplerKind(OptionEnum):
+    """Few-step diffusion samplers: DDIM (deterministic, eta 0) or DPM-Solver++ (second-order multistep)."""
+
+    DDIM = "ddim"
+    DPM = "dpm"
+
+
 __all__ = [
     "OptionEnum", "SignMode", "SampleMethod", "ContactSet", "SegmenterKind", "CameraLayout", "FaceScore", "FaceSelection",
     "OptimizerMethod", "RollMode", "ContactScheme", "Task", "Protocol", "Backend", "Decompose", "FrictionCone",
-    "ConstraintSolver", "Integrator", "JacobianLayout", "Failure",
+    "ConstraintSolver", "Integrator", "JacobianLayout", "Failure", "SamplerKind",
 ]
+
