@@ -1,6 +1,7 @@
 """Command line: ``ifg-warp demo`` (the main job on a built-in object), the commands on the user's meshes
 (``ifg-warp regions | optimize | evaluate | generate``, :mod:`ifg_warp.commands`, docs/cli.md), the dataset engine
-(``ifg-warp dataset CONFIG``, :mod:`ifg_warp.dataset`, docs/dataset.md) and
+(``ifg-warp dataset CONFIG``, :mod:`ifg_warp.dataset`, docs/dataset.md), the learned sampler (``ifg-warp train
+DATASET``, ``ifg-warp sample CHECKPOINT``, :mod:`ifg_warp.sampler`, docs/sampler.md) and
 ``ifg-warp bench NAME`` (the benchmarks of :mod:`ifg_warp.bench`; ``ifg-warp bench --help`` lists them).
 
 The demo runs every pipeline stage on a built-in object (CPU by default) and writes ``grasps.npz``
@@ -190,7 +191,7 @@ def run_command(cmd) -> int:
 
     if isinstance(cmd, Demo):
         run_demo(cmd)
-    elif isinstance(cmd, (commands.CommandCfg, commands.DatasetCommand)):
+    elif isinstance(cmd, (commands.CommandCfg, *commands.OWN_RUNNERS)):
         commands.run_command(cmd)
     else:  # one of the benchmark configs of ``ifg-warp bench NAME``
         from . import bench

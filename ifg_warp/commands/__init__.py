@@ -5,7 +5,9 @@
   :func:`run_optimize`;
 * ``ifg-warp evaluate GRASPS MESH``: :class:`EvaluateCommand`, :func:`run_evaluate`;
 * ``ifg-warp generate MESH --prompt handle``: :class:`GenerateCommand`, :func:`run_generate`;
-* ``ifg-warp dataset CONFIG``: :class:`DatasetCommand`, :func:`run_dataset` (the engine: :mod:`ifg_warp.dataset`).
+* ``ifg-warp dataset CONFIG``: :class:`DatasetCommand`, :func:`run_dataset` (the engine: :mod:`ifg_warp.dataset`);
+* ``ifg-warp train DATASET`` / ``ifg-warp sample CHECKPOINT --mesh MESH``: :class:`TrainCommand` /
+  :class:`SampleCommand`, :func:`run_train` / :func:`run_sample` (the learned sampler: :mod:`ifg_warp.sampler`).
 
 :func:`parse_command` reads a command line (``--config FILE`` first, then the other options over it) and
 :func:`run_command` runs a config (``--print-config`` prints it instead); :data:`COMMANDS` maps the names to the
@@ -18,10 +20,12 @@ from .generate import GenerateCommand, run_generate
 from .optimize import OptimizeCommand, run_optimize
 from .regions import RegionsCommand, read_region, run_regions
 from .dataset import DatasetCommand, run_dataset
-from .dispatch import COMMANDS, parse_command, run_command
+from .learn import SampleCommand, TrainCommand, run_sample, run_train
+from .dispatch import COMMANDS, OWN_RUNNERS, parse_command, run_command
 
 __all__ = [
     "MESH_SUFFIXES", "UNITS", "UP_AXES", "CommandCfg", "load_mesh", "mesh_fingerprint", "resolved",
     "EvaluateCommand", "SimOptions", "run_evaluate", "GenerateCommand", "run_generate", "OptimizeCommand",
-    "run_optimize", "RegionsCommand", "read_region", "run_regions", "DatasetCommand", "run_dataset", "COMMANDS", "parse_command", "run_command",
+    "run_optimize", "RegionsCommand", "read_region", "run_regions", "DatasetCommand", "run_dataset", "SampleCommand", "TrainCommand", "run_sample", "run_train", "COMMANDS",
+    "OWN_RUNNERS", "parse_command", "run_command",
 ]

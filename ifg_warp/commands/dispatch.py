@@ -8,14 +8,17 @@ from .base import CommandCfg, resolved
 from .dataset import DatasetCommand, run_dataset
 from .evaluate import EvaluateCommand, run_evaluate
 from .generate import GenerateCommand, run_generate
+from .learn import SampleCommand, TrainCommand, run_sample, run_train
 from .optimize import OptimizeCommand, run_optimize
 from .regions import RegionsCommand, run_regions
 
 #: ``ifg-warp NAME`` -> config class of the mesh command
 COMMANDS = {"regions": RegionsCommand, "optimize": OptimizeCommand, "evaluate": EvaluateCommand,
-            "generate": GenerateCommand, "dataset": DatasetCommand}
+            "generate": GenerateCommand, "dataset": DatasetCommand, "train": TrainCommand, "sample": SampleCommand}
 RUNNERS = {RegionsCommand: run_regions, OptimizeCommand: run_optimize, EvaluateCommand: run_evaluate,
            GenerateCommand: run_generate, DatasetCommand: run_dataset}
+#: commands with their own settings file and runner (not mesh commands: ``--config`` is read by the runner)
+OWN_RUNNERS = {DatasetCommand: run_dataset, TrainCommand: run_train, SampleCommand: run_sample}
 
 
 def config_file(args: list[str]) -> str | None:
@@ -38,15 +41,15 @@ def parse_command(argv: list[str]) -> CommandCfg:
     path = config_file(args)
     if path is not None and not Path(path).is_file():
         raise ValueError(f"--config {path!r}: no such file")
-    kw = {} if path is None else {"default": cls.from_yaml(Path(path))}
+    kw = {} if path is None or cls in OWN_RUNNERS else {"default": cls.from_yaml(Path(path))}
     return tyro.cli(cls, args=args, prog=f"ifg-warp {name}", **kw)
 
 
-def run_command(cfg: CommandCfg | DatasetCommand):
+def run_command(cfg):
     """Run the command of ``cfg`` and return its summary; with ``print_config`` print its settings (YAML) instead and
     return that text."""
-    if isinstance(cfg, DatasetCommand):
-        return run_dataset(cfg)
+    if type(cfg) in OWN_RUNNERS:
+        return OWN_RUNNERS[type(cfg)](cfg)
     if cfg.print_config:
         text = resolved(cfg).to_yaml()
         print(text, end="")

@@ -194,6 +194,18 @@ class HandModel:
         self.finger_axis = np.asarray(self.cfg.get("finger_axis", (1, 0, 0)), np.float64)
         self._dev: dict[str, _DeviceData] = {}
 
+    # ------------------------------------------------------------------ opening and squeezing
+    def open_q(self, q: np.ndarray, angle) -> np.ndarray:
+        """Joint angles ``q`` (B, J) [rad] opened by ``angle`` [rad] (a number or one per grasp, (B,)) against each
+        joint's closing direction, clipped to the joint limits: the pregrasp of a grasp."""
+        a = np.asarray(angle, np.float64)
+        return np.clip(q - (a[:, None] if a.ndim else a) * self.closing_direction, self.lower, self.upper)
+
+    def squeeze_q(self, q: np.ndarray, angle: float) -> np.ndarray:
+        """Joint angles ``q`` (B, J) [rad] closed by ``angle`` [rad] along each joint's closing direction, clipped
+        to the joint limits: the squeeze targets that make the fingers press."""
+        return np.clip(q + float(angle) * self.closing_direction, self.lower, self.upper)
+
     # ------------------------------------------------------------------ helpers
     def _group_of_link(self, link: str) -> int:
         for gi, g in enumerate(self.group_names):

@@ -20,8 +20,10 @@ class CheckpointError(ValueError):
 
 
 def save_checkpoint(path, *, model, codec, bps, hand: str, diffusion_cfg, ema=None, step: int = 0,
-                    optimizer=None, lr_scheduler=None, extra: dict | None = None) -> Path:
-    """Write the checkpoint to ``path`` atomically; returns the path."""
+                    optimizer=None, lr_scheduler=None, observation_cfg=None, extra: dict | None = None) -> Path:
+    """Write the checkpoint to ``path`` atomically; returns the path. ``observation_cfg``: the
+    :class:`~ifg_warp.sampler.observations.ObservationCfg` of the training views (a mesh given to the sampler is
+    observed with it)."""
     import torch
 
     p = Path(path)
@@ -32,6 +34,7 @@ def save_checkpoint(path, *, model, codec, bps, hand: str, diffusion_cfg, ema=No
         "grasp_dim": int(model.grasp_dim), "bps_points": int(model.bps_points),
         "ema": None if ema is None else ema.state_dict(), "codec": codec.to_dict(), "bps": bps.to_dict(),
         "diffusion_cfg": diffusion_cfg.to_dict(),
+        "observation_cfg": None if observation_cfg is None else observation_cfg.to_dict(),
         "optimizer": None if optimizer is None else optimizer.state_dict(),
         "lr_scheduler": None if lr_scheduler is None else lr_scheduler.state_dict(), "extra": dict(extra or {}),
     }
@@ -90,5 +93,9 @@ def load_checkpoint(path, *, hand: str | None = None, bps_digest: str | None = N
                               f"{model.grasp_dim}-D grasps, its basis has {bps.n_points} points and its codec "
                               f"{codec.dim} dimensions")
     model.eval()
+    from .observations import ObservationCfg
+
+    obs = state.get("observation_cfg")
     return {"model": model, "codec": codec, "bps": bps, "diffusion_cfg": DiffusionCfg.from_dict(state["diffusion_cfg"]),
+            "observation_cfg": None if obs is None else ObservationCfg.from_dict(obs),
             "hand": state["hand"], "step": int(state["step"]), "state": state}

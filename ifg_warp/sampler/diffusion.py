@@ -81,6 +81,14 @@ def diffusion_loss(model, scheduler, x0: torch.Tensor, bps: torch.Tensor, prompt
     B = x0.shape[0]
     t = torch.randint(0, scheduler.config.num_train_timesteps, (B,), device=x0.device, generator=generator)
     noise = torch.randn(x0.shape, device=x0.device, generator=generator, dtype=x0.dtype)
+    return noise_loss(model, scheduler, x0, bps, t, noise, prompt)
+
+
+def noise_loss(model, scheduler, x0: torch.Tensor, bps: torch.Tensor, t: torch.Tensor, noise: torch.Tensor,
+               prompt=None):
+    """Mean squared error of the predicted noise for clean vectors ``x0`` (B, D) noised with the given ``noise``
+    (B, D) at the given timesteps ``t`` (B,) (the caller draws them: a data-parallel run draws the global batch's
+    on every rank and takes its slice)."""
     xt = scheduler.add_noise(x0, noise, t)
     return torch.nn.functional.mse_loss(model(xt, t, bps, prompt), noise)
 

@@ -159,7 +159,6 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
     qf = np.clip(qf, h.lower, h.upper)
     opening = pregrasp_openings(h, Ev, opt, qf, opt.best_idx, cfg)
     vc = cfg.validity
-    d = h.closing_direction
     results = []
     for k, (obj, rf) in enumerate(zip(objs, rfs)):
         sel = np.where(grasp_obj == k)[0]
@@ -171,8 +170,7 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
             on_region = np.isin(res.face, rf).reshape(cdist[sel].shape)
         qk = qf[sel]
         grasps = GraspSet(hand=h.name, joint_names=list(h.joint_names), wrist_pos=wrist_pos[sel], wrist_rot=Rf[sel],
-                          grasp_q=qk, pregrasp_q=np.clip(qk - opening[sel, None] * d, h.lower, h.upper),
-                          squeeze_q=np.clip(qk + cfg.squeeze * d, h.lower, h.upper),
+                          grasp_q=qk, pregrasp_q=h.open_q(qk, opening[sel]), squeeze_q=h.squeeze_q(qk, cfg.squeeze),
                           meta={"object": obj.name, "seed": int(seed), "method": cfg.method.value, "n_iters": int(cfg.n_iters),
                                 "region": "whole" if rf is None else f"{len(rf)} faces", "device": str(dev),
                                 "batch_index": int(k), "batch_objects": len(objs), "contact_scheme": ContactScheme.DEFAULT.value,

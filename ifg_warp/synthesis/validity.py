@@ -95,10 +95,9 @@ def pregrasp_openings(hand, E_dense: GraspEnergy, opt: GraspOptimizer, q: np.nda
     todo = np.ones(B, bool)
     if cfg.pregrasp_open <= 0:
         return chosen
-    d = hand.closing_direction
     for f in (1.0, 2.0 / 3.0, 1.0 / 3.0):
         o = cfg.pregrasp_open * f
-        opt.q.assign(np.clip(q - o * d, hand.lower, hand.upper).astype(np.float32))
+        opt.q.assign(hand.open_q(q, o).astype(np.float32))
         E_dense.forward(opt.pos, opt.rot6, opt.q, idx)
         ok = todo & (E_dense.max_penetration() <= cfg.validity.max_penetration)
         chosen[ok] = o
