@@ -6,6 +6,7 @@ nav:
   - Pipeline: pipeline.md
   - Command line: cli.md
   - Datasets: dataset.md
+  - Learned sampler: sampler.md
   - Simulation: simulation.md
   - LEAP Hand: leap_hand.md
   - Objects: objects.md

@@ -107,7 +107,7 @@ def run_sample(cmd: SampleCommand) -> dict:
     from ..sampler import load_point_cloud
     from ..sampler.checkpoint import load_checkpoint
     from ..sampler.sample import sample_grasps
-    from .base import MESH_SUFFIXES, UNITS, UP_AXES
+    from .base import MESH_SUFFIXES, UNITS, UP_AXES, mesh_fingerprint
 
     if not cmd.checkpoint:
         raise ValueError("give the CHECKPOINT (final.pt of ifg-warp train)")
@@ -131,6 +131,8 @@ def run_sample(cmd: SampleCommand) -> dict:
     out = Path(cmd.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     grasps.meta["sampler"]["checkpoint"] = str(Path(cmd.checkpoint).resolve())
+    if cmd.mesh is not None:  # ifg-warp evaluate checks the grasps against this mesh
+        grasps.meta["mesh"] = mesh_fingerprint(source)
     grasps.to_npz(out)
     summary = {"grasps": str(out), "n": len(grasps), "hand": grasps.hand, **grasps.meta["sampler"]}
     print(json.dumps(summary, indent=2))
