@@ -2,7 +2,7 @@
 the training data, a run killed (SIGKILL) and resumed ends with the weights of an uninterrupted run, the refusals
 (no manifest, nothing after the filter, a folder of other settings), a tiny model overfit through ``train()``
 samples grasps back near its training grasps in the object frame, and the ``ifg-warp train`` / ``sample``
-commands. (Tiny sizes, CPU.)"""
+commands, and a 2-process torchrun (gloo) that follows the steps of one process. (Tiny sizes, CPU.)"""
 
 from __future__ import annotations
 
@@ -131,6 +131,34 @@ def test_killed_run_resumes_to_the_uninterrupted_weights(dataset, tmp_path):
     # a folder of other settings is refused, naming the setting
     with pytest.raises(TrainError, match="lr"):
         train(cfg.override(lr=1e-3), progress=False)
+
+
+DDP_SCRIPT = """
+import sys, torch, torch.distributed as dist
+torch.set_num_threads(1)
+dist.init_process_group("gloo")
+from ifg_warp.sampler.train import TrainCfg, train
+train(TrainCfg.from_yaml(sys.argv[1]), progress=False)
+dist.destroy_process_group()
+"""
+
+
+def test_two_processes_follow_the_steps_of_one(dataset, tmp_path):
+    """torchrun, 2 CPU processes (gloo), each on half of the same global batch: the losses and weights of one
+    process on the whole batch."""
+    one = train(tiny(dataset["folder"], tmp_path / "one", steps=4, checkpoint_every=4), progress=False)
+    cfg = tiny(dataset["folder"], tmp_path / "two", steps=4, checkpoint_every=4)
+    (tmp_path / "two").mkdir()
+    cfg.to_yaml(tmp_path / "two" / "cfg.yaml")
+    (tmp_path / "ddp.py").write_text(DDP_SCRIPT)
+    p = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+                        str(tmp_path / "ddp.py"), str(tmp_path / "two" / "cfg.yaml")], capture_output=True, text=True,
+                       timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert p.returncode == 0, p.stderr[-3000:]
+    (ma, ea, sa), (mb, eb, sb) = weights(one.final), weights(tmp_path / "two" / "final.pt")
+    np.testing.assert_allclose(sb["extra"]["losses"], one.losses, rtol=1e-5)
+    for k in ma:
+        torch.testing.assert_close(mb[k], ma[k], rtol=1e-4, atol=1e-5)
 
 
 def test_refusals(dataset, tmp_path):

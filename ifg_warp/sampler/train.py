@@ -301,12 +301,23 @@ def kill_point() -> int | None:
     return int(v) if v.strip() else None
 
 
-def train(cfg: TrainCfg, progress: bool = True, *, rank: int = 0, world: int = 1) -> TrainResult:
+def train(cfg: TrainCfg, progress: bool = True) -> TrainResult:
     """Train (or resume training) the sampler of ``cfg`` (see the module docstring); returns the
-    :class:`TrainResult`. In a data-parallel run (``torch.distributed`` initialised, ``rank`` of ``world``) only
-    rank 0 writes files."""
+    :class:`TrainResult`.
+
+    Data-parallel (``torchrun --nproc_per_node=K``, ``torch.distributed`` initialised before the call, gloo on the
+    CPU or NCCL): every process draws the same global batch and takes its slice of ``batch_size / K`` samples,
+    ``DistributedDataParallel`` averages the gradients, so K processes follow the steps of one; rank 0 prepares the
+    data and writes the files.
+    """
     import torch
+    import torch.distributed as dist
     from tqdm.auto import tqdm
+
+    ddp = dist.is_available() and dist.is_initialized()
+    rank, world = (dist.get_rank(), dist.get_world_size()) if ddp else (0, 1)
+    if ddp and cfg.device == "cuda":  # one card per process
+        cfg = cfg.override(device=f"cuda:{int(os.environ.get('LOCAL_RANK', rank))}")
 
     if not cfg.dataset:
         raise TrainError("TrainCfg.dataset: give the dataset folder to train on")
@@ -321,8 +332,12 @@ def train(cfg: TrainCfg, progress: bool = True, *, rank: int = 0, world: int = 1
         raise TrainError(f"TrainCfg.device {cfg.device!r} is not a torch device ({e})") from e
     if torch.device(cfg.device).type == "cuda" and not torch.cuda.is_available():
         raise TrainError(f"TrainCfg.device {cfg.device!r}: this torch sees no CUDA device")
-    data = prepare_data(cfg, Bps(cfg.bps),
-                        warp_device=warp_device(cfg.device), progress=progress and rank == 0)
+    if rank == 0:
+        data = prepare_data(cfg, Bps(cfg.bps), warp_device=warp_device(cfg.device), progress=progress)
+    if world > 1:
+        dist.barrier()  # the other ranks read what rank 0 prepared from the cache
+        if rank:
+            data = prepare_data(cfg, Bps(cfg.bps), warp_device=warp_device(cfg.device))
     tr = Trainer(cfg, data, rank=rank, world=world)
     last, final = out / "last.pt", out / "final.pt"
     start = tr.resume(last) if last.is_file() else 0
@@ -332,6 +347,7 @@ def train(cfg: TrainCfg, progress: bool = True, *, rank: int = 0, world: int = 1
         os.replace(tmp, out / "config.yaml")
     if world > 1:
         tr.ddp = torch.nn.parallel.DistributedDataParallel(tr.model)
+        dist.barrier()  # every rank resumed before rank 0 writes
     kill = kill_point()
     bar = tqdm(total=cfg.steps, initial=min(start, cfg.steps), desc="ifg-warp train", unit="step",
                disable=not progress or rank != 0, dynamic_ncols=True)
