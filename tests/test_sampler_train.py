@@ -27,7 +27,7 @@ from ifg_warp.hand import GraspSet, load_hand  # noqa: E402
 from ifg_warp.sampler import observe  # noqa: E402
 from ifg_warp.sampler.data import TrainError, view_seed  # noqa: E402
 from ifg_warp.sampler.sample import SampleError, sample_grasps  # noqa: E402
-from ifg_warp.sampler.train import TrainCfg, train  # noqa: E402
+from ifg_warp.sampler.training import TrainCfg, train  # noqa: E402
 
 #: a tiny sampler: small views, 64 basis points, a one-block transformer
 TINY = {"valid_only": False, "views_per_unit": 2, "observation": {"width": 64, "height": 48, "max_points": 400},
@@ -101,7 +101,7 @@ def test_killed_run_resumes_to_the_uninterrupted_weights(dataset, tmp_path):
     ref = train(tiny(dataset["folder"], tmp_path / "a", steps=30, checkpoint_every=10), progress=False)
     assert ref.step == 30 and ref.resumed_from == 0 and len(ref.losses) == 30
     b = tmp_path / "b"
-    script = ("import sys, torch; torch.set_num_threads(1); from ifg_warp.sampler.train import TrainCfg, train; "
+    script = ("import sys, torch; torch.set_num_threads(1); from ifg_warp.sampler.training import TrainCfg, train; "
               "train(TrainCfg.from_yaml(sys.argv[1]), progress=False)")
     cfg = tiny(dataset["folder"], b, steps=30, checkpoint_every=10)
     b.mkdir()
@@ -134,11 +134,17 @@ def test_killed_run_resumes_to_the_uninterrupted_weights(dataset, tmp_path):
 
 
 DDP_SCRIPT = """
-import sys, torch, torch.distributed as dist
+import json, sys, torch, torch.distributed as dist
 torch.set_num_threads(1)
 dist.init_process_group("gloo")
-from ifg_warp.sampler.train import TrainCfg, train
-train(TrainCfg.from_yaml(sys.argv[1]), progress=False)
+import ifg_warp.sampler.training as T
+seen, batch = [], T.Trainer.batch
+def record(self, idx, r):  # the grasp indices this rank trains on, step by step
+    seen.append(idx.tolist())
+    return batch(self, idx, r)
+T.Trainer.batch = record
+T.train(T.TrainCfg.from_yaml(sys.argv[1]), progress=False)
+open(sys.argv[2] + f"/rank{dist.get_rank()}.json", "w").write(json.dumps(seen))
 dist.destroy_process_group()
 """
 
@@ -152,13 +158,23 @@ def test_two_processes_follow_the_steps_of_one(dataset, tmp_path):
     cfg.to_yaml(tmp_path / "two" / "cfg.yaml")
     (tmp_path / "ddp.py").write_text(DDP_SCRIPT)
     p = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
-                        str(tmp_path / "ddp.py"), str(tmp_path / "two" / "cfg.yaml")], capture_output=True, text=True,
+                        str(tmp_path / "ddp.py"), str(tmp_path / "two" / "cfg.yaml"), str(tmp_path)],
+                       capture_output=True, text=True,
                        timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
     assert p.returncode == 0, p.stderr[-3000:]
     (ma, ea, sa), (mb, eb, sb) = weights(one.final), weights(tmp_path / "two" / "final.pt")
     np.testing.assert_allclose(sb["extra"]["losses"], one.losses, rtol=1e-5)
     for k in ma:
         torch.testing.assert_close(mb[k], ma[k], rtol=1e-4, atol=1e-5)
+    # each rank trained on its half of the step's global batch: together, the batch of the one process
+    r0, r1 = (json.loads((tmp_path / f"rank{r}.json").read_text()) for r in (0, 1))
+    assert len(r0) == len(r1) == 4 and all(len(a) == len(b) == 8 for a, b in zip(r0, r1))
+    g = torch.Generator().manual_seed(cfg.seed)
+    for a, b in zip(r0, r1):
+        full = torch.randint(0, 4, (16,), generator=g)
+        torch.rand(16, generator=g, dtype=torch.float64), torch.randint(0, 1000, (16,), generator=g)
+        torch.randn((16, 25), generator=g)
+        assert a + b == full.tolist()
 
 
 def test_refusals(dataset, tmp_path):

@@ -73,7 +73,7 @@ class SampleCommand:
 
 def train_cfg(cmd: TrainCommand):
     """The TrainCfg of the command: --config, its --set changes, then DATASET, --out, --steps and --device."""
-    from ..sampler.train import TrainCfg
+    from ..sampler.training import TrainCfg
 
     if cmd.config is not None and not Path(cmd.config).is_file():
         raise ValueError(f"--config {cmd.config!r}: no such file")
@@ -87,7 +87,7 @@ def train_cfg(cmd: TrainCommand):
 
 def run_train(cmd: TrainCommand) -> dict:
     """Run ``ifg-warp train``: ``--print-config`` or the training; prints the summary (JSON) and returns it."""
-    from ..sampler.train import train
+    from ..sampler.training import train
 
     cfg = train_cfg(cmd)
     if cmd.print_config:

@@ -7,7 +7,7 @@ from .data import TrainError, TrainingData, prepare_data
 from .observations import (DepthNoiseCfg, Observation, ObservationCfg, ObservationError, add_depth_noise,
                            backproject, centre_cloud, load_point_cloud, observation_cameras, observe, subsample)
 from .sample import SampleError, sample_grasps
-from .train import TrainCfg, TrainResult, train
+from .training import TrainCfg, TrainResult, train
 
 __all__ = [
     "Bps", "BpsCfg", "BpsError", "BpsResult", "ball_points",

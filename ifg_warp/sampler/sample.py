@@ -48,7 +48,7 @@ def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 
     ``source`` shows (see the module docstring).
 
     Args:
-        checkpoint: a checkpoint path (``final.pt`` of :func:`~ifg_warp.sampler.train.train`) or the dict
+        checkpoint: a checkpoint path (``final.pt`` of :func:`~ifg_warp.sampler.training.train`) or the dict
             :func:`~ifg_warp.sampler.checkpoint.load_checkpoint` returns.
         source: (P, 3) cloud in the object frame [m], an ``Observation``, or a mesh.
         n: grasps to sample (>= 1).
@@ -64,7 +64,7 @@ def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 
     from .checkpoint import load_checkpoint
     from .diffusion import sample_vectors
     from .observations import centre_cloud
-    from .train import warp_device
+    from .training import warp_device
 
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise SampleError(f"n must be an integer >= 1, got {n!r}")
