@@ -7,6 +7,7 @@ nav:
   - Command line: cli.md
   - Datasets: dataset.md
   - Viewer: viewer.md
+  - Learned sampler: sampler.md
   - Simulation: simulation.md
   - LEAP Hand: leap_hand.md
   - Objects: objects.md

@@ -207,8 +207,20 @@ class DatasetBackend(OptionEnum):
     RAY = "ray"  #: each unit a Ray task, on a local Ray instance or a cluster
 
 
+# ---------------------------------------------------------------------------------------------------------------------
+# learned sampler
+
+
+class SamplerKind(OptionEnum):
+    """Few-step diffusion samplers: DDIM (deterministic, eta 0) or DPM-Solver++ (second-order multistep)."""
+
+    DDIM = "ddim"
+    DPM = "dpm"
+
+
 __all__ = [
     "OptionEnum", "SignMode", "SampleMethod", "ContactSet", "SegmenterKind", "CameraLayout", "FaceScore", "FaceSelection",
     "OptimizerMethod", "RollMode", "ContactScheme", "Task", "Protocol", "Backend", "Decompose", "FrictionCone",
-    "ConstraintSolver", "Integrator", "JacobianLayout", "Failure", "DatasetBackend",
+    "ConstraintSolver", "Integrator", "JacobianLayout", "Failure", "DatasetBackend", "SamplerKind",
 ]
+

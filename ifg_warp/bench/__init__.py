@@ -20,6 +20,7 @@ stopped early keeps what it measured. ``ifg-warp bench report`` renders ``docs/b
 ``profile-sim-step``        MuJoCo Warp step: eager vs captured per solver effort, top kernels
 ``real``                    the real-mesh set: labelled part vs whole object, quality and simulated success
 ``throughput``              dataset units end to end: sim-validated grasps per second, per object and stage
+``bps``                     BPS features of depth clouds: the Warp kernel against a k-d tree
 ``report``                  docs/benchmarks.md from the JSON files
 ==========================  =====================================================================================
 """
@@ -46,6 +47,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "profile-sim-step": ("profile_sim_step", "ProfileSimStepBench"),
     "real": ("real", "RealBench"),
     "throughput": ("throughput", "ThroughputBench"),
+    "bps": ("bps", "BpsBench"),
     "report": ("report", "ReportCfg"),
 }
 
