@@ -174,3 +174,18 @@ def test_point_cloud_files_and_centring(tmp_path):
     np.testing.assert_allclose(centred + c, pts)
     with pytest.raises(ObservationError, match="empty"):
         centre_cloud(np.zeros((0, 3)))
+
+
+def test_sampler_package_and_its_configs_import_without_torch():
+    """torch is an optional extra: the package, the BPS and the configs load without it (a plain install)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['torch'] = None; sys.modules['diffusers'] = None\n"
+            "import ifg_warp.sampler as s\n"
+            "cfg = s.TrainCfg()\n"
+            "assert cfg.model.d_model > 0 and cfg.diffusion.sample_steps > 0\n"
+            "print(s.Bps(s.BpsCfg(n_points=8)).n_points)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().endswith("8")

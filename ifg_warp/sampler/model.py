@@ -15,44 +15,11 @@ token, so one model can serve several parts of an object.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 from torch import nn
 
-from ..config_io import Checks, ConfigIO
-
-
-@dataclass
-class DenoiserCfg(ConfigIO):
-    """The denoiser's shape.
-
-    Attributes:
-        d_model: token width.
-        heads: attention heads (divides ``d_model``).
-        layers: transformer blocks.
-        query_tokens: tokens the grasp vector is split into.
-        cond_tokens: tokens the BPS features are projected to (keys and values each).
-        prompt_dim: width of the prompt embedding (0: no prompt conditioning; 384 for the shipped MiniLM).
-        dropout: dropout in attention and MLPs, in [0, 1).
-    """
-
-    d_model: int = 128
-    heads: int = 8
-    layers: int = 4
-    query_tokens: int = 4
-    cond_tokens: int = 8
-    prompt_dim: int = 0
-    dropout: float = 0.0
-
-    def __post_init__(self) -> None:
-        c = Checks(self)
-        c.integer("d_model", "heads", "layers", "query_tokens", "cond_tokens", lo=1)
-        c.integer("prompt_dim", lo=0)
-        c.number("dropout", lo=0, hi=1, hi_open=True)
-        if self.d_model % self.heads:
-            c.fail("heads", self.heads, f"a divisor of d_model = {self.d_model}")
+from .config import DenoiserCfg
 
 
 def timestep_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:

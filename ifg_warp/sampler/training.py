@@ -29,8 +29,7 @@ import numpy as np
 from ..config_io import Checks, ConfigIO
 from .bps import Bps, BpsCfg
 from .data import TrainError, TrainingData, prepare_data
-from .diffusion import DiffusionCfg
-from .model import DenoiserCfg
+from .config import DenoiserCfg, DiffusionCfg
 from .observations import ObservationCfg
 
 #: TrainCfg fields that may change when a run resumes from ``last.pt`` (with another ``steps`` the cosine
