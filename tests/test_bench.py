@@ -26,7 +26,7 @@ def test_bench_help_lists_every_benchmark(capsys):
     out = capsys.readouterr().out
     for name in BENCHMARKS:
         assert name in out, name
-    assert len(BENCHMARKS) == 14
+    assert len(BENCHMARKS) == 16
 
 
 def _run(tmp_path, name: str, *args: str) -> dict:
@@ -294,3 +294,21 @@ def test_report_check_mode(tmp_path, capsys):
     assert "up to date" in capsys.readouterr().out
     assert main(["bench", "report", "--bench-dir", str(tmp_path / "missing"), "--out", str(out)]) == 1
     assert "--bench-dir" in capsys.readouterr().err
+
+
+def test_bps_and_sampler_benchmarks_at_tiny_sizes(tmp_path):
+    pytest.importorskip("torch")
+    pytest.importorskip("diffusers")
+    from ifg_warp.bench.bps import BpsBench
+    from ifg_warp.bench.bps import run as run_bps
+    from ifg_warp.bench.sampler import SamplerBench
+    from ifg_warp.bench.sampler import run as run_sampler
+
+    d = run_bps(BpsBench(batch=(2,), n_points=64, repeats=1, out=tmp_path / "bps.json"))
+    (row,) = d["rows"]
+    assert row["batch"] == 2 and row["basis_points"] == 64 and row["max_abs_diff_m"] < 1e-5  # kernel == k-d tree
+    d = run_sampler(SamplerBench(n=(4,), sample_steps=2, train_batch=8, repeats=1, out=tmp_path / "s.json"))
+    sample, train = d["rows"]
+    assert sample["kind"] == "sample" and sample["returned"] == 4 and sample["seconds"] > 0
+    assert train["kind"] == "train" and train["batch"] == 8 and train["samples_per_s"] > 0
+    assert d["config"]["diffusion"]["sample_steps"] == 2 and (tmp_path / "s.json").is_file()

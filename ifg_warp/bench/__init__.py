@@ -21,6 +21,7 @@ stopped early keeps what it measured. ``ifg-warp bench report`` renders ``docs/b
 ``real``                    the real-mesh set: labelled part vs whole object, quality and simulated success
 ``throughput``              dataset units end to end: sim-validated grasps per second, per object and stage
 ``bps``                     BPS features of depth clouds: the Warp kernel against a k-d tree
+``sampler``                 the learned sampler: grasps per sample call, training samples per second
 ``report``                  docs/benchmarks.md from the JSON files
 ==========================  =====================================================================================
 """
@@ -48,6 +49,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "real": ("real", "RealBench"),
     "throughput": ("throughput", "ThroughputBench"),
     "bps": ("bps", "BpsBench"),
+    "sampler": ("sampler", "SamplerBench"),
     "report": ("report", "ReportCfg"),
 }
 
