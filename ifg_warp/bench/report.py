@@ -16,7 +16,7 @@ from pathlib import Path
 
 from .common import TASK_PARTS, BenchConfigError
 from .tables import (CPU_NAME, agreement_table, card, energy_table, load_jsonl, quality_table, real_quality_table,
-                     real_set_table, real_worst_table, regions_table, rerun, rows_of, scene_build_table,
+                     real_set_table, real_worst_table, bps_table, sampler_table, regions_table, rerun, rows_of, scene_build_table,
                      segment_real_table, segment_table, sim_rows_table, sim_setup, sim_success_table,
                      step_profile_tables, throughput_table, unit_throughput_notes, unit_throughput_table, date_note,
                      num)
@@ -67,6 +67,8 @@ FILES = {
     "quality": ["quality_b1024_h100.json", "quality_whole_b1024_h100.json", "quality_b64_cpu.json"],
     "regions": ["regions_h100.json", "regions_h200.json", "regions_cpu.json"],
     "real": ["real_quality_b1024_h200.json", "real_quality_b64_cpu.json"],
+    "bps": ["bps_cpu.json"],
+    "sampler": ["sampler_cpu.json"],
     "segment": ["segment_cpu.json", "segment_soft10_cpu.json", "segment_real_cpu.json"],
     "sim_throughput": ["sim_throughput_mug_h200.json"]
     + [f"sim_throughput_box_cage_h100_run{i}.json" for i in range(1, 6)]
@@ -223,6 +225,21 @@ def render(bench_dir: Path) -> str:
     reals = [(n, d) for n in FILES["real"] if (d := load(n)) is not None]
     for k, (name, d) in enumerate(reals):
         parts.append(real_section(d, real_command(d, name), intro=k == 0))
+
+    # -- the learned sampler
+    bps = [(n, d) for n in FILES["bps"] if (d := load(n)) is not None]
+    smp = [(n, d) for n in FILES["sampler"] if (d := load(n)) is not None]
+    if bps or smp:
+        parts.append("## Learned sampler\n\nBPS features of single-view depth clouds of the built-in objects (the "
+                     "observation defaults: 320 x 240, noise on, at most 3,000 points) with 4,096 basis points: the Warp "
+                     "kernel (brute force, exact) against scipy's k-d tree, the same distances to float32 rounding. "
+                     "Then the diffusion sampler at the default size with random weights (speed does not depend on "
+                     "them): a `sample_grasps` call on one cloud (BPS, 10 DDIM steps, decoding, pregrasp and squeeze "
+                     "joints) and a training step (loss, backward, AdamW). Goals: 1,024 grasps < 50 ms on an H100, 64 "
+                     "grasps < 2 s on the CPU.\n\n" + (bps_table([d for _, d in bps]) + "\n" if bps else "")
+                     + (sampler_table([d for _, d in smp]) + "\n" if smp else "")
+                     + rerun(*[f"ifg-warp bench bps --batch 1 16 {_OUT}{n}" for n, _ in bps],
+                             *[f"ifg-warp bench sampler --n 64 {_OUT}{n}" for n, _ in smp]))
 
     # -- regions
     regs = [(n, d) for n in FILES["regions"] if (d := load(n)) is not None]

@@ -416,3 +416,32 @@ def unit_throughput_notes(d: dict) -> str:
                  f"steps {sim.get('step_s', 0):.2f} s, graph captures {sim.get('capture_s', 0):.2f} s, start check "
                  f"{sim.get('start_check_s', 0):.2f} s, verdicts and the rest {sim.get('results_s', 0):.2f} s.")
     return text + "\n"
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# the learned sampler
+
+
+def bps_table(files: list[dict]) -> str:
+    """``bench bps`` rows: the Warp kernel's seconds per batch of clouds against scipy's k-d tree."""
+    out = [[card(d), r["batch"], f"{r['points_per_cloud']:,.0f}", f"{r['basis_points']:,}", num(1e3 * r["seconds"], ".1f"),
+            f"{r['clouds_per_s']:,.0f}", num(1e3 * r["kdtree_seconds"], ".1f") if "kdtree_seconds" in r else "-",
+            f"{r['speedup_vs_kdtree']:.2f}x" if "speedup_vs_kdtree" in r else "-",
+            f"{r['max_abs_diff_m']:.1e}" if "max_abs_diff_m" in r else "-"]
+           for d in files for r in rows_of(d)]
+    return table(["card", "clouds", "points per cloud", "basis points", "kernel [ms]", "clouds/s", "k-d tree [ms]",
+                  "kernel vs k-d tree", "max difference [m]"], out)
+
+
+def sampler_table(files: list[dict]) -> str:
+    """``bench sampler`` rows: a sample_grasps call's seconds, a training step's samples per second."""
+    out = []
+    for d in files:
+        for r in rows_of(d):
+            if r["kind"] == "sample":
+                out.append([card(d), "sample", f"{r['grasps']:,} grasps", num(1e3 * r["seconds"], ".1f"),
+                            f"{r['grasps_per_s']:,.0f} grasps/s", f"{r['parameters'] / 1e6:.1f} M"])
+            else:
+                out.append([card(d), "train step", f"{r['batch']:,} samples", num(1e3 * r["seconds_per_step"], ".1f"),
+                            f"{r['samples_per_s']:,.0f} samples/s", f"{r['parameters'] / 1e6:.1f} M"])
+    return table(["card", "what", "size", "ms", "rate", "parameters"], out)
