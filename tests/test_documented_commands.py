@@ -313,12 +313,12 @@ def _sandbox(root: Path) -> tuple[Path, dict]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("block", [b for b in BLOCKS if b.lang in SHELL and b.not_run is None], ids=lambda b: b.id)
+# blocks that .ci/run runs verbatim are left to it; inside a documented command's sandbox (a block that runs the test
+# suite) none is collected, so the suite does not recurse into itself
+@pytest.mark.parametrize("block", [b for b in BLOCKS if b.lang in SHELL and b.not_run is None
+                                   and not run_by_ci(b.code, CI_SCRIPT.read_text()) and not os.environ.get(SANDBOX_ENV)],
+                         ids=lambda b: b.id)
 def test_shell_block_runs(block, tmp_path):
-    if run_by_ci(block.code, CI_SCRIPT.read_text()):
-        pytest.skip("run verbatim by .ci/run")
-    if os.environ.get(SANDBOX_ENV):
-        pytest.skip("inside a documented command's sandbox")
     cwd, env = _sandbox(tmp_path)
     r = _run(["bash", "-e", "-o", "pipefail", "-c", block.code], block, cwd=cwd, env=env)
     assert r.returncode == 0, f"{block.id} failed (exit {r.returncode}):\n{block.code}\n{r.stdout[-4000:]}\n{r.stderr[-6000:]}"

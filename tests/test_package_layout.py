@@ -183,8 +183,10 @@ def test_every_subpackage_is_installed():
 def _tracked_text_files() -> list[Path]:
     try:
         out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        pytest.skip("not a git checkout")
+    except (OSError, subprocess.CalledProcessError):  # not a git checkout (an unpacked source tree): walk it
+        skip = {".git", ".venv", ".cache", "build", "dist", "outputs", "__pycache__", ".pytest_cache"}
+        out = "\n".join(str(p.relative_to(ROOT)) for p in sorted(ROOT.rglob("*"))
+                        if p.is_file() and not skip & set(p.relative_to(ROOT).parts))
     files = []
     for rel in out.split():
         p = ROOT / rel

@@ -134,9 +134,11 @@ def _bytes_to_unicode():
 def tiny_models(tmp_path_factory):
     # import_transformers, not importorskip("transformers"): a plain import run from the repository root finds
     # this repository's kernels/ in place of the Hugging Face package of that name
-    if importlib.util.find_spec("transformers") is None:
-        pytest.skip("the 'segment' extra (part of 'dev', so CI runs this)")
-    torch = pytest.importorskip("torch", reason="the 'segment' extra (part of 'dev', so CI runs this)")
+    from conftest import need
+
+    need("transformers", importlib.util.find_spec("transformers") is not None, "pip install -e '.[segment]' (in 'dev')")
+    need("torch", importlib.util.find_spec("torch") is not None, "pip install -e '.[segment]' (in 'dev')")
+    import torch
 
     from ifg_warp.regions.segmenters.owl_sam import import_transformers
 

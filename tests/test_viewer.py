@@ -4,6 +4,8 @@ rendered offline in headless Chromium (skips without viser or Chromium)."""
 
 from __future__ import annotations
 
+import importlib.util
+
 import json
 import shutil
 import signal
@@ -271,9 +273,11 @@ def object_pixels(png: Path) -> int:
 
 @pytest.mark.slow
 def test_browser_renders_the_grasp_file_offline(grasp_run, tmp_path):
-    viser = pytest.importorskip("viser")
-    if find_chromium() is None:
-        pytest.skip("no Chromium (apt-get install chromium)")
+    from conftest import need
+
+    need("viser", importlib.util.find_spec("viser") is not None, "pip install -e '.[view]' (in 'dev')")
+    need("Chromium", find_chromium() is not None, "apt-get install chromium (the README's test command does)")
+    import viser
     from ifg_warp.viewer import screenshot, view
 
     empty = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
