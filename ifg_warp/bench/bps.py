@@ -37,12 +37,14 @@ class BpsBench:
 
 
 def _clouds(n: int, device) -> list:
+    import numpy as np
+
     from ifg_warp.objects import builtin_object, list_builtin_objects
-    from ifg_warp.sampler import observe
+    from ifg_warp.sampler import centre_cloud, observe
 
     names = list_builtin_objects()
     base = [observe(builtin_object(nm), seed=i, device=device).points for i, nm in enumerate(names)]
-    base = [b - 0.5 * (b.min(0) + b.max(0)) for b in base]
+    base = [centre_cloud(b)[0].astype(np.float32) for b in base]
     return [base[i % len(base)] for i in range(n)]
 
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import numpy as np
 
 
-
 class SampleError(ValueError):
     """A sampling request that cannot run: a bad cloud, a bad count, an unknown source."""
 
