@@ -145,6 +145,7 @@ def record(self, idx, r):  # the grasp indices this rank trains on, step by step
 T.Trainer.batch = record
 T.train(T.TrainCfg.from_yaml(sys.argv[1]), progress=False)
 open(sys.argv[2] + f"/rank{dist.get_rank()}.json", "w").write(json.dumps(seen))
+dist.barrier()
 dist.destroy_process_group()
 """
 

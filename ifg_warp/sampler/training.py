@@ -363,5 +363,7 @@ def train(cfg: TrainCfg, progress: bool = True) -> TrainResult:
         if not last.is_file():
             tr.save(last)
         tr.save(final, final=True)
+    if world > 1:
+        dist.barrier()  # every rank returns once rank 0 has written final.pt
     return TrainResult(final=final, last=last, step=tr.step_count, losses=np.asarray(tr.losses), resumed_from=start,
                        n_grasps=len(data), n_units=len(data.unit_ids), n_views=int(data.n_views.sum()))
