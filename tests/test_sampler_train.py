@@ -263,8 +263,18 @@ def test_train_and_sample_commands(dataset, overfit, tmp_path, capsys):
                  "--out", str(tmp_path / "m.npz")]) == 0
     assert len(GraspSet.from_npz(tmp_path / "m.npz")) == 4
     capsys.readouterr()
+    # refined on the mesh and ranked: valid first, by energy, traced to the sampled grasps
+    assert main(["sample", str(overfit.final), "--mesh", str(tmp_path / "mug.obj"), "--n", "4", "--refine-steps", "3",
+                 "--out", str(tmp_path / "r.npz")]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    r = GraspSet.from_npz(tmp_path / "r.npz")
+    assert len(r) == 4 and summary["refine"]["steps"] == 3 and r.meta["refine"]["n_valid"] == summary["refine"]["n_valid"]
+    assert sorted(r.meta["refine"]["sampled_index"]) == [0, 1, 2, 3] and r.meta["sampler"]["pregrasp"] == "opened"
     for bad, what in ((["--n", "4"], "exactly one of --mesh"),
-                      (["--cloud", str(tmp_path / "missing.npy")], "does not exist")):
+                      (["--cloud", str(tmp_path / "missing.npy")], "does not exist"),
+                      (["--cloud", str(tmp_path / "cloud.npy"), "--rank"], "give --mesh MESH"),
+                      (["--mesh", str(tmp_path / "mug.obj"), "--refine-steps", "-2"], "--refine-steps must be"),
+                      (["--mesh", str(tmp_path / "mug.obj"), "--region", "r.json"], "give --refine-steps")):
         assert main(["sample", str(overfit.final), *bad, "--out", str(tmp_path / "z.npz")]) == 1
         assert what in capsys.readouterr().err
     assert main(["sample", str(tmp_path / "cloud.npy"), "--cloud", str(tmp_path / "cloud.npy")]) == 1

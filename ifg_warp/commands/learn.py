@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import tyro
 
 from ..config_io import parse_overrides
@@ -65,6 +66,14 @@ class SampleCommand:
     """torch device: cpu, cuda"""
     seed: int = 0
     """seed of the sampler's noise and of the mesh's views"""
+    prompt: Annotated[str | None, tyro.conf.arg(metavar="TEXT")] = None
+    """the part to hold, for a checkpoint trained with prompts (train --set prompt=true)"""
+    refine_steps: Annotated[int, tyro.conf.arg(metavar="N")] = 0
+    """optimiser steps on every sampled grasp against --mesh, then the grasps ranked (0: no refinement)"""
+    rank: tyro.conf.FlagCreatePairsOff[bool] = False
+    """score the grasps on --mesh (validity, energy) and write them valid first, by energy (on with --refine-steps)"""
+    region: Annotated[str | None, tyro.conf.arg(metavar="REGION_JSON")] = None
+    """--refine-steps / --rank: region.json of `ifg-warp regions` on --mesh, the part the energy pulls contacts to"""
     debug: tyro.conf.FlagCreatePairsOff[bool] = False
     """on an error, show the full traceback instead of one line"""
 
@@ -113,6 +122,13 @@ def run_sample(cmd: SampleCommand) -> dict:
         raise ValueError("give the CHECKPOINT (final.pt of ifg-warp train)")
     if (cmd.mesh is None) == (cmd.cloud is None):
         raise ValueError("give exactly one of --mesh MESH and --cloud FILE")
+    if isinstance(cmd.refine_steps, bool) or not isinstance(cmd.refine_steps, int) or cmd.refine_steps < 0:
+        raise ValueError(f"--refine-steps must be an integer >= 0, got {cmd.refine_steps!r}")
+    scoring = cmd.refine_steps > 0 or cmd.rank
+    if scoring and cmd.mesh is None:
+        raise ValueError("--refine-steps / --rank score the grasps on the object's mesh: give --mesh MESH")
+    if cmd.region is not None and not scoring:
+        raise ValueError("--region is the part the refinement pulls contacts to: give --refine-steps N or --rank")
     if not str(cmd.out).endswith(".npz"):
         raise ValueError(f"--out {cmd.out!r}: the grasps are written as a .npz file")
     ck = load_checkpoint(cmd.checkpoint)
@@ -127,7 +143,20 @@ def run_sample(cmd: SampleCommand) -> dict:
         if cmd.units not in UNITS or cmd.up_axis not in UP_AXES:
             raise ValueError(f"--units must be one of {list(UNITS)} and --up-axis one of {list(UP_AXES)}")
         source = load_object(p, scale=float(cmd.scale), units=cmd.units, up_axis=cmd.up_axis)
-    grasps = sample_grasps(ck, source, cmd.n, device=cmd.device, seed=cmd.seed)
+    faces = None
+    if cmd.region is not None:
+        from .regions import read_region
+
+        faces = read_region(cmd.region, source)[1]
+    grasps = sample_grasps(ck, source, cmd.n, device=cmd.device, seed=cmd.seed, prompt=cmd.prompt)
+    refined = None
+    if scoring:
+        from ..sampler.refine import refine_grasps
+        from ..sampler.training import warp_device
+
+        refined = refine_grasps(grasps, source, faces, steps=cmd.refine_steps, device=warp_device(cmd.device),
+                                seed=cmd.seed)
+        grasps = refined.grasps
     out = Path(cmd.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     grasps.meta["sampler"]["checkpoint"] = str(Path(cmd.checkpoint).resolve())
@@ -135,5 +164,10 @@ def run_sample(cmd: SampleCommand) -> dict:
         grasps.meta["mesh"] = mesh_fingerprint(source)
     grasps.to_npz(out)
     summary = {"grasps": str(out), "n": len(grasps), "hand": grasps.hand, **grasps.meta["sampler"]}
+    if refined is not None:
+        summary["refine"] = {"steps": int(cmd.refine_steps), "n_valid": int(refined.valid.sum()),
+                             "median_energy": float(np.median(refined.energy)),
+                             "median_max_penetration_mm": float(np.median(refined.max_penetration) * 1e3),
+                             "seconds": float(sum(refined.timings.values()))}
     print(json.dumps(summary, indent=2))
     return summary

@@ -88,8 +88,8 @@ def render_grasps_picture(obj, res, faces, idx, path, title: str, *, evaluation=
                         captions=grasp_captions(idx, res, evaluation, evaluated), title=title, device=device)
 
 def best_order(res) -> np.ndarray:
-    """Grasp indices, valid grasps first, then by energy."""
-    return np.lexsort((res.energy, ~res.valid))
+    """Grasp indices, valid grasps first, then by energy (:meth:`GraspResult.best_first`)."""
+    return res.best_first()
 
 
 def run_optimize(cfg: OptimizeCommand) -> dict:

@@ -6,6 +6,7 @@ from .bps import Bps, BpsCfg, BpsError, BpsResult, ball_points
 from .data import TrainError, TrainingData, prepare_data
 from .observations import (DepthNoiseCfg, Observation, ObservationCfg, ObservationError, add_depth_noise,
                            backproject, centre_cloud, load_point_cloud, observation_cameras, observe, subsample)
+from .refine import refine_grasps
 from .sample import SampleError, sample_grasps
 from .training import TrainCfg, TrainResult, train
 
@@ -13,5 +14,5 @@ __all__ = [
     "Bps", "BpsCfg", "BpsError", "BpsResult", "ball_points",
     "DepthNoiseCfg", "Observation", "ObservationCfg", "ObservationError", "add_depth_noise", "backproject",
     "centre_cloud", "load_point_cloud", "observation_cameras", "observe", "subsample",
-    "TrainError", "TrainingData", "prepare_data", "SampleError", "sample_grasps", "TrainCfg", "TrainResult", "train",
+    "TrainError", "TrainingData", "prepare_data", "SampleError", "sample_grasps", "refine_grasps", "TrainCfg", "TrainResult", "train",
 ]

@@ -98,4 +98,4 @@ def load_checkpoint(path, *, hand: str | None = None, bps_digest: str | None = N
     obs = state.get("observation_cfg")
     return {"model": model, "codec": codec, "bps": bps, "diffusion_cfg": DiffusionCfg.from_dict(state["diffusion_cfg"]),
             "observation_cfg": None if obs is None else ObservationCfg.from_dict(obs),
-            "hand": state["hand"], "step": int(state["step"]), "state": state}
+            "hand": state["hand"], "step": int(state["step"]), "extra": dict(state.get("extra") or {}), "state": state}

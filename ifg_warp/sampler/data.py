@@ -41,6 +41,7 @@ class TrainingData:
             is left out).
         unit_ids: (U,) the units' ids.
         key: the cache key (the dataset's manifest and the data settings).
+        prompts: (U,) the units' prompts (the part each unit's grasps hold).
     """
 
     hand: str
@@ -52,6 +53,11 @@ class TrainingData:
     n_views: np.ndarray
     unit_ids: list
     key: str
+    prompts: list = None
+
+    def __post_init__(self) -> None:
+        if self.prompts is None:
+            self.prompts = [""] * len(self.unit_ids)
 
     def __len__(self) -> int:
         return int(len(self.raw))
@@ -128,7 +134,7 @@ def prepare_data(cfg, bps, *, warp_device=None, progress: bool = False) -> Train
     done = [(u, r) for u, r in man.units.items() if r["state"] == "done" and int(r.get("n_grasps", 0)) > 0]
 
     hand = names = None
-    raws, units, centres, feats, counts, ids = [], [], [], [], [], []
+    raws, units, centres, feats, counts, ids, prompts = [], [], [], [], [], [], []
     V = cfg.views_per_unit
     for uid, rec in tqdm(done, desc="ifg-warp train: observations", unit="unit", disable=not progress,
                          dynamic_ncols=True):
@@ -170,13 +176,14 @@ def prepare_data(cfg, bps, *, warp_device=None, progress: bool = False) -> Train
         centres.append(c)
         counts.append(len(clouds))
         ids.append(uid)
+        prompts.append(str(rec["unit"].get("prompt", "")))
     if not raws:
         what = (f"min_label {dict(cfg.min_label)} (simulated shards) / valid_only={cfg.valid_only} (unsimulated ones)")
         raise TrainError(f"dataset {str(folder)!r}: no grasp to train on ({len(done)} finished units with grasps; "
                          f"none passes the filter {what}, or no view saw the object)")
     data = TrainingData(hand=hand, joint_names=names, raw=np.concatenate(raws), unit=np.concatenate(units),
                         centres=np.stack(centres), feats=np.stack(feats), n_views=np.array(counts, np.int64),
-                        unit_ids=ids, key=key)
+                        unit_ids=ids, key=key, prompts=prompts)
     save_data(cache, data)
     return data
 
@@ -186,7 +193,7 @@ def save_data(path: Path, data: TrainingData) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     meta = json.dumps({"hand": data.hand, "joint_names": data.joint_names, "unit_ids": data.unit_ids,
-                       "key": data.key})
+                       "key": data.key, "prompts": data.prompts})
     try:
         with open(tmp, "wb") as f:
             np.savez(f, raw=data.raw, unit=data.unit, centres=data.centres, feats=data.feats, n_views=data.n_views,
@@ -212,4 +219,4 @@ def load_data(path: Path, key: str) -> TrainingData:
     if meta.get("key") != key:
         raise TrainError(f"the cached training data {str(path)!r} belongs to key {meta.get('key')!r}, not {key!r}")
     return TrainingData(hand=meta["hand"], joint_names=list(meta["joint_names"]), unit_ids=list(meta["unit_ids"]),
-                        key=key, **arrs)
+                        key=key, prompts=meta.get("prompts"), **arrs)

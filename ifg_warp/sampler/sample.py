@@ -41,8 +41,34 @@ def as_cloud(source, obs_cfg, seed: int, device) -> np.ndarray:
     return p
 
 
+def prompt_embedding(ck: dict, prompt) -> "np.ndarray | None":
+    """(384,) float32 embedding of ``prompt`` for the checkpoint ``ck`` (None when its model takes no prompt): the
+    training prompts' stored embeddings, else MiniLM's. Refuses a missing prompt for a prompted model and a prompt
+    for one trained without."""
+    table = ck["extra"].get("prompts") if isinstance(ck.get("extra"), dict) else None
+    conditioned = ck["model"].prompt_proj is not None
+    if not conditioned:
+        if prompt is not None:
+            raise SampleError(f"prompt {prompt!r}: this checkpoint was trained without prompts (TrainCfg.prompt "
+                              "false); leave the prompt out")
+        return None
+    known = sorted(table or {})
+    if prompt is None:
+        raise SampleError(f"this checkpoint is conditioned on a prompt: pass one (trained on {known})")
+    if not isinstance(prompt, str) or not prompt.strip():
+        raise SampleError(f"prompt must be a non-empty string, got {prompt!r}")
+    if table and prompt in table:
+        return np.asarray(table[prompt], np.float32)
+    from ..regions.segmenters.text_embedding import TextEmbeddingError, embed_texts
+
+    try:
+        return embed_texts([prompt])[0]
+    except TextEmbeddingError as e:
+        raise SampleError(f"prompt {prompt!r} is not one of the training prompts {known}, and {e}") from e
+
+
 def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 0, hand=None, open_angle=None,
-                  squeeze=None):
+                  squeeze=None, prompt: str | None = None):
     """``n`` grasps (a :class:`~ifg_warp.hand.grasp_set.GraspSet` in the object frame) for the object that
     ``source`` shows (see the module docstring).
 
@@ -55,6 +81,8 @@ def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 
         seed: seed of the sampler's noise (and of the views of a mesh); the same seed gives the same grasps.
         hand: the hand model (default: the checkpoint's hand, built in).
         open_angle, squeeze: pregrasp opening and squeeze angles [rad] (default: ``OptimizeCfg``'s).
+        prompt: the part to hold, for a checkpoint trained with ``TrainCfg.prompt`` (required there, refused
+            elsewhere); a training prompt uses its stored embedding, another one MiniLM's (extra ``embed``).
     """
     import torch
 
@@ -73,12 +101,14 @@ def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 
     except RuntimeError as e:
         raise SampleError(f"device {device!r} is not a torch device ({e})") from e
     wdev = warp_device(dev)
+    emb = prompt_embedding(ck, prompt)
     cloud = as_cloud(source, ck.get("observation_cfg"), seed, wdev)
     centred, centre = centre_cloud(cloud)
     feats = torch.as_tensor(ck["bps"].encode(centred, device=wdev).dist, device=dev).repeat(int(n), 1)
     model = ck["model"].to(dev).eval()
     gen = torch.Generator(device=dev).manual_seed(int(seed))
-    z = sample_vectors(model, ck["diffusion_cfg"], feats, generator=gen).double().cpu().numpy()
+    cond = None if emb is None else torch.as_tensor(emb, device=dev).repeat(int(n), 1)
+    z = sample_vectors(model, ck["diffusion_cfg"], feats, cond, generator=gen).double().cpu().numpy()
     codec = ck["codec"]
     g = codec.decode(z)
     h = load_hand(hand or ck["hand"])
@@ -96,4 +126,5 @@ def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 
                                       "cloud_centre": centre.tolist(),
                                       "sampler": str(ck["diffusion_cfg"].sampler.value),
                                       "sample_steps": int(ck["diffusion_cfg"].sample_steps),
-                                      "pregrasp": "model" if codec.pregrasp else "opened"}})
+                                      "pregrasp": "model" if codec.pregrasp else "opened",
+                                      "prompt": prompt}})

@@ -67,6 +67,9 @@ class TrainCfg(ConfigIO):
         device: torch device (cpu, cuda, cuda:1); the observations and BPS run on the matching Warp device.
         mixed_precision: bf16 autocast of the forward pass on CUDA (ignored on the CPU).
         pregrasp: the grasp vector carries the pregrasp joints too (else the sampler derives them).
+        prompt: condition the model on each unit's prompt, embedded by the shipped MiniLM (extra ``embed``;
+            ``model.prompt_dim`` becomes its width, 384), so one model serves several parts of one object;
+            sampling then takes a prompt.
     """
 
     dataset: str = ""
@@ -90,6 +93,7 @@ class TrainCfg(ConfigIO):
     device: str = "cpu"
     mixed_precision: bool = True
     pregrasp: bool = False
+    prompt: bool = False
 
     def __post_init__(self) -> None:
         c = Checks(self)
@@ -102,7 +106,14 @@ class TrainCfg(ConfigIO):
                 for v in self.min_label.values()):
             c.fail("min_label", self.min_label, f"a mapping of tasks of {TASKS} to thresholds in [0, 1]")
         self.min_label = {str(k): float(v) for k, v in self.min_label.items()}
-        c.flag("valid_only", "mixed_precision", "pregrasp")
+        c.flag("valid_only", "mixed_precision", "pregrasp", "prompt")
+        from ..regions.segmenters.text_embedding import TEXT_EMBEDDING_DIM
+
+        if self.prompt and self.model.prompt_dim == 0:
+            self.model = self.model.override(prompt_dim=TEXT_EMBEDDING_DIM)
+        if self.model.prompt_dim not in ((TEXT_EMBEDDING_DIM,) if self.prompt else (0,)):
+            c.fail("model", {"prompt_dim": self.model.prompt_dim},
+                   f"prompt_dim {TEXT_EMBEDDING_DIM} (the MiniLM embedding) with prompt: true, 0 without")
         c.integer("views_per_unit", "batch_size", "steps", "checkpoint_every", lo=1)
         c.integer("warmup_steps", "seed", lo=0)
         c.positive("lr")
@@ -149,6 +160,17 @@ def lr_factor(step: int, warmup: int, total: int) -> float:
     return 0.5 * (1.0 + math.cos(math.pi * min(1.0, (step - warmup) / max(1, total - warmup))))
 
 
+def prompt_table(prompts) -> dict:
+    """{prompt: (384,) float32 MiniLM embedding} of the distinct ``prompts``."""
+    from ..regions.segmenters.text_embedding import TextEmbeddingError, embed_texts
+
+    names = sorted(set(prompts))
+    try:
+        return dict(zip(names, embed_texts(names)))
+    except TextEmbeddingError as e:
+        raise TrainError(f"TrainCfg.prompt: {e}") from e
+
+
 def identity(cfg: TrainCfg) -> dict:
     """The settings a resumed run must share with ``last.pt``."""
     return {k: v for k, v in cfg.to_dict().items() if k not in RESUME_FREE}
@@ -180,6 +202,9 @@ class Trainer:
         self.centres = torch.as_tensor(data.centres, dtype=f32, device=dev)
         self.feats = torch.as_tensor(data.feats, dtype=f32, device=dev)
         self.n_views = torch.as_tensor(data.n_views, device=dev)
+        self.prompt_table = prompt_table(data.prompts) if cfg.prompt else None
+        self.prompt_emb = (torch.as_tensor(np.stack([self.prompt_table[p] for p in data.prompts]), device=dev)
+                           if cfg.prompt else None)
         self.mean = torch.as_tensor(self.codec.mean, dtype=f32, device=dev)
         self.std = torch.as_tensor(self.codec.std, dtype=f32, device=dev)
         torch.manual_seed(cfg.seed)
@@ -207,7 +232,8 @@ class Trainer:
         return idx, r, t, noise
 
     def batch(self, idx, r):
-        """Normalised grasp vectors (b, D) in their views' centred frames and the views' BPS features (b, N)."""
+        """Normalised grasp vectors (b, D) in their views' centred frames, the views' BPS features (b, N) and the
+        units' prompt embeddings (b, 384; None without ``cfg.prompt``)."""
         import torch
 
         idx = idx.to(self.dev)
@@ -216,7 +242,8 @@ class Trainer:
         v = torch.minimum((r.to(self.dev) * nv).long(), nv - 1)
         x = self.raw[idx].clone()
         x[:, :3] -= self.centres[u, v]
-        return (x - self.mean) / self.std, self.feats[u, v]
+        prompt = None if self.prompt_emb is None else self.prompt_emb[u]
+        return (x - self.mean) / self.std, self.feats[u, v], prompt
 
     def step(self) -> float:
         """One optimiser step on this process's slice of the global batch; returns the global batch's loss."""
@@ -227,10 +254,10 @@ class Trainer:
         idx, r, t, noise = self.draw()
         b = self.cfg.batch_size // self.world
         sl = slice(self.rank * b, (self.rank + 1) * b)
-        x0, feats = self.batch(idx[sl], r[sl])
+        x0, feats, prompt = self.batch(idx[sl], r[sl])
         model = self.ddp or self.model
         with torch.autocast("cuda", dtype=torch.bfloat16, enabled=self.dev.type == "cuda" and self.cfg.mixed_precision):
-            loss = noise_loss(model, self.noise_sched, x0, feats, t[sl].to(self.dev), noise[sl].to(self.dev))
+            loss = noise_loss(model, self.noise_sched, x0, feats, t[sl].to(self.dev), noise[sl].to(self.dev), prompt)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         if self.cfg.grad_clip > 0:
@@ -253,6 +280,8 @@ class Trainer:
         from .checkpoint import save_checkpoint
 
         extra = {"train_cfg": self.cfg.to_dict(), "data_key": self.data.key, "losses": list(self.losses)}
+        if self.prompt_table is not None:  # the training prompts' embeddings: sampling them needs no MiniLM
+            extra["prompts"] = {p: e.tolist() for p, e in self.prompt_table.items()}
         if not final:
             extra["rng"] = {"generator": self.gen.get_state(), "torch": torch.get_rng_state(),
                             "cuda": torch.cuda.get_rng_state_all() if self.dev.type == "cuda" else None}

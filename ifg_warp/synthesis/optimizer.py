@@ -172,3 +172,30 @@ def least_colliding(opt: GraspOptimizer, wpos: np.ndarray, R: np.ndarray, q: np.
     b = np.arange(E.B)
     return wpos[best, b], R[best, b], q[best, b]
 
+
+
+def nearest_contacts(opt: GraspOptimizer, wpos: np.ndarray, R: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(B, n) contact selection for given poses: slot by slot, the candidate of the slot's pool nearest the object
+    surface (least ``|signed distance|``) that no earlier slot of the grasp took. Used for starting grasps that come
+    without one (``optimize(init=...)``); every candidate's distance is read from the optimiser's own energy,
+    ``n`` candidates per evaluation."""
+    E, p = opt.E, opt.E.pools
+    n_cand = int(p.pool.max()) + 1
+    dist = np.full((E.B, n_cand), np.inf)
+    opt.set_state(wpos, R, q, np.zeros((E.B, p.n), np.int32))
+    for lo in range(0, n_cand, p.n):
+        chunk = np.minimum(np.arange(lo, lo + p.n), n_cand - 1).astype(np.int32)
+        opt.idx.assign(np.broadcast_to(chunk, (E.B, p.n)).copy())
+        opt.evaluate(opt.x, opt.idx, False, opt.e_cur)
+        d = np.abs(E.contact_dist.numpy())
+        dist[:, chunk] = np.where(np.isfinite(d), d, np.inf)
+    idx = np.empty((E.B, p.n), np.int32)
+    b = np.arange(E.B)
+    taken = np.zeros((E.B, n_cand), bool)
+    for s in range(p.n):
+        cand = p.pool[p.start[s]:p.start[s] + p.count[s]]
+        ds = np.where(taken[:, cand], np.inf, dist[:, cand])
+        pick = cand[np.argmin(ds, axis=1)]
+        idx[:, s] = pick
+        taken[b, pick] = True
+    return idx

@@ -45,6 +45,29 @@ class GraspResult:
     def __len__(self) -> int:
         return len(self.energy)
 
+    def best_first(self) -> np.ndarray:
+        """Grasp indices, valid grasps first, each group by increasing energy (ties keep their order)."""
+        return np.lexsort((np.arange(len(self)), self.energy, ~self.valid))
+
+    def subset(self, idx) -> "GraspResult":
+        """The grasps ``idx`` (integer indices or a (B,) boolean mask), in that order; ``timings``, ``history``,
+        ``validity`` and ``region_faces`` are the batch's and stay as they are."""
+        a = np.asarray(idx)
+        if a.dtype == bool:
+            if a.shape != (len(self),):
+                raise ValueError(f"subset: a boolean mask must have shape ({len(self)},), got {a.shape}")
+            a = np.nonzero(a)[0]
+        a = a.astype(np.int64).reshape(-1)
+        if a.size and (a.min() < 0 or a.max() >= len(self)):
+            raise ValueError(f"subset: indices out of range [0, {len(self)})")
+        return GraspResult(
+            grasps=self.grasps.subset(a), energy=self.energy[a], terms={k: v[a] for k, v in self.terms.items()},
+            contact_points=self.contact_points[a], contact_normals=self.contact_normals[a],
+            contact_distance=self.contact_distance[a], contact_on_region=self.contact_on_region[a],
+            max_penetration=self.max_penetration[a], valid=self.valid[a], validity=self.validity,
+            region_faces=self.region_faces, timings=dict(self.timings), history=self.history,
+            contact_idx=self.contact_idx[a])
+
     def summary(self) -> dict:
         v = self.valid
         on = self.contact_on_region[v].mean() if v.any() else float("nan")

@@ -14,7 +14,7 @@ from ..runtime import resolve_device
 from ..runtime.args import check_cfg, check_int, check_seed
 from .config import OptimizeCfg
 from .energy import GraspEnergy
-from .optimizer import GraspOptimizer, least_colliding
+from .optimizer import GraspOptimizer, least_colliding, nearest_contacts
 from .result import GraspResult
 from .schemes import contact_scheme, region_extent
 from .object_set import check_region_faces
@@ -59,38 +59,91 @@ def _as_object(mesh):
 
 
 
-def optimize(mesh, region_faces=None, *, hand="leap", n_grasps: int = 64, cfg: OptimizeCfg | None = None,
-             device=None, seed: int = 0) -> GraspResult:
+def check_init(init, n_meshes: int, hand) -> list:
+    """The starting grasps of :func:`optimize_batch`: ``init`` (None, one :class:`GraspSet`, or a list with one
+    GraspSet or None per mesh) as a list of ``n_meshes`` entries, each GraspSet with ``hand``'s joints in its order.
+
+    Refuses (``ValueError`` naming the problem): a list of the wrong length, an entry that is not a GraspSet, a set of
+    another hand or other joints, an empty set, non-finite poses or joints (the set's own checks).
+    """
+    if init is None:
+        return [None] * n_meshes
+    if isinstance(init, GraspSet):
+        init = [init]
+    if not isinstance(init, (list, tuple)):
+        raise ValueError(f"init must be a GraspSet or a list with one GraspSet (or None) per mesh, got "
+                         f"{type(init).__name__}")
+    if len(init) != n_meshes:
+        raise ValueError(f"init has {len(init)} entries for {n_meshes} meshes")
+    out = []
+    for k, g in enumerate(init):
+        if g is None:
+            out.append(None)
+            continue
+        if not isinstance(g, GraspSet):
+            raise ValueError(f"init[{k}] must be a GraspSet or None, got {type(g).__name__}")
+        g.validate()
+        if len(g) == 0:
+            raise ValueError(f"init[{k}] holds no grasp")
+        if sorted(g.joint_names) != sorted(hand.joint_names):
+            raise ValueError(f"init[{k}] has the joints {list(g.joint_names)}; the hand {hand.name!r} has "
+                             f"{list(hand.joint_names)}")
+        out.append(g.reorder_joints(list(hand.joint_names)))
+    return out
+
+
+def optimize(mesh, region_faces=None, *, hand="leap", n_grasps: int | None = None, cfg: OptimizeCfg | None = None,
+             device=None, seed: int = 0, init: GraspSet | None = None) -> GraspResult:
     """Synthesise ``n_grasps`` grasps of ``hand`` on ``mesh``, seeded on the region ``region_faces``.
 
     Args:
         mesh: ObjectMesh, trimesh.Trimesh or a mesh path (validated by :func:`ifg_warp.load_object`).
         region_faces: face indices (or a boolean face mask) of the useful region; None = whole object.
         hand: built-in hand name, config path or HandModel.
-        n_grasps: batch size B, an integer in [1, ``MAX_GRASPS``].
+        n_grasps: batch size B, an integer in [1, ``MAX_GRASPS``]; default 64, or ``len(init)``.
         cfg: OptimizeCfg (method, iterations, energy weights, init noise, validity thresholds); None: the defaults.
         device: Warp device ("cpu", "cuda:0"; default cpu or $IFG_WARP_DEVICE).
         seed: RNG seed, an integer in [0, ``MAX_SEED``]; the same seed gives the same grasps on the same device.
+        init: starting grasps (a :class:`GraspSet` of ``hand`` in the object frame, e.g. a learned sampler's) instead
+            of the seeding on the region's hull: the optimiser starts from each grasp's wrist pose and grasp joints
+            (clipped to the joint limits) and runs ``cfg.n_iters`` steps (0: only the final checks and energies).
 
     Every argument is checked before any work (:func:`check_optimize_args`, :func:`check_region_faces`, the hand,
     the device, :func:`ifg_warp.load_object`); a refusal is a ``ValueError`` naming the argument.
     """
-    return optimize_batch([mesh], [region_faces], hand=hand, n_grasps=n_grasps, cfg=cfg, device=device, seed=seed)[0]
+    if init is not None and not isinstance(init, GraspSet):
+        raise ValueError(f"init must be a GraspSet of starting grasps (GraspSet.from_npz reads a file), got "
+                         f"{type(init).__name__}")
+    return optimize_batch([mesh], [region_faces], hand=hand, n_grasps=n_grasps, cfg=cfg, device=device, seed=seed,
+                          init=None if init is None else [init])[0]
 
 
-def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | list = 64, cfg: OptimizeCfg | None = None,
-                   device=None, seed: int = 0, _extents=None) -> list[GraspResult]:
+def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | list | None = None,
+                   cfg: OptimizeCfg | None = None, device=None, seed: int = 0, init=None,
+                   _extents=None) -> list[GraspResult]:
     """Several objects (or prompts/scales of one object) in ONE device batch: every kernel launch covers
     all of them (grasp b acts on object ``grasp_obj[b]``), which is how the dataset engine fills a GPU.
 
     Args:
         meshes: list of ObjectMesh / trimesh / paths (the same object may repeat with other regions).
         region_faces: list (one per mesh) of face indices or None; None = whole objects.
-        n_grasps: grasps per mesh (int, or a list with one count per mesh).
+        n_grasps: grasps per mesh (int, or a list with one count per mesh); default 64, or the size of the mesh's
+            ``init`` set.
+        init: None, or a list with one entry per mesh: a :class:`GraspSet` of starting grasps (see :func:`optimize`)
+            or None (seeded on the region's hull).
     Returns one :class:`GraspResult` per mesh, in order (same seed -> same grasps).
     """
-    cfg, counts, seed = check_optimize_args(n_grasps, seed, cfg, meshes)
     h = load_hand(hand)  # before any work: an unknown hand name is refused with the list of built-in hands
+    if isinstance(meshes, (list, tuple)):
+        inits = check_init(init, len(meshes), h)
+        if n_grasps is None:
+            n_grasps = [64 if g is None else len(g) for g in inits]
+        counts_given = n_grasps if isinstance(n_grasps, (list, tuple, np.ndarray)) else [n_grasps] * len(meshes)
+        for k, (g, c) in enumerate(zip(inits, counts_given)):
+            if g is not None and c != len(g):
+                raise ValueError(f"n_grasps[{k}] = {c} but init[{k}] holds {len(g)} grasps; leave n_grasps out "
+                                 f"to optimise every starting grasp")
+    cfg, counts, seed = check_optimize_args(64 if n_grasps is None else n_grasps, seed, cfg, meshes)
     dev = resolve_device(device)
     objs = [_as_object(m) for m in meshes]
     if region_faces is None:
@@ -107,15 +160,15 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
     if cfg.energy.small_part_extent > 0:  # regions shorter than the finger row: the small-part contact scheme
         schemes = [contact_scheme(cfg.energy, e) for e in extents]
         if any(sc != ContactScheme.DEFAULT for sc in schemes):
-            return _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg, device, seed)
+            return _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg, device, seed, inits)
     grasp_obj = np.concatenate([np.full(c, k, np.int32) for k, c in enumerate(counts)])
     B = len(grasp_obj)
     E = GraspEnergy(h, objs, grasp_obj, cfg.energy, region_faces=rfs, device=dev, seed=seed)
     K = int(cfg.init.n_candidates)
-    inits = [initial_grasps(h, o, rf, c, cfg.init, seed=seed + 1000 * k, candidates=K)
-             for k, (o, rf, c) in enumerate(zip(objs, rfs, counts))]
+    starts = [initial_grasps(h, o, rf, c, cfg.init, seed=seed + 1000 * k, candidates=K) if g is None
+              else starting_candidates(h, g, K) for k, (o, rf, c, g) in enumerate(zip(objs, rfs, counts, inits))]
     # (K, B, ...): candidate set k of every grasp, grasps in batch order
-    wpos, R, q = (np.concatenate([it[i].reshape(K, c, *it[i].shape[1:]) for it, c in zip(inits, counts)], axis=1)
+    wpos, R, q = (np.concatenate([it[i].reshape(K, c, *it[i].shape[1:]) for it, c in zip(starts, counts)], axis=1)
                   for i in range(3))
     rng = np.random.default_rng(seed + 1)
     p = E.pools
@@ -125,6 +178,9 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
         wpos, R, q = least_colliding(opt, wpos, R, q, idx)
     else:
         wpos, R, q = wpos[0], R[0], q[0]
+    given = np.concatenate([np.full(c, g is not None) for g, c in zip(inits, counts)])
+    if given.any():  # starting grasps come without contacts: each slot's candidate nearest the surface
+        idx = np.where(given[:, None], nearest_contacts(opt, wpos, R, q), idx)
     opt.set_state(wpos, R, q, idx)
     t1 = time.perf_counter()
     history = opt.run(cfg.n_iters, progress=cfg.progress)
@@ -185,7 +241,17 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
 
 
 
-def _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg: OptimizeCfg, device, seed) -> list[GraspResult]:
+def starting_candidates(hand, grasps: GraspSet, k: int):
+    """``grasps`` (joints in ``hand``'s order) as ``k`` identical candidate sets of ``(wrist_pos, wrist_rot, q)``,
+    flattened candidate-major like :func:`~ifg_warp.synthesis.seeding.initial_grasps`; joints clipped to the
+    limits."""
+    q = np.clip(np.asarray(grasps.grasp_q, np.float64), hand.lower, hand.upper)
+    return (np.tile(np.asarray(grasps.wrist_pos, np.float64), (k, 1)),
+            np.tile(np.asarray(grasps.wrist_rot, np.float64), (k, 1, 1)), np.tile(q, (k, 1)))
+
+
+def _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg: OptimizeCfg, device, seed,
+                    inits) -> list[GraspResult]:
     """``optimize_batch`` with one device batch per contact scheme (contact pools and weights are per batch):
     ``cfg.energy.small_part_scheme(extent)`` and ``small_part_iters_scale`` x the steps for the small-part objects,
     ``cfg.energy`` for the others; results in input order (``meta["batch_index"]`` / ``["batch_objects"]`` then refer
@@ -203,7 +269,8 @@ def _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg: OptimizeCfg,
             sub_cfg = dataclasses.replace(cfg, energy=cfg.energy.small_part_scheme(extents[ks[0]]),
                                           n_iters=int(round(cfg.n_iters * cfg.small_part_iters_scale)))
         sub = optimize_batch([objs[k] for k in ks], [rfs[k] for k in ks], hand=hand, n_grasps=[counts[k] for k in ks],
-                             cfg=sub_cfg, device=device, seed=seed, _extents=[extents[k] for k in ks])
+                             cfg=sub_cfg, device=device, seed=seed, init=[inits[k] for k in ks],
+                             _extents=[extents[k] for k in ks])
         for k, r in zip(ks, sub):
             r.grasps.meta["contact_scheme"] = scheme.value
             out[k] = r
