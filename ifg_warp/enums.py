@@ -58,6 +58,13 @@ class ContactSet(OptionEnum):
     PRECISION = "precision"  #: finger pads
 
 
+class RestPose(OptionEnum):
+    """How a generated tabletop scene turns an object onto the table (``SceneGenCfg.rest``)."""
+
+    NATURAL = "natural"  #: the object frame's upright pose (the built-in objects' tabletop pose), random yaw
+    STABLE = "stable"  #: a resting pose of trimesh's stable-pose analysis, drawn by its probability, random yaw
+
+
 # ---------------------------------------------------------------------------------------------------------------------
 # stage 1: useful region
 
@@ -76,6 +83,13 @@ class CameraLayout(OptionEnum):
 
     SPHERE = "sphere"  #: evenly over a sphere (single objects)
     DOME = "dome"  #: over a dome between two elevations (objects on a support, clutter)
+
+
+class CameraAim(OptionEnum):
+    """Where the dome cameras of a tabletop scene look (``SceneRegionCfg.aim``)."""
+
+    SCENE = "scene"  #: at the centre of all objects, every object in view
+    TARGET = "target"  #: from the same places at the target object, zoomed until it fills the view
 
 
 class FaceScore(OptionEnum):

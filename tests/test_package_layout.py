@@ -22,7 +22,7 @@ LAYERS = [
     {"hand", "objects"},
     {"rendering"},
     {"regions", "synthesis", "sim", "formats"},
-    {"reference", "viz"},
+    {"reference", "viz", "scenes"},
     {"pipeline"},
     {"dataset"},
     {"sampler"},
