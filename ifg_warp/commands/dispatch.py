@@ -11,14 +11,17 @@ from .generate import GenerateCommand, run_generate
 from .learn import SampleCommand, TrainCommand, run_sample, run_train
 from .optimize import OptimizeCommand, run_optimize
 from .regions import RegionsCommand, run_regions
+from .scenes import SceneGenerateCommand, SceneRegionsCommand, run_scene_generate, run_scene_regions
 
 #: ``ifg-warp NAME`` -> config class of the mesh command
 COMMANDS = {"regions": RegionsCommand, "optimize": OptimizeCommand, "evaluate": EvaluateCommand,
-            "generate": GenerateCommand, "dataset": DatasetCommand, "train": TrainCommand, "sample": SampleCommand}
+            "generate": GenerateCommand, "dataset": DatasetCommand, "train": TrainCommand, "sample": SampleCommand,
+            "scene-generate": SceneGenerateCommand, "scene-regions": SceneRegionsCommand}
 RUNNERS = {RegionsCommand: run_regions, OptimizeCommand: run_optimize, EvaluateCommand: run_evaluate,
            GenerateCommand: run_generate, DatasetCommand: run_dataset}
 #: commands with their own settings file and runner (not mesh commands: ``--config`` is read by the runner)
-OWN_RUNNERS = {DatasetCommand: run_dataset, TrainCommand: run_train, SampleCommand: run_sample}
+OWN_RUNNERS = {DatasetCommand: run_dataset, TrainCommand: run_train, SampleCommand: run_sample,
+               SceneGenerateCommand: run_scene_generate, SceneRegionsCommand: run_scene_regions}
 
 
 def config_file(args: list[str]) -> str | None:
