@@ -6,6 +6,7 @@ nav:
   - Pipeline: pipeline.md
   - Command line: cli.md
   - Datasets: dataset.md
+  - Tabletop scenes: scenes.md
   - Viewer: viewer.md
   - Learned sampler: sampler.md
   - Simulation: simulation.md
