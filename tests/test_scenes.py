@@ -324,3 +324,16 @@ def test_scene_commands_write_their_files(tmp_path):
     assert mug.face_mask("handle")[doc["faces"]].mean() > 0.9
     assert main(["scene-regions", str(tmp_path / "handles.yaml"), "--prompt", "the lid of the kettle", "--out",
                  str(tmp_path / "bad"), "--no-progress"]) == 1
+
+
+def test_scene_settings_round_trip_and_name_bad_fields():
+    from ifg_warp.scenes import SettleCfg
+
+    for cfg in (SceneGenCfg(objects=("mug", "real:teapot"), rest="stable", settling=SettleCfg(dt=0.001)),
+                SceneRegionCfg(aim="scene", n_views=8), SettleCfg(rolling_friction=0.0)):
+        C = type(cfg)
+        assert C.from_yaml(cfg.to_yaml()) == cfg and C.from_json(cfg.to_json()) == cfg
+    with pytest.raises(SceneError, match="SceneRegionCfg.aim must be one of"):
+        SceneRegionCfg(aim="up")
+    with pytest.raises(SceneError, match="SettleCfg.dt"):
+        SettleCfg(dt=2.0)
