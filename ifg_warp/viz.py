@@ -107,18 +107,12 @@ def render_region(obj, path: str | Path, *, region_faces=None, title: str | None
     """The object from a few views (``(elevation, azimuth)`` [deg] each, ``size`` px square), ray-cast and shaded
     (:func:`~ifg_warp.rendering.render_scenes`, ``cfg`` a :class:`~ifg_warp.rendering.ShadeCfg`), the region's
     faces orange, written to the PNG ``path`` atomically; returns the path."""
-    from .rendering import Cameras, look_at, render_scenes, write_png
-    from .rendering.cameras import bounding_sphere
+    from .rendering import render_scenes, write_png
+    from .rendering.cameras import view_cameras
 
     scene = object_scene(obj, region_faces)
-    c, r = bounding_sphere(getattr(obj, "trimesh", obj))
-    el, az = np.deg2rad(np.asarray(views, np.float64).reshape(-1, 2)).T
-    dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
-    fov = np.deg2rad(30.0)
-    eye = c + 1.1 * r / np.sin(fov / 2) * dirs
-    f = 0.5 * size / np.tan(fov / 2)
-    cams = Cameras(eye, look_at(eye, c), f, f, (size - 1) / 2, (size - 1) / 2, size, size)
-    img = compose_grid(render_scenes(scene, cams, cfg=cfg, device=device), title=title, cols=len(dirs))
+    cams, caps = view_cameras(getattr(obj, "trimesh", obj), views, size=size, fov_deg=30.0)
+    img = compose_grid(render_scenes(scene, cams, cfg=cfg, device=device), title=title, cols=len(caps))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_png(path, img)

@@ -212,3 +212,11 @@ def dome_cameras(
     return _place(mesh, dirs, width, height, fov_deg, distance, margin)
 
 
+def view_cameras(mesh, views, *, size: int, fov_deg: float = 30.0, margin: float = 1.1) -> tuple[Cameras, list[str]]:
+    """Square ``size`` px picture cameras at the ``views`` ``(elevation, azimuth)`` [deg] around the mesh's bounding
+    sphere, inflated by ``margin``, filling the field of view ``fov_deg``; with one caption per view."""
+    el, az = np.deg2rad(np.asarray(views, np.float64).reshape(-1, 2)).T
+    dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
+    cams = _place(mesh, dirs, int(size), int(size), float(fov_deg), None, margin)
+    captions = [f"elevation {np.rad2deg(e):.0f} deg, azimuth {np.rad2deg(a):.0f} deg" for e, a in zip(el, az)]
+    return cams, captions

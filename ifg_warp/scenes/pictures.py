@@ -20,8 +20,8 @@ def scene_picture(scene_mesh: SceneMesh, path, *, region_faces=None, title: str 
                   views=((35.0, -60.0), (35.0, 120.0), (85.0, -90.0)), size: int = 320, device=None) -> Path:
     """Write a PNG of the scene's objects from a few views (``(elevation, azimuth)`` [deg] each, ``size`` px square)
     with each view captioned; ``region_faces`` (merged-mesh face indices) orange. Returns the path."""
-    from ..rendering import Cameras, Scene, look_at, render_scenes, write_png
-    from ..rendering.cameras import bounding_sphere
+    from ..rendering import Scene, render_scenes, write_png
+    from ..rendering.cameras import view_cameras
     from ..viz import compose_grid
 
     end = int(scene_mesh.face_offsets[-1])
@@ -34,15 +34,8 @@ def scene_picture(scene_mesh: SceneMesh, path, *, region_faces=None, title: str 
             raise ValueError(f"region_faces out of range for the scene's {end} object faces")
         fc[rf] = REGION_COLOUR
     scene = Scene(tm.vertices, tm.faces, fc, idx.astype(np.int64))
-    c, r = bounding_sphere(tm)
-    el, az = np.deg2rad(np.asarray(views, np.float64).reshape(-1, 2)).T
-    dirs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
-    fov = np.deg2rad(35.0)
-    eye = c + 1.1 * r / np.sin(fov / 2) * dirs
-    f = 0.5 * size / np.tan(fov / 2)
-    cams = Cameras(eye, look_at(eye, c), f, f, (size - 1) / 2, (size - 1) / 2, size, size)
-    captions = [f"elevation {np.rad2deg(e):.0f} deg, azimuth {np.rad2deg(a):.0f} deg" for e, a in zip(el, az)]
-    img = compose_grid(render_scenes(scene, cams, device=device), captions, title=title, cols=len(dirs))
+    cams, captions = view_cameras(tm, views, size=size, fov_deg=35.0)
+    img = compose_grid(render_scenes(scene, cams, device=device), captions, title=title, cols=len(captions))
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     write_png(p, img)
