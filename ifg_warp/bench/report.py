@@ -46,7 +46,9 @@ the like-for-like references a ratio needs, measured in the same run on the same
 
 **Cards.** GPU tables name the device as Warp reports it (an NVIDIA H100 80GB HBM3 or an NVIDIA H200). CPU tables
 come from the project's 2-core CI-class VM: Warp's CPU kernels are single-threaded, torch uses both cores, and the
-VM is shared with other jobs, so expect +-30 % between runs.
+VM is shared with other jobs, so expect +-30 % between runs. The GPU rows still missing (the learned sampler, the
+BPS kernel and the dataset throughput on a GPU, two whole-object rows of the real set) run in one call of
+`bash scripts/bench_gpu.sh OUT_DIR [cuda:0]`, each under a time limit, most wanted first.
 
 **Workloads.** Headline figures are on realistic work: the built-in objects (procedural, real scale, their convex
 decompositions in the simulator) with grasps from the optimiser. The box-cage known case (a box caged by closed
