@@ -189,3 +189,41 @@ def test_sampler_package_and_its_configs_import_without_torch():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().endswith("8")
+
+
+def test_scene_observation_keeps_the_targets_points_behind_its_neighbours():
+    """observe_scene: the whole tabletop scene is rendered, the cloud holds the target's points only (world frame, on
+    its surface), and a neighbour in front of the camera hides part of it."""
+    from ifg_warp.sampler import observe_scene
+    from ifg_warp.scenes import SceneObject, Table, TableScene, build_scene_mesh
+    from ifg_warp.scenes.scene import SceneError
+
+    cfg = ObservationCfg(width=160, height=120, noise=None, max_points=100000)
+    alone = build_scene_mesh(TableScene(Table(), [SceneObject(id="mug", builtin="mug")]))
+    o = observe_scene(alone, "mug", cfg, seed=2)
+    mug_world = alone.trimesh.submesh([alone.object_faces("mug")], append=True)
+    d = np.abs(trimesh.proximity.signed_distance(mug_world, o.points.astype(np.float64)))
+    assert len(o.points) > 300 and np.max(d) < 1e-3
+    # a box between the camera and the mug: fewer mug points, none of them on the box
+    eye = o.cameras.positions[0]
+    box_at = 0.2 * eye[:2]  # on the line of sight, near the mug, standing on the table
+    wall = trimesh.creation.box(extents=(0.02, 0.04, 0.3))
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        wall.export(Path(tmp) / "wall.stl")
+        scene = TableScene(Table(), [SceneObject(id="mug", builtin="mug"),
+                                     SceneObject(id="wall", file="wall.stl", position=(*box_at, 0.0),
+                                                 quaternion=yaw_q(np.arctan2(eye[1], eye[0])))], base_dir=tmp)
+        sm = build_scene_mesh(scene)
+    hidden = observe_scene(sm, "mug", cfg, seed=2)
+    assert 0 < len(hidden.points) < 0.7 * len(o.points), (len(hidden.points), len(o.points))
+    mug2 = sm.trimesh.submesh([sm.object_faces("mug")], append=True)
+    assert np.abs(trimesh.proximity.signed_distance(mug2, hidden.points.astype(np.float64))).max() < 1e-3
+    with pytest.raises(SceneError, match="no object 'cup'"):
+        observe_scene(sm, "cup", cfg)
+
+
+def yaw_q(yaw: float):
+    return (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))

@@ -285,3 +285,33 @@ def overfit_cfg(res):
     from ifg_warp.sampler.checkpoint import load_checkpoint
 
     return load_checkpoint(res.final)["observation_cfg"]
+
+
+def test_yaw_augmented_views_turn_their_grasps(dataset, tmp_path):
+    """With yaw_augmentation each training view shows the mug turned by its own yaw: a model overfit on it samples,
+    from a turned view's cloud, the training grasps turned by that yaw (not the unturned ones)."""
+    from ifg_warp.sampler.checkpoint import load_checkpoint
+    from ifg_warp.sampler.data import turn_raw, view_yaw, yaw_matrix
+
+    res = train(tiny(dataset["folder"], tmp_path / "yaw", steps=3000, checkpoint_every=3000, batch_size=32,
+                     yaw_augmentation=True, diffusion={"sampler": "dpm"}, model={**TINY["model"], "d_model": 64}),
+                progress=False)
+    a, uid = dataset["shard"].arrays, dataset["uid"]
+    yaws = [view_yaw(uid, v) for v in range(2)]
+    v = int(np.argmax([abs(np.sin(y / 2)) for y in yaws]))  # the view turned the most
+    R = yaw_matrix(yaws[v])
+    turned = a["wrist_pos"] @ R.T
+    assert np.linalg.norm(turned - a["wrist_pos"], axis=1).min() > 0.03  # turning moves every grasp
+    # turn_raw turns positions and rotations as the matrix does
+    from ifg_warp.sampler.model import GraspCodec
+
+    codec = GraspCodec(list(a["joint_names"].astype(str)))
+    raw = codec.raw(a["wrist_pos"], a["wrist_rot"], a["grasp_q"])
+    np.testing.assert_allclose(turn_raw(raw, yaws[v]), codec.raw(turned, R @ a["wrist_rot"], a["grasp_q"]), atol=1e-12)
+    ck = load_checkpoint(res.final)
+    obj = load_unit_object(dataset["unit"], "cpu")
+    cloud = observe(obj, ck["observation_cfg"], seed=view_seed(uid, v)).points @ R.T
+    g = sample_grasps(ck, cloud, 32, seed=3)
+    d_turned = np.linalg.norm(g.wrist_pos[:, None] - turned[None], axis=2).min(1)
+    d_plain = np.linalg.norm(g.wrist_pos[:, None] - a["wrist_pos"][None], axis=2).min(1)
+    assert np.median(d_turned) < 0.02 and (d_turned < d_plain).mean() >= 0.75, (d_turned, d_plain)

@@ -5,7 +5,8 @@ sampling grasps from a checkpoint (:func:`sample_grasps`). docs/sampler.md."""
 from .bps import Bps, BpsCfg, BpsError, BpsResult, ball_points
 from .data import TrainError, TrainingData, prepare_data
 from .observations import (DepthNoiseCfg, Observation, ObservationCfg, ObservationError, add_depth_noise,
-                           backproject, centre_cloud, load_point_cloud, observation_cameras, observe, subsample)
+                           backproject, centre_cloud, load_point_cloud, observation_cameras, observe, observe_scene,
+                           subsample)
 from .refine import refine_grasps
 from .sample import SampleError, sample_grasps
 from .training import TrainCfg, TrainResult, train
@@ -13,6 +14,6 @@ from .training import TrainCfg, TrainResult, train
 __all__ = [
     "Bps", "BpsCfg", "BpsError", "BpsResult", "ball_points",
     "DepthNoiseCfg", "Observation", "ObservationCfg", "ObservationError", "add_depth_noise", "backproject",
-    "centre_cloud", "load_point_cloud", "observation_cameras", "observe", "subsample",
+    "centre_cloud", "load_point_cloud", "observation_cameras", "observe", "observe_scene", "subsample",
     "TrainError", "TrainingData", "prepare_data", "SampleError", "sample_grasps", "refine_grasps", "TrainCfg", "TrainResult", "train",
 ]

@@ -4,7 +4,9 @@ For every finished unit of the dataset: its kept grasps that pass the training f
 simulated shards, the optimiser's validity of unsimulated ones), ``views_per_unit`` depth observations of the unit's
 object (:func:`~ifg_warp.sampler.observations.observe`, each seeded by the unit id and the view number), each cloud
 centred on itself (:func:`~ifg_warp.sampler.observations.centre_cloud`) and encoded as BPS features. A training
-sample is a grasp and one of its unit's views; its wrist position moves into that view's centred frame.
+sample is a grasp and one of its unit's views; its wrist position moves into that view's centred frame. With
+``TrainCfg.yaw_augmentation`` each view sees the object turned about +z by its own yaw (:func:`view_yaw`), and the
+grasps of that view turn with it (:func:`turn_raw`).
 
 The arrays are cached in the training folder (``data-<key>.npz``, written atomically), keyed by the dataset's
 manifest and the settings that decide them, so a rerun or a resumed run does not prepare them again.
@@ -42,6 +44,8 @@ class TrainingData:
         unit_ids: (U,) the units' ids.
         key: the cache key (the dataset's manifest and the data settings).
         prompts: (U,) the units' prompts (the part each unit's grasps hold).
+        yaws: (U, V) float64 the yaw [rad] about +z each view's cloud (and its grasps) is turned by (zeros without
+            ``TrainCfg.yaw_augmentation``).
     """
 
     hand: str
@@ -54,10 +58,13 @@ class TrainingData:
     unit_ids: list
     key: str
     prompts: list = None
+    yaws: np.ndarray = None
 
     def __post_init__(self) -> None:
         if self.prompts is None:
             self.prompts = [""] * len(self.unit_ids)
+        if self.yaws is None:
+            self.yaws = np.zeros(self.centres.shape[:2])
 
     def __len__(self) -> int:
         return int(len(self.raw))
@@ -69,7 +76,7 @@ class TrainingData:
         for u in range(len(self.unit_ids)):
             g = self.raw[self.unit == u]
             for v in range(int(self.n_views[u])):
-                x = g.copy()
+                x = turn_raw(g, self.yaws[u, v])
                 x[:, :3] -= self.centres[u, v]
                 out.append(x)
         return np.concatenate(out)
@@ -80,9 +87,34 @@ def view_seed(unit_id: str, view: int) -> int:
     return int(np.random.SeedSequence((int(unit_id, 16), int(view))).generate_state(1, np.uint64)[0])
 
 
+def view_yaw(unit_id: str, view: int) -> float:
+    """The yaw [rad, in [0, 2 pi)] view ``view`` of a unit is turned by under ``TrainCfg.yaw_augmentation``."""
+    return float(np.random.default_rng((int(unit_id, 16), int(view), 1)).uniform(0.0, 2.0 * np.pi))
+
+
+def yaw_matrix(yaw: float) -> np.ndarray:
+    """(3, 3) rotation by ``yaw`` [rad] about +z."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def turn_raw(raw: np.ndarray, yaw) -> np.ndarray:
+    """Grasp vectors (B, D) (:meth:`GraspCodec.raw` layout: position, the rotation's first two columns, joints) of
+    grasps turned about +z by ``yaw`` [rad] (a number or (B,)); a copy."""
+    raw = np.array(raw, np.float64)
+    yaw = np.broadcast_to(np.asarray(yaw, np.float64), (len(raw),))
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    for k in (0, 3, 6):
+        x, y = raw[:, k].copy(), raw[:, k + 1].copy()
+        raw[:, k:k + 1] = c * x[:, None] - s * y[:, None]
+        raw[:, k + 1:k + 2] = s * x[:, None] + c * y[:, None]
+    return raw
+
+
 def data_key(cfg, manifest_bytes: bytes) -> str:
     """16 hex digits of SHA-256 over the manifest and the settings that decide the training data."""
-    d = {k: cfg.to_dict()[k] for k in ("min_label", "valid_only", "views_per_unit", "observation", "bps", "pregrasp")}
+    keys = ("min_label", "valid_only", "views_per_unit", "observation", "bps", "pregrasp", "yaw_augmentation")
+    d = {k: cfg.to_dict()[k] for k in keys}
     h = hashlib.sha256(manifest_bytes)
     h.update(json.dumps(d, sort_keys=True).encode())
     return h.hexdigest()[:16]
@@ -134,7 +166,7 @@ def prepare_data(cfg, bps, *, warp_device=None, progress: bool = False) -> Train
     done = [(u, r) for u, r in man.units.items() if r["state"] == "done" and int(r.get("n_grasps", 0)) > 0]
 
     hand = names = None
-    raws, units, centres, feats, counts, ids, prompts = [], [], [], [], [], [], []
+    raws, units, centres, feats, counts, ids, prompts, yaws = [], [], [], [], [], [], [], []
     V = cfg.views_per_unit
     for uid, rec in tqdm(done, desc="ifg-warp train: observations", unit="unit", disable=not progress,
                          dynamic_ncols=True):
@@ -154,14 +186,16 @@ def prepare_data(cfg, bps, *, warp_device=None, progress: bool = False) -> Train
             raise TrainError(f"{where} holds grasps of the hand {shard.attrs['hand']!r} with joints {jn}, the others "
                              f"{hand!r} with {names}: train on one hand")
         obj = load_unit_object(Unit.from_dict(rec["unit"]), warp_device)
-        clouds, cs = [], []
+        clouds, cs, ys = [], [], []
         for v in range(V):
             o = observe(obj, cfg.observation, seed=view_seed(uid, v), device=warp_device)
             if len(o.points) == 0:
                 continue
-            p, c = centre_cloud(o.points)
+            yaw = view_yaw(uid, v) if cfg.yaw_augmentation else 0.0
+            p, c = centre_cloud(o.points @ yaw_matrix(yaw).T if yaw else o.points)
             clouds.append(p)
             cs.append(c)
+            ys.append(yaw)
         if not clouds:
             continue
         codec = GraspCodec(names, pregrasp=cfg.pregrasp)
@@ -174,6 +208,9 @@ def prepare_data(cfg, bps, *, warp_device=None, progress: bool = False) -> Train
         c[:len(cs)] = cs
         feats.append(f)
         centres.append(c)
+        y = np.zeros(V)
+        y[:len(ys)] = ys
+        yaws.append(y)
         counts.append(len(clouds))
         ids.append(uid)
         prompts.append(str(rec["unit"].get("prompt", "")))
@@ -183,7 +220,7 @@ def prepare_data(cfg, bps, *, warp_device=None, progress: bool = False) -> Train
                          f"none passes the filter {what}, or no view saw the object)")
     data = TrainingData(hand=hand, joint_names=names, raw=np.concatenate(raws), unit=np.concatenate(units),
                         centres=np.stack(centres), feats=np.stack(feats), n_views=np.array(counts, np.int64),
-                        unit_ids=ids, key=key, prompts=prompts)
+                        unit_ids=ids, key=key, prompts=prompts, yaws=np.stack(yaws))
     save_data(cache, data)
     return data
 
@@ -197,7 +234,7 @@ def save_data(path: Path, data: TrainingData) -> Path:
     try:
         with open(tmp, "wb") as f:
             np.savez(f, raw=data.raw, unit=data.unit, centres=data.centres, feats=data.feats, n_views=data.n_views,
-                     meta=np.array(meta))
+                     yaws=data.yaws, meta=np.array(meta))
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -212,7 +249,7 @@ def load_data(path: Path, key: str) -> TrainingData:
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            arrs = {k: z[k] for k in ("raw", "unit", "centres", "feats", "n_views")}
+            arrs = {k: z[k] for k in ("raw", "unit", "centres", "feats", "n_views") + (("yaws",) if "yaws" in z else ())}
     except Exception as e:
         raise TrainError(f"the cached training data {str(path)!r} cannot be read ({type(e).__name__}: {e}): "
                          "delete it to prepare the data again") from e

@@ -176,10 +176,13 @@ def observation_cameras(obj, cfg: ObservationCfg, rng: np.random.Generator):
     return Cameras(eye, look_at(eye, c), f, f, (cfg.width - 1) / 2.0, (cfg.height - 1) / 2.0, cfg.width, cfg.height)
 
 
-def observe(obj, cfg: ObservationCfg | None = None, *, seed: int = 0, cameras=None, device=None) -> Observation:
+def observe(obj, cfg: ObservationCfg | None = None, *, seed: int = 0, cameras=None, device=None,
+            keep_faces=None) -> Observation:
     """Depth views of ``obj`` (an ``ObjectMesh`` or ``trimesh.Trimesh``, metres) from random cameras (or the given
     ``cameras``), with the sensor noise of ``cfg.noise``, back-projected to one cloud in the object frame and
-    subsampled to ``cfg.max_points``. The same seed gives the same observation."""
+    subsampled to ``cfg.max_points``. ``keep_faces``: face indices of the target (the rest of the mesh is rendered,
+    so it occludes, but its pixels are left out of the mask and the cloud). The same seed gives the same
+    observation."""
     from ..rendering import render
 
     cfg = cfg or ObservationCfg()
@@ -187,7 +190,17 @@ def observe(obj, cfg: ObservationCfg | None = None, *, seed: int = 0, cameras=No
     cams = cameras if cameras is not None else observation_cameras(obj, cfg, rng)
     res = render(obj, cams, device=device, outputs=("depth",))
     depth = np.asarray(res.depth, np.float32)
-    mask = np.asarray(res.face_ids) >= 0
+    fid = np.asarray(res.face_ids)
+    if keep_faces is None:
+        mask = fid >= 0
+    else:
+        n_faces = len(getattr(obj, "trimesh", obj).faces)
+        keep = np.zeros(n_faces + 1, bool)  # the last entry: no hit (-1)
+        kf = np.asarray(keep_faces, np.int64).reshape(-1)
+        if kf.size and (kf.min() < 0 or kf.max() >= n_faces):
+            raise ObservationError(f"keep_faces holds face indices outside [0, {n_faces})")
+        keep[kf] = True
+        mask = keep[fid]
     if cfg.noise is not None:
         depth = add_depth_noise(depth, cfg.noise, rng)
     pts, views = [], []
@@ -200,6 +213,22 @@ def observe(obj, cfg: ObservationCfg | None = None, *, seed: int = 0, cameras=No
     points, view = np.concatenate(pts), np.concatenate(views)
     points, view = subsample(points, cfg.max_points, rng, view)
     return Observation(points=points.astype(np.float32), view=view, depth=depth, mask=mask, cameras=cams)
+
+
+def observe_scene(scene_mesh, target: str, cfg: ObservationCfg | None = None, *, seed: int = 0, device=None
+                  ) -> Observation:
+    """Depth views of one object of a tabletop scene (a :class:`~ifg_warp.scenes.SceneMesh`, world frame, +z up):
+    cameras placed around the target as :func:`observe` places them (``cfg.elevation_deg`` above the table), the
+    whole scene rendered (the neighbours and the table occlude), the cloud cut to the target's pixels (the
+    instance mask a segmenter would give). Points in the **world frame** [m]: a sampler trained with
+    ``TrainCfg.yaw_augmentation`` takes them as they are; its grasps come back in the world frame
+    (``scene_mesh.poses[i]`` maps the target's object frame to it)."""
+    cfg = cfg or ObservationCfg()
+    faces = scene_mesh.object_faces(target)  # refuses an unknown target, naming the scene's objects
+    tm = scene_mesh.trimesh
+    part = tm.submesh([faces], append=True)
+    cams = observation_cameras(part, cfg, np.random.default_rng(seed))
+    return observe(tm, cfg, seed=seed, cameras=cams, device=device, keep_faces=faces)
 
 
 def centre_cloud(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -67,6 +67,9 @@ class TrainCfg(ConfigIO):
         device: torch device (cpu, cuda, cuda:1); the observations and BPS run on the matching Warp device.
         mixed_precision: bf16 autocast of the forward pass on CUDA (ignored on the CPU).
         pregrasp: the grasp vector carries the pregrasp joints too (else the sampler derives them).
+        yaw_augmentation: every view sees the object turned about +z by its own seeded yaw, its grasps turned with
+            it (:func:`~ifg_warp.sampler.data.view_yaw`): the model then takes clouds of the object at any yaw in a
+            gravity-aligned frame (+z up), as a camera over a table sees it; off, clouds in the object frame only.
         prompt: condition the model on each unit's prompt, embedded by the shipped MiniLM (extra ``embed``;
             ``model.prompt_dim`` becomes its width, 384), so one model serves several parts of one object;
             sampling then takes a prompt.
@@ -93,6 +96,7 @@ class TrainCfg(ConfigIO):
     device: str = "cpu"
     mixed_precision: bool = True
     pregrasp: bool = False
+    yaw_augmentation: bool = False
     prompt: bool = False
 
     def __post_init__(self) -> None:
@@ -106,7 +110,7 @@ class TrainCfg(ConfigIO):
                 for v in self.min_label.values()):
             c.fail("min_label", self.min_label, f"a mapping of tasks of {TASKS} to thresholds in [0, 1]")
         self.min_label = {str(k): float(v) for k, v in self.min_label.items()}
-        c.flag("valid_only", "mixed_precision", "pregrasp", "prompt")
+        c.flag("valid_only", "mixed_precision", "pregrasp", "yaw_augmentation", "prompt")
         from ..regions.segmenters.text_embedding import TEXT_EMBEDDING_DIM
 
         if self.prompt and self.model.prompt_dim == 0:
@@ -202,6 +206,8 @@ class Trainer:
         self.centres = torch.as_tensor(data.centres, dtype=f32, device=dev)
         self.feats = torch.as_tensor(data.feats, dtype=f32, device=dev)
         self.n_views = torch.as_tensor(data.n_views, device=dev)
+        self.yaw_cos = torch.as_tensor(np.cos(data.yaws), dtype=f32, device=dev)
+        self.yaw_sin = torch.as_tensor(np.sin(data.yaws), dtype=f32, device=dev)
         self.prompt_table = prompt_table(data.prompts) if cfg.prompt else None
         self.prompt_emb = (torch.as_tensor(np.stack([self.prompt_table[p] for p in data.prompts]), device=dev)
                            if cfg.prompt else None)
@@ -241,6 +247,10 @@ class Trainer:
         nv = self.n_views[u]
         v = torch.minimum((r.to(self.dev) * nv).long(), nv - 1)
         x = self.raw[idx].clone()
+        c, s = self.yaw_cos[u, v][:, None], self.yaw_sin[u, v][:, None]
+        for k in (0, 3, 6):  # the view's yaw turns the position and the rotation's two columns (data.turn_raw)
+            a, b = x[:, k:k + 1].clone(), x[:, k + 1:k + 2].clone()
+            x[:, k:k + 1], x[:, k + 1:k + 2] = c * a - s * b, s * a + c * b
         x[:, :3] -= self.centres[u, v]
         prompt = None if self.prompt_emb is None else self.prompt_emb[u]
         return (x - self.mean) / self.std, self.feats[u, v], prompt
