@@ -204,6 +204,7 @@ class Failure(OptionEnum):
 
     SUCCESS = "success"
     START_COLLISION = "start_collision"
+    SCENE_COLLISION = "scene_collision"  #: the hand starts in a neighbour or below the table (scenes)
     NAN = "nan"
     DROPPED = "dropped"
     SLIPPED_POS = "slipped_pos"

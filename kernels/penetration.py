@@ -4,7 +4,9 @@ hand in the scene.
 * E_pen = sum_j max(0, depth_box(o_j)) over object surface samples o_j and hand collision boxes
         + sum_k max(0, -d(h_k)) over hand surface samples h_k   [m];
 * E_table = sum_k max(0, offset - n_table . h_k)   [m];
-* E_scene = sum_k,m max(0, -d_m(h_k)) over the scene meshes m (clutter)   [m].
+* E_scene = sum_k,m max(0, -d_m(h_k)) over the scene meshes m (clutter)   [m];
+* per-group tables (:func:`launch_group_tables`): E_table of a plane per group of grasps (scenes batched together,
+  each grasp's table in its own object's frame).
 
 d is the signed distance to a mesh, positive outside (:func:`ifg_warp.kernels.sdf.inside_query`). Hand
 samples outside the object's bounding box, or proven outside by its coarse SDF grid
@@ -108,22 +110,69 @@ def _scene_kernel(
     scene_winding_in: wp.array(dtype=int),
     scene_shell_in: wp.array(dtype=float),
     scene_max_dist_in: wp.array(dtype=float),
+    scene_group_in: wp.array(dtype=int),
+    scene_lower_in: wp.array(dtype=wp.vec3),
+    scene_upper_in: wp.array(dtype=wp.vec3),
+    grasp_group_in: wp.array(dtype=int),
     weights_in: wp.array(dtype=float),
     grad: int,
     terms_out: wp.array2d(dtype=float),
     link_gpos_out: wp.array2d(dtype=wp.vec3),
     link_grot_out: wp.array2d(dtype=wp.mat33),
+    scene_pen_out: wp.array(dtype=float),
 ):
-    """Hand surface samples inside other scene meshes (clutter)."""
+    """Hand surface samples inside the scene meshes (clutter) of the grasp's group; the deepest depth per grasp
+    goes to ``scene_pen_out`` (atomic max). Samples outside a mesh's (padded) bounding box skip its BVH."""
     b, k, m = wp.tid()
+    grp = scene_group_in[m]
+    if grp >= 0 and grp != grasp_group_in[b]:
+        return
     l = pt_link_in[k]
     a = pt_pos_in[k]
     h = link_pos_in[b, l] + link_rot_in[b, l] * a
+    if not in_box(h, scene_lower_in[m], scene_upper_in[m]):
+        return
     q = inside_query(scene_mesh_in[m], scene_winding_in[m], scene_shell_in[m], h, NEAR_QUERY, scene_max_dist_in[m])
     if q.hit == 1 and q.d < 0.0:
         wp.atomic_add(terms_out, b, TERM_SCENE, -q.d)
+        wp.atomic_max(scene_pen_out, b, -q.d)
         if grad == 1:
             add_point_grad(link_gpos_out, link_grot_out, b, l, -weights_in[TERM_SCENE] * q.g, a)
+
+
+@wp.kernel
+def _group_tables_kernel(
+    link_pos_in: wp.array2d(dtype=wp.vec3),
+    link_rot_in: wp.array2d(dtype=wp.mat33),
+    pt_link_in: wp.array(dtype=int),
+    pt_pos_in: wp.array(dtype=wp.vec3),
+    grasp_group_in: wp.array(dtype=int),
+    table_normal_in: wp.array(dtype=wp.vec3),
+    table_offset_in: wp.array(dtype=float),
+    table_use_in: wp.array(dtype=int),
+    weights_in: wp.array(dtype=float),
+    grad: int,
+    terms_out: wp.array2d(dtype=float),
+    link_gpos_out: wp.array2d(dtype=wp.vec3),
+    link_grot_out: wp.array2d(dtype=wp.mat33),
+    scene_pen_out: wp.array(dtype=float),
+):
+    """Hand surface samples below the table plane of the grasp's group (E_table); deepest depth per grasp into
+    ``scene_pen_out`` (atomic max)."""
+    b, k = wp.tid()
+    grp = grasp_group_in[b]
+    if table_use_in[grp] == 0:
+        return
+    l = pt_link_in[k]
+    a = pt_pos_in[k]
+    h = link_pos_in[b, l] + link_rot_in[b, l] * a
+    n = table_normal_in[grp]
+    s = wp.dot(n, h) - table_offset_in[grp]
+    if s < 0.0:
+        wp.atomic_add(terms_out, b, TERM_TABLE, -s)
+        wp.atomic_max(scene_pen_out, b, -s)
+        if grad == 1:
+            add_point_grad(link_gpos_out, link_grot_out, b, l, -weights_in[TERM_TABLE] * n, a)
 
 
 @wp.kernel
@@ -201,7 +250,8 @@ def launch_hand_points(link_pos_in, link_rot_in, pt_link_in, pt_pos_in, obj: Obj
 
 
 def launch_scene(link_pos_in, link_rot_in, pt_link_in, pt_pos_in, scene_mesh_in, scene_winding_in, scene_shell_in,
-                 scene_max_dist_in, weights_in, grad: bool, terms_out, link_gpos_out, link_grot_out, device=None):
+                 scene_max_dist_in, scene_group_in, scene_lower_in, scene_upper_in, grasp_group_in, weights_in,
+                 grad: bool, terms_out, link_gpos_out, link_grot_out, scene_pen_out, device=None):
     """Hand surface samples in the scene meshes (E_scene), one thread per (grasp, sample, mesh).
 
     Args:
@@ -210,15 +260,45 @@ def launch_scene(link_pos_in, link_rot_in, pt_link_in, pt_pos_in, scene_mesh_in,
         scene_mesh_in: (M,) ``wp.uint64`` mesh ids; scene_winding_in: (M,) int 1 to sign by winding number;
             scene_shell_in: (M,) float half wall thickness of shell meshes [m] (0: solids);
             scene_max_dist_in: (M,) inside-query radius [m].
+        scene_group_in: (M,) int group of each mesh: it acts on the grasps b with ``grasp_group_in[b]`` equal to
+            it (-1: on every grasp); grasp_group_in: (B,) int group of every grasp.
+        scene_lower_in, scene_upper_in: (M,) ``wp.vec3`` a box [m] holding each mesh and every point its inside
+            query can call inside (the bounding box grown by the shell half thickness); samples outside skip it.
         weights_in: (N_TERMS,) term weights; grad: also accumulate the link pose gradients.
         terms_out: (B, N_TERMS), added into (E_scene).
         link_gpos_out, link_grot_out: (B, L) link pose gradients, added into when ``grad``.
+        scene_pen_out: (B,) deepest hand depth in a scene mesh [m] (atomic max; zero it first).
         device: Warp device (None: Warp's default device, as ``wp.launch``).
     """
     wp.launch(_scene_kernel, dim=(link_pos_in.shape[0], pt_link_in.shape[0], scene_mesh_in.shape[0]), device=device,
               inputs=[link_pos_in, link_rot_in, pt_link_in, pt_pos_in, scene_mesh_in, scene_winding_in,
-                      scene_shell_in, scene_max_dist_in, weights_in, int(grad)],
-              outputs=[terms_out, link_gpos_out, link_grot_out])
+                      scene_shell_in, scene_max_dist_in, scene_group_in, scene_lower_in, scene_upper_in,
+                      grasp_group_in, weights_in, int(grad)],
+              outputs=[terms_out, link_gpos_out, link_grot_out, scene_pen_out])
+
+
+def launch_group_tables(link_pos_in, link_rot_in, pt_link_in, pt_pos_in, grasp_group_in, table_normal_in,
+                        table_offset_in, table_use_in, weights_in, grad: bool, terms_out, link_gpos_out, link_grot_out,
+                        scene_pen_out, device=None):
+    """Hand surface samples below a table plane per group of grasps (E_table = sum_k max(0, offset - n . h_k)),
+    one thread per (grasp, sample): the table of a scene in the frame of the object that group grasps.
+
+    Args:
+        link_pos_in, link_rot_in: (B, L) link poses [m]; pt_link_in, pt_pos_in: (K,) hand samples as
+            :func:`launch_hand_points`.
+        grasp_group_in: (B,) int group of every grasp, indexing the (G,) tables.
+        table_normal_in: (G,) ``wp.vec3`` unit normals (towards the free side); table_offset_in: (G,) n . x of
+            each plane [m]; table_use_in: (G,) int 0 = that group has no table.
+        weights_in: (N_TERMS,) term weights; grad: also accumulate the link pose gradients.
+        terms_out: (B, N_TERMS), added into (E_table).
+        link_gpos_out, link_grot_out: (B, L) link pose gradients, added into when ``grad``.
+        scene_pen_out: (B,) deepest depth below the plane [m] (atomic max).
+        device: Warp device (None: Warp's default device, as ``wp.launch``).
+    """
+    wp.launch(_group_tables_kernel, dim=(link_pos_in.shape[0], pt_link_in.shape[0]), device=device,
+              inputs=[link_pos_in, link_rot_in, pt_link_in, pt_pos_in, grasp_group_in, table_normal_in,
+                      table_offset_in, table_use_in, weights_in, int(grad)],
+              outputs=[terms_out, link_gpos_out, link_grot_out, scene_pen_out])
 
 
 def launch_object_in_boxes(link_pos_in, link_rot_in, box_link_in, box_pos_in, box_rot_in, box_half_in, hand_center,

@@ -107,6 +107,8 @@ class TorchGraspEnergy:
         cfg: EnergyCfg (default ``EnergyCfg()``).
         region_faces: per object, face indices of the useful region (or None).
         scene: optional list of ObjectMesh obstacles shared by all grasps.
+        obstacles: optional list with one :class:`~ifg_warp.synthesis.Obstacles` (or None) per object: its meshes
+            (E_scene) and table plane (E_table) act on that object's grasps only.
         device: torch device ("cpu", "cuda", ...).
         dtype: torch.float64 (default, the oracle) or torch.float32.
         seed: seed of the object surface samples (``GraspEnergy`` uses the same).
@@ -118,7 +120,8 @@ class TorchGraspEnergy:
     """
 
     def __init__(self, hand, objects: list, grasp_obj, cfg: EnergyCfg | None = None, *, region_faces=None,
-                 scene=None, device="cpu", dtype=torch.float64, seed: int = 0, chunk_elems: int = 1 << 21,
+                 scene=None, obstacles=None, device="cpu", dtype=torch.float64, seed: int = 0,
+                 chunk_elems: int = 1 << 21,
                  object_samples=None, aabb_prefilter: bool = False):
         self.cfg = cfg = cfg or EnergyCfg()
         self.aabb_prefilter = bool(aabb_prefilter)
@@ -183,6 +186,15 @@ class TorchGraspEnergy:
             self.region.append(TorchMesh.from_arrays(sub.vertices, sub.faces, False, dtype, self.device))
         self.scene = [(TorchMesh.from_object(s, dtype, self.device), float(np.float32(s.size))) for s in (scene or [])]
         self.groups = [torch.as_tensor(np.where(grasp_obj == o)[0], device=self.device) for o in range(len(objects))]
+        obstacles = list(obstacles) if obstacles is not None else [None] * len(objects)
+        if len(obstacles) != len(objects):
+            raise ValueError(f"obstacles needs one entry per object ({len(objects)}), got {len(obstacles)}")
+        # per object: its obstacle meshes (with their inside-query radius) and its table (unit normal, offset)
+        self.group_scene = [[(TorchMesh.from_object(m, dtype, self.device), float(np.float32(m.size)))
+                             for m in (ob.meshes if ob is not None else [])] for ob in obstacles]
+        self.group_table = [None if ob is None or ob.table is None else
+                            (t(np.asarray(ob.table[0], np.float64)), float(np.float32(ob.table[1])))
+                            for ob in obstacles]
 
     @classmethod
     def from_grasp_energy(cls, ge, *, device="cpu", dtype=torch.float64, chunk_elems: int = 1 << 21,
@@ -190,7 +202,8 @@ class TorchGraspEnergy:
         """The torch twin of an existing :class:`~ifg_warp.synthesis.GraspEnergy` (reuses its object samples)."""
         objs = ge.objects.objects
         return cls(ge.hand, objs, ge.grasp_obj, ge.cfg, region_faces=ge.objects.region_faces,
-                   scene=getattr(ge, "_scene_objects", None) if ge.scene is not None else None, device=device,
+                   scene=getattr(ge, "_scene_objects", None) or None, obstacles=getattr(ge, "obstacles", None),
+                   device=device,
                    dtype=dtype, chunk_elems=chunk_elems, object_samples=ge.objects.samples_np,
                    aabb_prefilter=aabb_prefilter)
 
@@ -305,6 +318,12 @@ class TorchGraspEnergy:
             table = torch.clamp(-s, min=0.0).sum(1)
         else:
             table = torch.zeros_like(pen_h)
+        for o, tab in enumerate(self.group_table):  # the obstacles' tables, each on its object's grasps
+            idx = self.groups[o]
+            if tab is None or idx.numel() == 0:
+                continue
+            s = (h[idx] * tab[0]).sum(-1) - tab[1]
+            table = table.index_add(0, idx, torch.clamp(-s, min=0.0).sum(1))
         return torch.stack([pen_h, table], 1)
 
     def object_in_boxes(self, link_pos, link_rot):
@@ -354,6 +373,12 @@ class TorchGraspEnergy:
         tot = torch.zeros(B, dtype=h.dtype, device=self.device)
         for mesh, md in self.scene:
             tot = tot + self._inside_depth(h.reshape(-1, 3), mesh, md).reshape(B, K).sum(1)
+        for o, meshes in enumerate(self.group_scene):  # the obstacles' meshes, each on its object's grasps
+            idx = self.groups[o]
+            for mesh, md in meshes:
+                if idx.numel():
+                    hh = h[idx]
+                    tot = tot.index_add(0, idx, self._inside_depth(hh.reshape(-1, 3), mesh, md).reshape(-1, K).sum(1))
         return tot
 
     # ------------------------------------------------------------------ full energy
@@ -374,7 +399,7 @@ class TorchGraspEnergy:
         pen = hp[:, 0] + self.object_in_boxes(lp, lr)
         spen = self.self_penetration(lp, lr)
         joints = self.joint_limits(q)
-        scene = self.scene_term(lp, lr) if self.scene else zero
+        scene = self.scene_term(lp, lr) if self.scene or any(self.group_scene) else zero
         terms = torch.stack([con[:, 0], con[:, 1], pen, spen, joints, hp[:, 1], scene, con[:, 2], con[:, 3]], 1)
         return terms @ self.weights, terms
 

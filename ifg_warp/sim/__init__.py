@@ -45,7 +45,7 @@ from .result import EvalResult
 # its parts
 from .collision import object_pieces, object_pieces_for
 from .known_cases import box_cage_grasp
-from .scene import HandObjectTemplate, SceneLayout
+from .scene import HandObjectTemplate, SceneLayout, Surroundings
 from .scene_cache import clear_scene_cache
 from .timeline import TASKS, schedule, task_runs
 from .verdicts import trial_verdicts
@@ -53,6 +53,7 @@ from .verdicts import trial_verdicts
 __all__ = [
     "SimCfg", "PhysicsCfg", "ContactCfg", "ObjectCfg", "DriveCfg", "ProtocolCfg", "SuccessCfg", "BackendCfg",
     "evaluate", "filter_grasps", "EvalResult", "Failure",
-    "object_pieces", "object_pieces_for", "box_cage_grasp", "HandObjectTemplate", "SceneLayout", "clear_scene_cache",
+    "object_pieces", "object_pieces_for", "box_cage_grasp", "HandObjectTemplate", "SceneLayout", "Surroundings",
+    "clear_scene_cache",
     "TASKS", "schedule", "task_runs", "trial_verdicts",
 ]

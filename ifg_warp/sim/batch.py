@@ -21,7 +21,8 @@ class TrialBatch:
     ``launch_advance`` increments the counter. With MuJoCo Warp on CUDA (``SimCfg.backend.cuda_graph``), ``graph_steps``
     such steps are captured into a CUDA graph and replayed; the graphs are kept (every buffer they touch is
     reused in place), so later tasks and batches replay them without a new capture. The step results come
-    back to the host once, at the end of :meth:`run`.
+    back to the host once, at the end of :meth:`run`. With neighbours in the template (``Surroundings``) the largest
+    displacement of each one's bounding-box corners is tracked too (``launch_track_points``).
     """
 
     #: capture Warp graphs on the CPU too (Warp's CPU graph replay, MuJoCo Warp only): a test hook of the capture
@@ -93,6 +94,16 @@ class TrialBatch:
         self.d_overflow_step = ovf if ok else None  # another layout: no check rather than a failing launch
         self.d_overflow = None if self.d_overflow_step is None else wp.zeros(n, dtype=wp.int32, device=dev)
         self.overflow = None
+        # neighbours (Surroundings): the largest displacement of each one's bounding-box corners per trial
+        nbb = L.neighbour_body
+        self.n_neighbours = 0 if nbb is None else int(nbb.shape[1])
+        if self.n_neighbours:
+            self.nb_corners = template.surroundings.corners()  # (M, 8, 3) body frame
+            self.d_nb_body = i32(nbb)
+            self.d_nb_points = wp.array(self.nb_corners, dtype=wp.vec3d, device=dev)
+            self.d_nb_start = wp.zeros((n, self.n_neighbours, 8), dtype=wp.vec3d, device=dev)
+            self.d_nb_max, self.d_nb_snap = (wp.zeros((n, self.n_neighbours), dtype=wp.float64, device=dev)
+                                             for _ in range(2))
         self._scheds = {}  # task -> (schedule dict, device arrays)
         self._graphs = {}  # (task, id(s0)) -> captured graph
         self.stepped = False
@@ -146,6 +157,14 @@ class TrialBatch:
         self.ctl.joint_target_q.assign(self._tgt_q0)
         self.ctl.joint_target_qd.zero_()
         self.body_q0 = self.s0.body_q.numpy().copy()
+        if self.n_neighbours:
+            from ..hand.rotations import quat_xyzw_to_matrix
+
+            bq = self.body_q0[self.layout.neighbour_body].astype(np.float64)  # (n, M, 7)
+            Rn = quat_xyzw_to_matrix(bq[..., 3:])
+            self.d_nb_start.assign(bq[..., None, :3] + np.einsum("nmij,mej->nmei", Rn, self.nb_corners))
+            self.d_nb_max.zero_()
+            self.d_nb_snap.zero_()
         if task not in self._scheds:  # uploaded once per task and kept: captured graphs read these buffers
             sc = schedule(task, cfg)
             f64 = lambda a: wp.array(np.ascontiguousarray(a, dtype=np.float64), dtype=wp.float64, device=dev)  # noqa: E731
@@ -184,6 +203,9 @@ class TrialBatch:
                        self.s0.body_q, int(L.bodies_per_copy), self.d_palm_body, self.d_object_body, self.d_com,
                        self.d_p_ref, self.d_R_ref, self.d_max_dp, self.d_max_dr, self.d_last_dp, self.d_nan,
                        self.d_snap, device=dev)
+        if self.n_neighbours:
+            K.launch_track_points(self.d_step, nst, int(sc["lift_end_step"]), self.s0.body_q, self.d_nb_body,
+                                  self.d_nb_points, self.d_nb_start, self.d_nb_max, self.d_nb_snap, device=dev)
         if self.d_overflow is not None:
             K.launch_overflow(self.d_overflow_step, self.d_overflow, device=dev)
         K.launch_advance(self.d_step, device=dev)
@@ -261,6 +283,10 @@ class TrialBatch:
             sn = self.d_snap.numpy()
             out["lift_end"] = dict(max_dp=sn[:, 0].copy(), max_dr=sn[:, 1].copy(), last_dp=sn[:, 2].copy(),
                                    nan=sn[:, 3] != 0, palm_rise=np.nan_to_num(sn[:, 4] - z0))
+        if self.n_neighbours:  # (n, M) largest displacement of each neighbour [m]
+            out["final"]["neighbour_dp"] = self.d_nb_max.numpy().copy()
+            if "lift_end" in out:
+                out["lift_end"]["neighbour_dp"] = self.d_nb_snap.numpy().copy()
         return out
 
 

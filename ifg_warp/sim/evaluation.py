@@ -14,7 +14,8 @@ from ..runtime.args import check_cfg, check_float, check_int
 from .batch import TrialBatch
 from .scene import HAND_NAME, SIM_HAND_NAMES
 from .scene_cache import SCENES
-from .start_check import start_penetration
+from .start_check import box_lattice, boxes_in_object_frames, start_penetration
+from .scene import Surroundings
 from .config import SimCfg
 from ..enums import Backend, Failure
 from .result import EvalResult
@@ -122,7 +123,8 @@ def check_evaluate_args(grasps, mesh, tasks, perturbations, cfg) -> tuple[SimCfg
 
 
 def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg: SimCfg | None = None,
-             device=None, progress: bool = False, _targets=None) -> EvalResult:
+             device=None, progress: bool = False, surroundings: Surroundings | None = None,
+             _targets=None) -> EvalResult:
     """Simulate every grasp (and ``perturbations`` noisy copies) on ``mesh`` for each task.
 
     Args:
@@ -136,6 +138,11 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
         cfg: :class:`SimCfg` (None: the defaults).
         device: Warp device; CPU runs MuJoCo C (copies packed into one world), CUDA runs MuJoCo Warp.
         progress: show a progress bar (tqdm) over the simulated trials, with build / step seconds.
+        surroundings: neighbours (free bodies) and a table around the object (:class:`Surroundings`, the trial's
+            object frame; set ``cfg.object.table_height`` to its top): the result then also holds, per trial, how far
+            each neighbour was moved (``neighbour_displacement``) and, per grasp, how deep the hand's boxes start in
+            each neighbour and below the table (``scene_start_penetration``); a start deeper than
+            ``success.start_penetration_tol`` fails as ``scene_collision``. Runs in one process.
     Returns:
         :class:`EvalResult`.
 
@@ -144,13 +151,17 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     """
     cfg, tasks, perturbations = check_evaluate_args(grasps, mesh, tasks, perturbations, cfg)
     cfg.validate()  # fields set in place since construction
+    if surroundings is not None and not isinstance(surroundings, Surroundings):
+        raise ValueError(f"surroundings must be a Surroundings or None, got {type(surroundings).__name__}")
+    if surroundings is not None and cfg.object.table_height is None and surroundings.table_center is not None:
+        raise ValueError("surroundings has a table: set SimCfg.object.table_height to its top")
     B, J = grasps.grasp_q.shape
     dev = resolve_device(device)
     backend = cfg.backend.name
     if backend == Backend.MUJOCO_C and dev.is_cuda:
         raise ValueError("SimCfg.backend.name='mujoco_c' runs on the CPU; pass device='cpu'")
     use_cpu = (not dev.is_cuda) if backend == Backend.AUTO else backend == Backend.MUJOCO_C
-    if use_cpu and int(cfg.backend.cpu_workers) > 1 and B > 1 and _targets is None:
+    if use_cpu and int(cfg.backend.cpu_workers) > 1 and B > 1 and _targets is None and surroundings is None:
         # split before any scene work: each worker decomposes and builds its own scene anyway
         hand = load_hand(grasps.hand)
         order = [hand.joint_names.index(n) for n in grasps.joint_names]
@@ -158,7 +169,8 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                                    hand.upper[order], cfg.protocol.seed)
         return _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq)
     t0 = time.perf_counter()
-    scene = SCENES.scene_for(mesh, grasps.object_scale, cfg, grasps.joint_names)  # kept from the last call, or built
+    # kept from the last call, or built
+    scene = SCENES.scene_for(mesh, grasps.object_scale, cfg, grasps.joint_names, surroundings)
     pieces, planes, check_points, template = scene.pieces, scene.planes, scene.check_points, scene.template
     if _targets is None:
         gq, sq = perturbed_targets(grasps, perturbations, cfg.protocol.joint_noise_std, template.lower, template.upper,
@@ -173,6 +185,9 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     rot_change = np.zeros((B, T, D))
     start_pen = np.zeros(B)
     palm_rise = np.zeros((B, T, D))
+    M = 0 if surroundings is None else len(surroundings.neighbours)
+    nb_dp = np.zeros((B, T, D, M))
+    scene_start = np.zeros((B, M + 1))  # the hand's start depth in each neighbour, then below the table [m]
     t_build = time.perf_counter() - t0
     batch = cfg.backend.cpu_batch_size if use_cpu else cfg.backend.gpu_batch_size
     # flat trial list: (grasp b, trial k); every trial runs the schedules of ``runs`` (one per trial when
@@ -230,6 +245,8 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
             for i, p in zip(todo, pen):
                 start_pen[b_idx[i]] = p
                 pen_done[b_idx[i]] = True
+            if surroundings is not None:
+                scene_start[b_idx[todo]] = surroundings_start_penetration(run, m, scene, cfg, todo)
         t_pen += time.perf_counter() - tp
         for ri, (rtask, verdicts) in enumerate(runs):
             ts = time.perf_counter()
@@ -255,7 +272,10 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                 r_ = {key: np.asarray(v)[:n_real] for key, v in out[which].items()}
                 pos_change[b, ti, k], rot_change[b, ti, k] = r_["max_dp"], r_["max_dr"]
                 palm_rise[b, ti, k] = r_["palm_rise"]
-                r = trial_verdicts(start_pen[b], r_, cfg)
+                if M:
+                    nb_dp[b, ti, k] = r_["neighbour_dp"]
+                r = trial_verdicts(start_pen[b], r_, cfg,
+                                   None if surroundings is None else scene_start[b].max(axis=1))
                 reason[b, ti, k] = r
                 success[b, ti, k] = r == Failure.SUCCESS.value
             if bar is not None:
@@ -298,7 +318,32 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
                                        start_check=t_pen, step=t_step, capture=t_capture,
                                        total=time.perf_counter() - t0)
     return EvalResult(tasks, success, reason.astype(str), label, pos_change, rot_change, start_pen, palm_rise, gq, sq,
-                      list(grasps.joint_names), settings)
+                      list(grasps.joint_names), settings,
+                      neighbour_displacement=None if surroundings is None else nb_dp,
+                      scene_start_penetration=None if surroundings is None else scene_start)
+
+
+def surroundings_start_penetration(run: TrialBatch, model, scene, cfg: SimCfg, copies) -> np.ndarray:
+    """(len(copies), M + 1) deepest start overlap [m] of each copy's hand collision boxes with each neighbour of the
+    template's :class:`Surroundings` (the start check of the object, on the neighbour's pieces) and, last, below the
+    table top (``cfg.object.table_height``; box lattice points under it; 0 without a table)."""
+    import dataclasses
+
+    L = run.layout
+    copies = np.asarray(copies, int)
+    args = (run.body_q0, model.shape_body.numpy(), model.shape_transform.numpy(), model.shape_scale.numpy())
+    cols = []
+    for j, (planes, points) in enumerate(scene.neighbour_geometry or []):
+        lj = dataclasses.replace(L, object_body=L.neighbour_body[:, j])
+        cols.append(start_penetration(*args, lj, scene.template.surroundings.neighbours[j], planes, copies=copies,
+                                      device=model.device, object_points=points))
+    table = np.zeros(len(copies))
+    if cfg.object.table_height is not None and len(copies):
+        R, c, h = boxes_in_object_frames(*args, L, copies)  # (m, S, 3, 3), (m, S, 3), (m, S, 3)
+        u = box_lattice(5)[None, None] * h[:, :, None, :]  # box-local lattice points (m, S, P, 3)
+        z = (c[:, :, None, :] + np.einsum("msij,mspj->mspi", R, u))[..., 2]
+        table = np.maximum(0.0, float(cfg.object.table_height) - z.reshape(len(copies), -1).min(axis=1))
+    return np.column_stack(cols + [table])
 
 
 def filter_grasps(grasps: GraspSet, result: EvalResult, task: str = "lift", threshold: float = 0.5) -> GraspSet:

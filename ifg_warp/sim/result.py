@@ -44,6 +44,11 @@ class EvalResult:
             ``backend.cpu_workers > 1`` each stage is the workers' mean and ``results_s`` includes starting them.
             ``settings["scene_reused"]``: the object's pieces and template came from the previous call on the same
             mesh and settings (``ifg_warp.sim.scene_cache``; the same outcomes as a fresh scene).
+        neighbour_displacement: with ``evaluate(surroundings=)``: (B, T, 1+d, M) the largest displacement [m] of
+            each of the M neighbours' bounding-box corners during the trial's run (for a sequential run's Lift
+            verdict: up to the end of the lift hold); None otherwise. Not written by :meth:`to_npz`.
+        scene_start_penetration: with surroundings: (B, M + 1) the hand's deepest start overlap [m] with each
+            neighbour, then below the table; None otherwise. Not written by :meth:`to_npz`.
     """
 
     tasks: tuple
@@ -58,6 +63,8 @@ class EvalResult:
     trial_squeeze_q: np.ndarray
     joint_names: list
     settings: dict = field(default_factory=dict)
+    neighbour_displacement: np.ndarray | None = None
+    scene_start_penetration: np.ndarray | None = None
 
     def task_index(self, task: str) -> int:
         if task not in self.tasks:

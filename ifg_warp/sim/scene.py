@@ -37,6 +37,36 @@ def hand_urdf_path() -> str:
 
 
 @dataclass
+class Surroundings:
+    """What stands around the simulated object of every trial (clutter), in the trial's object frame [m].
+
+    Attributes:
+        neighbours: per neighbour, its convex collision pieces already at its start pose in the object frame; each
+            neighbour is a free body (density ``SimCfg.object.density``) whose body frame is the object frame at the
+            start, so its pieces' points are its body-frame points.
+        table_center: (3,) the centre of the table top [m] (its z is the top's height; it replaces
+            ``SimCfg.object.table_height``, which the caller sets to the same height).
+        table_half: (2,) half side lengths of the top along x and y [m].
+        names: the neighbours' names (reports).
+    """
+
+    neighbours: list
+    table_center: tuple | None = None
+    table_half: tuple | None = None
+    names: list | None = None
+
+    def corners(self) -> np.ndarray:
+        """(M, 8, 3) the bounding-box corners of each neighbour's pieces (body frame): the points whose largest
+        displacement measures how far a neighbour was moved (a turn moves them too)."""
+        out = []
+        for pieces in self.neighbours:
+            v = np.concatenate([np.asarray(p.vertices, np.float64) for p in pieces])
+            lo, hi = v.min(0), v.max(0)
+            out.append(np.array([[(hi if (c >> a) & 1 else lo)[a] for a in range(3)] for c in range(8)]))
+        return np.zeros((0, 8, 3)) if not out else np.stack(out)
+
+
+@dataclass
 class SceneLayout:
     """Per-copy indices into the finalized model (all arrays have one row per copy)."""
 
@@ -52,12 +82,14 @@ class SceneLayout:
     shapes_per_copy: int
     offsets: np.ndarray  # (n, 3) world position of each copy's object frame
     wrist_joint: np.ndarray | None = None  # (n,) joint index of each copy's D6 wrist
+    neighbour_body: np.ndarray | None = None  # (n, M) body index of each copy's neighbours (Surroundings)
 
 
 class HandObjectTemplate:
     """The per-trial builder (hand + object [+ table]) built once and replicated per batch."""
 
-    def __init__(self, pieces: list[trimesh.Trimesh], cfg, joint_names: list[str]):
+    def __init__(self, pieces: list[trimesh.Trimesh], cfg, joint_names: list[str],
+                 surroundings: Surroundings | None = None):
         import newton
         import warp as wp
 
@@ -131,11 +163,24 @@ class HandObjectTemplate:
             b.add_shape_mesh(obj, mesh=newton.Mesh(np.asarray(p.vertices, np.float32),
                                                    np.asarray(p.faces, np.int32).reshape(-1), **hull_kw), cfg=scfg)
         self.object_body = obj
+        self.surroundings = surroundings
+        self.neighbour_bodies = []
+        for k, nb_pieces in enumerate(surroundings.neighbours if surroundings is not None else []):
+            nb = b.add_body(xform=wp.transform_identity(), label=f"neighbour_{k}")
+            for p in nb_pieces:
+                b.add_shape_mesh(nb, mesh=newton.Mesh(np.asarray(p.vertices, np.float32),
+                                                      np.asarray(p.faces, np.int32).reshape(-1), **hull_kw),
+                                 cfg=newton.ModelBuilder.ShapeConfig(density=cfg.object.density,
+                                                                     mu=cfg.contact.object_friction))
+            self.neighbour_bodies.append(nb)
         table_height = cfg.object.table_height
         if table_height is not None:
             lo, hi = np.min([p.bounds[0] for p in pieces], 0), np.max([p.bounds[1] for p in pieces], 0)
             c = 0.5 * (lo + hi)
             half = (0.35, 0.35, 0.02)
+            if surroundings is not None and surroundings.table_center is not None:
+                c = np.asarray(surroundings.table_center, np.float64)
+                half = (float(surroundings.table_half[0]), float(surroundings.table_half[1]), 0.02)
             b.add_shape_box(-1, xform=wp.transform(wp.vec3(float(c[0]), float(c[1]), table_height - half[2]),
                                                    wp.quat_identity()),
                             hx=half[0], hy=half[1], hz=half[2],
@@ -227,7 +272,8 @@ class HandObjectTemplate:
             palm_body=np.arange(n) * nb + self.palm_body, object_body=np.arange(n) * nb + self.object_body,
             wrist_coords=np.arange(n)[:, None] * nc + self.wrist_coords[None],
             finger_coords=np.arange(n)[:, None] * nc + self.finger_coords[None],
-            hand_box_shapes=self.hand_box_shapes, shapes_per_copy=ns, offsets=offsets, wrist_joint=np.arange(n) * nj)
+            hand_box_shapes=self.hand_box_shapes, shapes_per_copy=ns, offsets=offsets, wrist_joint=np.arange(n) * nj,
+            neighbour_body=np.arange(n)[:, None] * nb + np.asarray(self.neighbour_bodies, np.int64).reshape(1, -1))
         self.place(model, layout, wrist_pos, wrist_rot, pregrasp_q)  # the D6 wrist is the first joint of each copy
         return model, layout
 

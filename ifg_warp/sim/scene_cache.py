@@ -39,16 +39,23 @@ class Scene:
     decompose_s: float = 0.0
     template_s: float = 0.0
     reused: bool = False
+    neighbour_geometry: list | None = None  # per neighbour (Surroundings): (hull planes, start-check points)
 
 
-def scene_key(mesh, scale: float, cfg, joint_names) -> str:
+def scene_key(mesh, scale: float, cfg, joint_names, surroundings=None) -> str:
     """SHA-256 over what a scene depends on: the mesh's vertices and faces, its shell thickness, the scale, the
-    ``SimCfg`` (every group) and the joint order."""
+    ``SimCfg`` (every group), the joint order and the surroundings (every neighbour piece, the table)."""
     tm = as_trimesh(mesh)
     h = hashlib.sha256(np.ascontiguousarray(tm.vertices, np.float64).tobytes())
     h.update(np.ascontiguousarray(tm.faces, np.int64).tobytes())
     h.update(json.dumps({"shell": float(mesh_shell_thickness(mesh)), "scale": float(scale), "cfg": cfg.to_dict(),
                          "joints": list(joint_names)}, sort_keys=True, default=str).encode())
+    if surroundings is not None:
+        for pieces in surroundings.neighbours:
+            for p in pieces:
+                h.update(np.ascontiguousarray(p.vertices, np.float64).tobytes())
+            h.update(b"|")
+        h.update(json.dumps([surroundings.table_center, surroundings.table_half], default=str).encode())
     return h.hexdigest()
 
 
@@ -62,19 +69,24 @@ class SceneCache:
     def clear(self) -> None:
         self.key, self.scene = None, None
 
-    def scene_for(self, mesh, scale: float, cfg, joint_names) -> Scene:
-        """The scene of ``mesh`` at ``scale`` under ``cfg``: the kept one when the key matches, else built (and
+    def scene_for(self, mesh, scale: float, cfg, joint_names, surroundings=None) -> Scene:
+        """The scene of ``mesh`` at ``scale`` under ``cfg`` (with ``surroundings``, a
+        :class:`~ifg_warp.sim.scene.Surroundings`, or None): the kept one when the key matches, else built (and
         kept in place of the previous one)."""
         t0 = time.perf_counter()
-        key = scene_key(mesh, scale, cfg, joint_names)
+        key = scene_key(mesh, scale, cfg, joint_names, surroundings)
         if key == self.key and self.scene is not None:
             s = self.scene
-            return Scene(s.pieces, s.planes, s.check_points, s.template, time.perf_counter() - t0, 0.0, True)
+            return Scene(s.pieces, s.planes, s.check_points, s.template, time.perf_counter() - t0, 0.0, True,
+                         s.neighbour_geometry)
         self.clear()
         pieces = object_pieces_for(mesh, cfg.object, scale=scale)
         t1 = time.perf_counter()
         scene = Scene(pieces, hull_planes(pieces), piece_check_points(pieces, cfg.success.start_check_spacing),
-                      HandObjectTemplate(pieces, cfg, list(joint_names)))
+                      HandObjectTemplate(pieces, cfg, list(joint_names), surroundings))
+        if surroundings is not None:
+            scene.neighbour_geometry = [(hull_planes(nb), piece_check_points(nb, cfg.success.start_check_spacing))
+                                        for nb in surroundings.neighbours]
         scene.decompose_s, scene.template_s = t1 - t0, time.perf_counter() - t1
         self.key, self.scene = key, scene
         return scene

@@ -28,15 +28,19 @@ def relative_pose(body_q: np.ndarray, palm: np.ndarray, obj: np.ndarray, com: np
 
 
 
-def trial_verdicts(start_penetration: np.ndarray, res: dict, cfg: SimCfg) -> np.ndarray:
+def trial_verdicts(start_penetration: np.ndarray, res: dict, cfg: SimCfg, scene_start_penetration=None) -> np.ndarray:
     """Failure reason (``Failure`` values) per trial from its start penetration [m] and tracked results
-    (``max_dp`` / ``last_dp`` [m], ``max_dr`` [deg], ``nan``): the first that applies of start collision, NaN,
-    dropped, slipped (position), slipped (rotation), else success."""
+    (``max_dp`` / ``last_dp`` [m], ``max_dr`` [deg], ``nan``): the first that applies of start collision, scene
+    collision (``scene_start_penetration`` [m], the hand's start depth in a neighbour or below the table; None = no
+    surroundings), NaN, dropped, slipped (position), slipped (rotation), else success."""
     ok = cfg.success
-    return np.select([np.asarray(start_penetration) > ok.start_penetration_tol, np.asarray(res["nan"]).astype(bool),
+    scene = np.zeros(len(np.asarray(start_penetration))) if scene_start_penetration is None else \
+        np.asarray(scene_start_penetration)
+    return np.select([np.asarray(start_penetration) > ok.start_penetration_tol, scene > ok.start_penetration_tol,
+                      np.asarray(res["nan"]).astype(bool),
                       np.asarray(res["last_dp"]) > ok.drop_distance, np.asarray(res["max_dp"]) > ok.max_pos_change,
                       np.asarray(res["max_dr"]) > ok.max_rot_change],
-                     [Failure.START_COLLISION.value, Failure.NAN.value, Failure.DROPPED.value,
+                     [Failure.START_COLLISION.value, Failure.SCENE_COLLISION.value, Failure.NAN.value, Failure.DROPPED.value,
                       Failure.SLIPPED_POS.value, Failure.SLIPPED_ROT.value], Failure.SUCCESS.value).astype(object)
 
 

@@ -16,17 +16,18 @@ from .config import EnergyCfg, InitCfg, OptimizeCfg, ValidityCfg
 from .result import GraspResult
 from .object_set import check_region_faces
 from .run import optimize, optimize_batch
+from .obstacles import Obstacles
 
 # its parts
 from .contacts import ContactPools, contact_pools
 from .energy import TERM_NAMES, GraspEnergy
 from .optimizer import GraspOptimizer
 from .schemes import contact_scheme, region_extent
-from .seeding import initial_grasps
+from .seeding import initial_grasps, obstacle_clearance
 
 __all__ = [
     "EnergyCfg", "InitCfg", "OptimizeCfg", "ValidityCfg", "GraspResult", "check_region_faces", "optimize",
-    "optimize_batch",
+    "optimize_batch", "Obstacles",
     "ContactPools", "contact_pools", "TERM_NAMES", "GraspEnergy", "GraspOptimizer", "contact_scheme", "region_extent",
-    "initial_grasps",
+    "initial_grasps", "obstacle_clearance",
 ]

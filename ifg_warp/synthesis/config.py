@@ -183,6 +183,13 @@ class InitCfg(ConfigIO):
             object. The hull of a part joined to a body (drill grip, bottle neck, mug handle) has faces *inside*
             the object where the part meets the rest, and palms seeded there start buried in the body. 0 = off;
             when fewer than ``n`` samples pass, the least-blocked ones fill up.
+        obstacle_clearance: with obstacles (a scene's neighbours and table, ``optimize_batch(obstacles=)``), hull
+            samples are kept only where the hull point and its approach ray (points every 2 mm up to
+            ``inflate + distance[1] + obstacle_reach`` [m] outwards) keep this distance [m] from every obstacle and
+            stay this far above the table: points buried in a neighbour, below the table or whose approach runs
+            through a neighbour are dropped. When fewer than ``n`` pass, the least-blocked ones fill up.
+        obstacle_reach: how far beyond the palm's start the approach ray is checked against the obstacles [m]
+            (the palm, the fingers in front of it and the wrist behind it sit on this ray).
     """
 
     inflate: float = 0.01
@@ -195,10 +202,13 @@ class InitCfg(ConfigIO):
     n_hull_samples: int = 4096
     approach_clearance: float = 0.02
     n_candidates: int = 4
+    obstacle_clearance: float = 0.01
+    obstacle_reach: float = 0.04
 
     def __post_init__(self) -> None:
         c = Checks(self)
-        c.nonnegative("inflate", "roll_noise_deg", "joint_noise", "approach_clearance")
+        c.nonnegative("inflate", "roll_noise_deg", "joint_noise", "approach_clearance", "obstacle_clearance",
+                      "obstacle_reach")
         c.interval("distance")
         c.number("tilt_deg", lo=0, hi=180)
         if isinstance(self.roll, str):

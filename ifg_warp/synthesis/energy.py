@@ -33,10 +33,13 @@ class GraspEnergy:
         grasp_obj: (B,) object index of every grasp.
         region_faces: per object, face indices of the useful region (or None).
         scene: optional list of ObjectMesh obstacles (clutter), shared by all grasps.
+        obstacles: optional list with one :class:`~ifg_warp.synthesis.Obstacles` (or None) per object: its meshes
+            act on the grasps of that object only (E_scene), its table plane too (E_table); several scenes in one
+            batch, each in its own object's frame.
     """
 
     def __init__(self, hand, objects: list, grasp_obj, cfg: EnergyCfg | None = None, *, region_faces=None,
-                 scene=None, device=None, seed: int = 0):
+                 scene=None, obstacles=None, device=None, seed: int = 0):
         self.cfg = cfg = cfg or EnergyCfg()
         cfg.validate()
         self.hand = load_hand(hand)
@@ -75,13 +78,32 @@ class GraspEnergy:
             self.table = (wp.vec3(*(n / np.linalg.norm(n)).astype(np.float32)), float(off), 1)
         else:
             self.table = (wp.vec3(0.0, 0.0, 1.0), 0.0, 0)
+        self._scene_objects = list(scene or [])
+        self.obstacles = list(obstacles) if obstacles is not None else [None] * len(objects)
+        if len(self.obstacles) != len(objects):
+            raise ValueError(f"obstacles has {len(self.obstacles)} entries for {len(objects)} objects")
+        self.grasp_group = wp.array(grasp_obj, dtype=int, device=dev)
+        meshes = [(o, -1) for o in self._scene_objects] + [(m, k) for k, ob in enumerate(self.obstacles) if ob
+                                                            for m in ob.meshes]
         self.scene = None
-        if scene:
-            self.scene = (wp.array([o.warp_mesh(dev).id for o in scene], dtype=wp.uint64, device=dev),
-                          wp.array([1 if o.use_winding else 0 for o in scene], dtype=int, device=dev),
-                          wp.array([o.half_thickness for o in scene], dtype=float, device=dev),
-                          wp.array([o.size for o in scene], dtype=float, device=dev))
-            self._scene_objects = scene
+        if meshes:
+            pad = lambda o: o.half_thickness + 1e-4  # noqa: E731  (the inside query's reach beyond the surface)
+            self.scene = (wp.array([o.warp_mesh(dev).id for o, _ in meshes], dtype=wp.uint64, device=dev),
+                          wp.array([1 if o.use_winding else 0 for o, _ in meshes], dtype=int, device=dev),
+                          wp.array([o.half_thickness for o, _ in meshes], dtype=float, device=dev),
+                          wp.array([o.size for o, _ in meshes], dtype=float, device=dev),
+                          wp.array([g for _, g in meshes], dtype=int, device=dev),
+                          wp.array(np.array([o.trimesh.bounds[0] - pad(o) for o, _ in meshes], np.float32),
+                                   dtype=wp.vec3, device=dev),
+                          wp.array(np.array([o.trimesh.bounds[1] + pad(o) for o, _ in meshes], np.float32),
+                                   dtype=wp.vec3, device=dev))
+        self.group_tables = None
+        if any(ob is not None and ob.table is not None for ob in self.obstacles):
+            tabs = [(ob.table[0], ob.table[1], 1) if ob is not None and ob.table is not None else ((0, 0, 1), 0.0, 0)
+                    for ob in self.obstacles]
+            self.group_tables = (wp.array(np.array([t[0] for t in tabs], np.float32), dtype=wp.vec3, device=dev),
+                                 wp.array(np.array([t[1] for t in tabs], np.float32), dtype=float, device=dev),
+                                 wp.array(np.array([t[2] for t in tabs], np.int32), dtype=int, device=dev))
         n = self.pools.n
         L = h.n_links
         J = h.n_joints
@@ -97,6 +119,7 @@ class GraspEnergy:
         self.q_grad_limits = z((B, J))
         self.grad_pos, self.grad_rot6, self.grad_q = z(B, wp.vec3), z((B, 6)), z((B, J))
         self.max_pen = z(B)
+        self.scene_pen = z(B)
 
     # ------------------------------------------------------------------ per-stage launches
     # One stage of :meth:`forward` each (what the benchmark times term by term): every stage adds its terms into
@@ -152,10 +175,16 @@ class GraspEnergy:
                                            device=self.device)
 
     def launch_scene(self, grad: bool) -> None:
-        """Hand samples in the scene meshes (E_scene); nothing without a scene."""
+        """Hand samples in the scene meshes (E_scene) and below the per-object tables of the obstacles (E_table);
+        deepest depth into :attr:`scene_pen`; nothing without a scene."""
         if self.scene is not None:
-            penetration.launch_scene(self.link_pos, self.link_rot, *self.hand_pts, *self.scene, self.weights, grad,
-                                     self.terms, self.link_gpos, self.link_grot, device=self.device)
+            penetration.launch_scene(self.link_pos, self.link_rot, *self.hand_pts, *self.scene, self.grasp_group,
+                                     self.weights, grad, self.terms, self.link_gpos, self.link_grot, self.scene_pen,
+                                     device=self.device)
+        if self.group_tables is not None:
+            penetration.launch_group_tables(self.link_pos, self.link_rot, *self.hand_pts, self.grasp_group,
+                                            *self.group_tables, self.weights, grad, self.terms, self.link_gpos,
+                                            self.link_grot, self.scene_pen, device=self.device)
 
     # ------------------------------------------------------------------ forward / gradient
     def forward(self, wrist_pos: wp.array, wrist_rot6: wp.array, q: wp.array, contact_idx: wp.array,
@@ -164,6 +193,7 @@ class GraspEnergy:
         pose gradients are accumulated too (see :meth:`value_and_grad`)."""
         self.terms.zero_()
         self.max_pen.zero_()
+        self.scene_pen.zero_()
         if grad:
             self.link_gpos.zero_()
             self.link_grot.zero_()
@@ -207,6 +237,11 @@ class GraspEnergy:
         """(B,) deepest penetration [m] (hand samples in the object, object samples in hand boxes) at the
         last :meth:`forward` configuration (tracked by the penetration kernels themselves)."""
         return self.max_pen.numpy().copy()
+
+    def max_scene_penetration(self) -> np.ndarray:
+        """(B,) deepest depth [m] of the hand samples in the scene meshes or below the obstacles' tables at the last
+        :meth:`forward` configuration (0 without a scene)."""
+        return self.scene_pen.numpy().copy()
 
     def terms_numpy(self) -> dict[str, np.ndarray]:
         t = self.terms.numpy().copy()

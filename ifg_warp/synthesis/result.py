@@ -25,6 +25,8 @@ class GraspResult:
         valid: (B,) bool against ``validity`` thresholds; validity: the thresholds used.
         region_faces: the region used (None = whole object).
         timings: seconds spent in init / optimisation / evaluation; history: (n_iters//10+1,) mean energy.
+        scene_penetration: (B,) deepest depth [m] of the hand in the obstacles (a scene's neighbours, below its
+            table) by the dense check, or None when optimised without obstacles.
     """
 
     grasps: GraspSet
@@ -41,6 +43,7 @@ class GraspResult:
     timings: dict
     history: np.ndarray
     contact_idx: np.ndarray
+    scene_penetration: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.energy)
@@ -66,7 +69,8 @@ class GraspResult:
             contact_distance=self.contact_distance[a], contact_on_region=self.contact_on_region[a],
             max_penetration=self.max_penetration[a], valid=self.valid[a], validity=self.validity,
             region_faces=self.region_faces, timings=dict(self.timings), history=self.history,
-            contact_idx=self.contact_idx[a])
+            contact_idx=self.contact_idx[a],
+            scene_penetration=None if self.scene_penetration is None else self.scene_penetration[a])
 
     def summary(self) -> dict:
         v = self.valid

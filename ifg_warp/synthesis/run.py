@@ -18,6 +18,7 @@ from .optimizer import GraspOptimizer, least_colliding, nearest_contacts
 from .result import GraspResult
 from .schemes import contact_scheme, region_extent
 from .object_set import check_region_faces
+from .obstacles import check_obstacles
 from .seeding import initial_grasps
 from .validity import final_metrics, pregrasp_openings, refine_dense
 
@@ -119,7 +120,7 @@ def optimize(mesh, region_faces=None, *, hand="leap", n_grasps: int | None = Non
 
 
 def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | list | None = None,
-                   cfg: OptimizeCfg | None = None, device=None, seed: int = 0, init=None,
+                   cfg: OptimizeCfg | None = None, device=None, seed: int = 0, init=None, obstacles=None,
                    _extents=None) -> list[GraspResult]:
     """Several objects (or prompts/scales of one object) in ONE device batch: every kernel launch covers
     all of them (grasp b acts on object ``grasp_obj[b]``), which is how the dataset engine fills a GPU.
@@ -131,6 +132,12 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
             ``init`` set.
         init: None, or a list with one entry per mesh: a :class:`GraspSet` of starting grasps (see :func:`optimize`)
             or None (seeded on the region's hull).
+        obstacles: None, or a list with one :class:`~ifg_warp.synthesis.Obstacles` (or None) per mesh: meshes and a
+            table plane around that object, in its frame (a scene's neighbours and table). They are penetration terms
+            of that object's grasps only (E_scene, E_table, weights ``w_scene`` / ``w_table``), the seeding drops hull
+            points they bury or block (``InitCfg.obstacle_clearance``), the dense refinement sees them, and the final
+            check measures the hand's depth in them (``GraspResult.scene_penetration``, within
+            ``validity.max_penetration`` for a valid grasp; the pregrasp opening too).
     Returns one :class:`GraspResult` per mesh, in order (same seed -> same grasps).
     """
     h = load_hand(hand)  # before any work: an unknown hand name is refused with the list of built-in hands
@@ -144,6 +151,9 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
                 raise ValueError(f"n_grasps[{k}] = {c} but init[{k}] holds {len(g)} grasps; leave n_grasps out "
                                  f"to optimise every starting grasp")
     cfg, counts, seed = check_optimize_args(64 if n_grasps is None else n_grasps, seed, cfg, meshes)
+    obs = check_obstacles(obstacles, len(meshes))
+    if not any(o is not None for o in obs):
+        obs = None
     dev = resolve_device(device)
     objs = [_as_object(m) for m in meshes]
     if region_faces is None:
@@ -160,12 +170,13 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
     if cfg.energy.small_part_extent > 0:  # regions shorter than the finger row: the small-part contact scheme
         schemes = [contact_scheme(cfg.energy, e) for e in extents]
         if any(sc != ContactScheme.DEFAULT for sc in schemes):
-            return _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg, device, seed, inits)
+            return _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg, device, seed, inits, obs)
     grasp_obj = np.concatenate([np.full(c, k, np.int32) for k, c in enumerate(counts)])
     B = len(grasp_obj)
-    E = GraspEnergy(h, objs, grasp_obj, cfg.energy, region_faces=rfs, device=dev, seed=seed)
+    E = GraspEnergy(h, objs, grasp_obj, cfg.energy, region_faces=rfs, obstacles=obs, device=dev, seed=seed)
     K = int(cfg.init.n_candidates)
-    starts = [initial_grasps(h, o, rf, c, cfg.init, seed=seed + 1000 * k, candidates=K) if g is None
+    starts = [initial_grasps(h, o, rf, c, cfg.init, seed=seed + 1000 * k, candidates=K,
+                             obstacles=None if obs is None else obs[k]) if g is None
               else starting_candidates(h, g, K) for k, (o, rf, c, g) in enumerate(zip(objs, rfs, counts, inits))]
     # (K, B, ...): candidate set k of every grasp, grasps in batch order
     wpos, R, q = (np.concatenate([it[i].reshape(K, c, *it[i].shape[1:]) for it, c in zip(starts, counts)], axis=1)
@@ -189,15 +200,15 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
         select = None
         if cfg.refine_keep_better or cfg.refine_min_penetration > 0:
             # dense check of the unrefined states; its energy (same samples) serves every later check
-            pre = final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed)
+            pre = final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed, obstacles=obs)
             Ev = pre["Ev"]
             if cfg.refine_min_penetration > 0:
                 select = ~pre["valid"] | (pre["max_pen"] > cfg.refine_min_penetration)
         if cfg.refine_keep_better:
             x0, idx0 = opt.best_x.numpy().copy(), opt.best_idx.numpy().copy()
-        refine_dense(h, objs, grasp_obj, rfs, cfg, opt, dev, seed, select)
+        refine_dense(h, objs, grasp_obj, rfs, cfg, opt, dev, seed, select, obstacles=obs)
         if cfg.refine_keep_better:  # per grasp: the refined state only where it is better (see OptimizeCfg)
-            post = final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed, Ev=Ev)
+            post = final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed, Ev=Ev, obstacles=obs)
             take = (post["valid"] & ~pre["valid"]) | ((post["valid"] == pre["valid"]) & (post["max_pen"] < pre["max_pen"]))
             opt.best_x.assign(np.where(take[:, None], opt.best_x.numpy(), x0))
             opt.best_idx.assign(np.where(take[:, None], opt.best_idx.numpy(), idx0))
@@ -206,9 +217,10 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
     t2 = time.perf_counter()
     # final evaluation at the best state of every grasp
     x = opt.best_x.numpy().copy()
-    m = final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed, Ev=Ev, max_pen=merged_pen)
+    m = final_metrics(h, objs, grasp_obj, rfs, cfg, opt, E, dev, seed, Ev=Ev, max_pen=merged_pen, obstacles=obs)
     energy, terms, cpos, cdist, cnrm, max_pen, Ev, valid = (m[k] for k in ("energy", "terms", "cpos", "cdist", "cnrm",
                                                                              "max_pen", "Ev", "valid"))
+    scene_pen = m["scene_pen"]
     idx = opt.best_idx.numpy().copy()
     wrist_pos, rot6, qf = x[:, :3].astype(np.float64), x[:, 3:9].astype(np.float64), x[:, 9:].astype(np.float64)
     Rf = rot6d_to_matrix(rot6)
@@ -236,7 +248,8 @@ def optimize_batch(meshes, region_faces=None, *, hand="leap", n_grasps: int | li
             contact_normals=cnrm[sel], contact_distance=cdist[sel], contact_on_region=on_region,
             max_penetration=max_pen[sel], valid=valid[sel], validity=vc, region_faces=rf,
             timings={"init": t1 - t0, "optimize": t2 - t1, "finalize": time.perf_counter() - t2},
-            history=history, contact_idx=idx[sel]))
+            history=history, contact_idx=idx[sel],
+            scene_penetration=None if obs is None or obs[k] is None else scene_pen[sel]))
     return results
 
 
@@ -251,7 +264,7 @@ def starting_candidates(hand, grasps: GraspSet, k: int):
 
 
 def _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg: OptimizeCfg, device, seed,
-                    inits) -> list[GraspResult]:
+                    inits, obs=None) -> list[GraspResult]:
     """``optimize_batch`` with one device batch per contact scheme (contact pools and weights are per batch):
     ``cfg.energy.small_part_scheme(extent)`` and ``small_part_iters_scale`` x the steps for the small-part objects,
     ``cfg.energy`` for the others; results in input order (``meta["batch_index"]`` / ``["batch_objects"]`` then refer
@@ -270,6 +283,7 @@ def _optimize_split(objs, rfs, extents, schemes, hand, counts, cfg: OptimizeCfg,
                                           n_iters=int(round(cfg.n_iters * cfg.small_part_iters_scale)))
         sub = optimize_batch([objs[k] for k in ks], [rfs[k] for k in ks], hand=hand, n_grasps=[counts[k] for k in ks],
                              cfg=sub_cfg, device=device, seed=seed, init=[inits[k] for k in ks],
+                             obstacles=None if obs is None else [obs[k] for k in ks],
                              _extents=[extents[k] for k in ks])
         for k, r in zip(ks, sub):
             r.grasps.meta["contact_scheme"] = scheme.value

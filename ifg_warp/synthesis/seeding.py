@@ -21,8 +21,20 @@ def approach_clearance(obj, p: np.ndarray, nrm: np.ndarray, length: float, step:
 
 
 
-def initial_grasps(hand: HandModel, obj, region_faces, n: int, cfg: InitCfg, seed: int = 0, candidates: int = 1):
+def obstacle_clearance(obstacles, p: np.ndarray, nrm: np.ndarray, length: float, step: float = 0.002) -> np.ndarray:
+    """Smallest signed distance [m] to ``obstacles`` (:class:`~ifg_warp.synthesis.Obstacles`, the table plane
+    included) of the points ``p + t * nrm``, t in [0, length] every ``step``: the hull point and its approach ray."""
+    t = np.arange(0.0, length + 1e-9, step)
+    pts = (p[:, None, :] + t[None, :, None] * nrm[:, None, :]).reshape(-1, 3)
+    return obstacles.distance(pts).reshape(len(p), len(t)).min(axis=1)
+
+
+def initial_grasps(hand: HandModel, obj, region_faces, n: int, cfg: InitCfg, seed: int = 0, candidates: int = 1,
+                   obstacles=None):
     """Wrist poses (n,3), (n,3,3) and joints (n,J) on the inflated convex hull of the region's faces.
+
+    ``obstacles``: an :class:`~ifg_warp.synthesis.Obstacles` in the object's frame (or None): hull samples whose
+    point or approach ray comes closer than ``cfg.obstacle_clearance`` to it are dropped (``InitCfg``).
 
     With ``candidates`` = K > 1: K sets stacked set after set, (K*n, ...), the first one the K = 1 result; the
     others place the hands on the same farthest-point hull samples, shuffled over the grasps, with other noise."""
@@ -45,6 +57,13 @@ def initial_grasps(hand: HandModel, obj, region_faces, n: int, cfg: InitCfg, see
     if cfg.approach_clearance > 0:  # drop hull points whose approach is blocked by the object (see InitCfg)
         clear = approach_clearance(obj, dense, dnrm, cfg.inflate + cfg.approach_clearance)
         keep = clear > 0.0
+        if keep.sum() < n:
+            keep = np.zeros(len(dense), bool)
+            keep[np.argsort(-clear)[: min(len(dense), max(n, 1))]] = True
+        dense, dnrm = dense[keep], dnrm[keep]
+    if obstacles:  # drop hull points buried in a neighbour, below the table, or approached through one (InitCfg)
+        clear = obstacle_clearance(obstacles, dense, dnrm, cfg.inflate + cfg.distance[1] + cfg.obstacle_reach)
+        keep = clear >= cfg.obstacle_clearance
         if keep.sum() < n:
             keep = np.zeros(len(dense), bool)
             keep[np.argsort(-clear)[: min(len(dense), max(n, 1))]] = True

@@ -1,0 +1,145 @@
+"""Simulated evaluation of grasps in tabletop scenes: Newton with every object present. The target is the simulated
+free object (Lift, Pick & Shake as :func:`ifg_warp.evaluate`), the neighbours are free bodies with their convex
+pieces, the table a static box; a hand that starts in a neighbour or below the table fails (``scene_collision``),
+and how far each neighbour was moved is reported.
+
+Frame of the simulation: the target's object frame turned about z only (gravity stays -z): for a target standing
+upright (a yaw) that is its object frame, where the grasps already are; a tilted target's mesh and grasps are turned
+into the world's orientation, about the target's origin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from ..hand import GraspSet
+from ..sim import EvalResult, SimCfg, Surroundings, evaluate, object_pieces
+
+from .meshes import build_scene_mesh
+from .scene import TableScene
+
+#: [m] a neighbour moved farther than this (any bounding-box corner) counts as disturbed
+DISTURB_THRESHOLD = 0.01
+#: [m] a neighbour moved farther than this counts as touched
+TOUCH_THRESHOLD = 0.001
+
+
+@dataclass
+class SceneEvalResult:
+    """Simulated outcome of B grasps of one scene object, with the neighbours present.
+
+    Attributes:
+        eval: the target's :class:`~ifg_warp.sim.EvalResult` (reasons include ``scene_collision``; its
+            ``neighbour_displacement`` and ``scene_start_penetration`` are the arrays below).
+        target: the grasped object's id; neighbours: the other objects' ids, in scene order.
+        displacement: (B, T, 1+d, M) the largest displacement [m] of each neighbour's bounding-box corners during
+            each trial.
+        start_penetration: (B, M + 1) the hand's deepest start overlap [m] with each neighbour, then below the table.
+        disturb_threshold, touch_threshold: [m] the thresholds of ``disturbed`` / ``touched``.
+    """
+
+    eval: EvalResult
+    target: str
+    neighbours: list
+    displacement: np.ndarray
+    start_penetration: np.ndarray
+    disturb_threshold: float = DISTURB_THRESHOLD
+    touch_threshold: float = TOUCH_THRESHOLD
+
+    @property
+    def disturbed(self) -> np.ndarray:
+        """(B, T, 1+d, M) bool: the neighbour moved more than ``disturb_threshold``."""
+        return self.displacement > self.disturb_threshold
+
+    @property
+    def touched(self) -> np.ndarray:
+        """(B, T, 1+d, M) bool: the neighbour moved more than ``touch_threshold`` or the hand started in it. Read
+        from motion: a touch that moves a neighbour less than the threshold goes unseen."""
+        start = self.start_penetration[:, None, None, :-1] > 0.0
+        return (self.displacement > self.touch_threshold) | start
+
+    def summary(self, task: str = "lift") -> dict:
+        """Shares over the grasps' own trials (trial 0) of ``task``: success, a disturbed neighbour, a touched
+        neighbour, scene collisions; the largest displacement of each neighbour [m]."""
+        t = self.eval.task_index(task)
+        reason = self.eval.reason[:, t, 0]
+        dist = self.displacement[:, t, 0]
+        return {"task": task, "n_grasps": int(len(reason)), "success": float(self.eval.success[:, t, 0].mean()),
+                "any_neighbour_disturbed": float(self.disturbed[:, t, 0].any(-1).mean()) if dist.size else 0.0,
+                "any_neighbour_touched": float(self.touched[:, t, 0].any(-1).mean()) if dist.size else 0.0,
+                "scene_collision": float(np.mean(reason == "scene_collision")),
+                "max_displacement_m": {n: float(dist[:, j].max(initial=0.0)) for j, n in enumerate(self.neighbours)},
+                "disturb_threshold_m": self.disturb_threshold, "touch_threshold_m": self.touch_threshold}
+
+
+def _transform(tm: trimesh.Trimesh, T: np.ndarray) -> trimesh.Trimesh:
+    v = np.asarray(tm.vertices, np.float64) @ T[:3, :3].T + T[:3, 3]
+    return trimesh.Trimesh(v, np.asarray(tm.faces), process=False)
+
+
+def simulation_frame(scene: TableScene, target: str) -> np.ndarray:
+    """(4, 4) the simulation frame -> world: at the target's origin, turned like the target about z when the target
+    stands upright (its z axis within 1e-6 of the world's), else like the world."""
+    T = np.asarray(scene.object(target).pose, np.float64)
+    F = np.eye(4)
+    F[:3, 3] = T[:3, 3]
+    R = T[:3, :3]
+    if abs(R[2, 2] - 1.0) < 1e-6:
+        F[:3, :3] = R
+    return F
+
+
+def evaluate_scene(grasps: GraspSet, scene: TableScene, target: str, *, tasks=("lift",), perturbations: int = 0,
+                   cfg: SimCfg | None = None, device=None, disturb_threshold: float = DISTURB_THRESHOLD,
+                   touch_threshold: float = TOUCH_THRESHOLD) -> SceneEvalResult:
+    """Simulate ``grasps`` of ``target`` (wrist poses in the target's object frame, e.g. :func:`optimize_scene`'s)
+    in ``scene`` with every other object present as a free body and the scene's table.
+
+    Args:
+        tasks, perturbations, device: as :func:`ifg_warp.evaluate`.
+        cfg: a :class:`~ifg_warp.sim.SimCfg`; its ``object.table_height`` and ``object.gravity_during_close`` are
+            set for the scene (the table top; gravity on from the start, the objects rest on the table).
+        disturb_threshold, touch_threshold: [m] (:class:`SceneEvalResult`).
+    """
+
+    if not isinstance(scene, TableScene):
+        raise ValueError(f"scene must be a TableScene, got {type(scene).__name__}")
+    i = scene.index(target)
+    for name, v in (("disturb_threshold", disturb_threshold), ("touch_threshold", touch_threshold)):
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} must be a finite number >= 0 [m], got {v!r}")
+    cfg = SimCfg() if cfg is None else cfg
+    sm = build_scene_mesh(scene, table=False, device=device)
+    F = simulation_frame(scene, target)
+    F_inv = np.linalg.inv(F)
+    to_sim = F_inv @ sm.poses[i]  # target object frame -> simulation frame (a turn only)
+    mesh = _transform(sm.objects[i].trimesh, to_sim)
+    o = cfg.object
+    neighbours, names = [], []
+    for j, om in enumerate(sm.objects):
+        if j == i:
+            continue
+        pieces = object_pieces(om, decompose=o.decompose, threshold=o.decompose_threshold,
+                               max_convex_hull=o.decompose_max_hulls, timeout=o.decompose_timeout,
+                               max_faces=o.decompose_max_faces)
+        neighbours.append([_transform(p, F_inv @ sm.poses[j]) for p in pieces])
+        names.append(sm.ids[j])
+    tb = scene.table
+    top = float(tb.height - F[2, 3])
+    centre = F_inv[:3, :3] @ (np.array([tb.center[0], tb.center[1], tb.height]) - F[:3, 3])
+    half = 0.5 * np.asarray(tb.size, np.float64)
+    if abs(F[0, 1]) > 1e-9:  # turned about z: a square holding the turned top
+        half = np.full(2, np.linalg.norm(half))
+    surroundings = Surroundings(neighbours, table_center=tuple(centre), table_half=tuple(half), names=names)
+    cfg = cfg.override({"object.table_height": top, "object.gravity_during_close": True})
+    g = grasps.subset(np.arange(len(grasps)))
+    R = to_sim[:3, :3]
+    g.wrist_pos = np.asarray(grasps.wrist_pos, np.float64) @ R.T
+    g.wrist_rot = np.einsum("ij,bjk->bik", R, np.asarray(grasps.wrist_rot, np.float64))
+    res = evaluate(g, mesh, tasks=tasks, perturbations=perturbations, cfg=cfg, device=device,
+                   surroundings=surroundings)
+    return SceneEvalResult(res, target, names, res.neighbour_displacement, res.scene_start_penetration,
+                           float(disturb_threshold), float(touch_threshold))
