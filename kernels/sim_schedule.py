@@ -250,27 +250,32 @@ def launch_track(step_in, n_steps: int, ref_step: int, snap_step: int, record_ev
 def _track_points_kernel(
     step_in: wp.array(dtype=wp.int32),
     n_steps: int,
+    start_step: int,
     snap_step: int,
     body_q_in: wp.array(dtype=wp.transform),
     body_in: wp.array2d(dtype=wp.int32),
     points_in: wp.array2d(dtype=wp.vec3d),
-    start_in: wp.array3d(dtype=wp.vec3d),
+    start_io: wp.array3d(dtype=wp.vec3d),
     max_dp_io: wp.array2d(dtype=wp.float64),
     snap_out: wp.array2d(dtype=wp.float64),
 ):
     """After step k (the counter, not yet advanced): for trial i and tracked body j, the largest displacement of
-    its points ``points_in[j]`` (body frame) from their start positions ``start_in[i, j]`` (world) so far, into
-    ``max_dp_io[i, j]`` (non-finite poses leave it unchanged); at ``snap_step`` copied to ``snap_out``."""
+    its points ``points_in[j]`` (body frame) from their positions after ``start_step`` (stored then in
+    ``start_io[i, j]``) so far, into ``max_dp_io[i, j]`` (non-finite poses leave it unchanged); at ``snap_step``
+    copied to ``snap_out``."""
     i, j = wp.tid()
     k = step_in[0]
-    if k >= n_steps:
+    if k < start_step or k >= n_steps:
         return
     t = body_q_in[body_in[i, j]]
     p = wp.vec3d(wp.float64(t[0]), wp.float64(t[1]), wp.float64(t[2]))
     qd = wp.quatd(wp.float64(t[3]), wp.float64(t[4]), wp.float64(t[5]), wp.float64(t[6]))
     dmax = max_dp_io[i, j]
     for e in range(points_in.shape[1]):
-        d = wp.length(p + wp.quat_rotate(qd, points_in[j, e]) - start_in[i, j, e])
+        x = p + wp.quat_rotate(qd, points_in[j, e])
+        if k == start_step:
+            start_io[i, j, e] = x
+        d = wp.length(x - start_io[i, j, e])
         if wp.isfinite(d):
             dmax = wp.max(dmax, d)
     max_dp_io[i, j] = dmax
@@ -278,23 +283,25 @@ def _track_points_kernel(
         snap_out[i, j] = dmax
 
 
-def launch_track_points(step_in, n_steps: int, snap_step: int, body_q_in, body_in, points_in, start_in, max_dp_io,
-                        snap_out, device=None):
+def launch_track_points(step_in, n_steps: int, start_step: int, snap_step: int, body_q_in, body_in, points_in,
+                        start_io, max_dp_io, snap_out, device=None):
     """Largest displacement of tracked bodies' points from their start for N trials (every step).
 
     Args:
-        step_in: (1,) int32 step counter (not yet advanced); n_steps: schedule length; snap_step: the step whose
+        step_in: (1,) int32 step counter (not yet advanced); n_steps: schedule length; start_step: the step after
+            which the start positions are taken (the bodies' rest on their contacts); snap_step: the step whose
             running values go to ``snap_out`` (-1: none).
         body_q_in: ``wp.transform`` body poses (world); body_in: (N, M) int32 the M tracked bodies of each trial.
         points_in: (M, P) ``wp.vec3d`` points of each tracked body, its body frame [m] (e.g. its bounding-box
-            corners: a turn shows as a displacement too); start_in: (N, M, P) ``wp.vec3d`` their start positions.
+            corners: a turn shows as a displacement too); start_io: (N, M, P) ``wp.vec3d`` their start positions
+            (written at ``start_step``).
         max_dp_io: (N, M) float64 largest displacement so far [m] (read and updated; zero it per run).
         snap_out: (N, M) float64, ``max_dp_io`` at ``snap_step``.
         device: Warp device (None: Warp's default device, as ``wp.launch``).
     """
     wp.launch(_track_points_kernel, dim=body_in.shape, device=device,
-              inputs=[step_in, int(n_steps), int(snap_step), body_q_in, body_in, points_in, start_in],
-              outputs=[max_dp_io, snap_out])
+              inputs=[step_in, int(n_steps), int(start_step), int(snap_step), body_q_in, body_in, points_in],
+              outputs=[start_io, max_dp_io, snap_out])
 
 
 def launch_overflow(overflow_in, acc_out, device=None):

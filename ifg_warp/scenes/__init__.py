@@ -8,7 +8,11 @@ regions found among the neighbours.
 * :func:`random_scene`: random scenes of built-in and real-set objects on resting poses, apart on the table,
   settled in Newton (:func:`settle_scene`; :func:`rest_report` measures how they sit);
 * :func:`scene_region`: the useful region of "the handle of the mug" from dome cameras above the table, the
-  neighbours occluding, the votes only on the target's faces.
+  neighbours occluding, the votes only on the target's faces;
+* :func:`optimize_scene` / :func:`optimize_scenes`: grasps of the target with the table and every neighbour as
+  penetration terms (the scene energy), several scenes in one device batch;
+* :func:`evaluate_scene`: Newton with every object present: the target's Lift, how far each neighbour was moved, a
+  hand that starts in a neighbour or below the table failing as ``scene_collision``.
 """
 
 # the scene and its file
@@ -27,6 +31,11 @@ from .generate import SceneGenCfg, pool_entry, random_scene, rest_rotation
 from .scene_regions import (OBJECT_SYNONYMS, SceneRegionCfg, SceneRegionResult, TargetSegmenter, parse_scene_prompt,
                             scene_cameras, scene_region)
 
+# grasps in scenes
+from .grasping import (grasps_to_world, hand_obstacle_depth, optimize_scene, optimize_scenes, scene_obstacles,
+                       target_pose)
+from .scene_eval import DISTURB_THRESHOLD, TOUCH_THRESHOLD, SceneEvalResult, evaluate_scene, simulation_frame
+
 # pictures
 from .pictures import scene_picture
 
@@ -40,5 +49,7 @@ __all__ = [
     "SceneGenCfg", "pool_entry", "random_scene", "rest_rotation",
     "OBJECT_SYNONYMS", "SceneRegionCfg", "SceneRegionResult", "TargetSegmenter", "parse_scene_prompt",
     "scene_cameras", "scene_region",
+    "grasps_to_world", "hand_obstacle_depth", "optimize_scene", "optimize_scenes", "scene_obstacles", "target_pose",
+    "DISTURB_THRESHOLD", "TOUCH_THRESHOLD", "SceneEvalResult", "evaluate_scene", "simulation_frame",
     "scene_picture",
 ]

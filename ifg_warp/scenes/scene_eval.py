@@ -23,8 +23,8 @@ from .scene import TableScene
 
 #: [m] a neighbour moved farther than this (any bounding-box corner) counts as disturbed
 DISTURB_THRESHOLD = 0.01
-#: [m] a neighbour moved farther than this counts as touched
-TOUCH_THRESHOLD = 0.001
+#: [m] a neighbour moved farther than this counts as touched (above the 2-4 mm an untouched neighbour drifts)
+TOUCH_THRESHOLD = 0.005
 
 
 @dataclass

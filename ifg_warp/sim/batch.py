@@ -11,6 +11,11 @@ from .timeline import schedule
 from .solver import quiet_iteration_warnings, solver_options
 
 
+#: [s] the neighbours' displacement is measured from their poses this long after the start: MuJoCo's soft contacts
+#: with the detection distance ``SimCfg.contact.gap`` move a body resting on the table by ~3 mm in its first steps
+NEIGHBOUR_REST_S = 0.05
+
+
 class TrialBatch:
     """One batch of trials: model, solver, per-step control, pose tracking; reusable for further tasks and,
     with :meth:`load`, for further batches of trials of the same size (MuJoCo Warp and MuJoCo C).
@@ -22,7 +27,8 @@ class TrialBatch:
     such steps are captured into a CUDA graph and replayed; the graphs are kept (every buffer they touch is
     reused in place), so later tasks and batches replay them without a new capture. The step results come
     back to the host once, at the end of :meth:`run`. With neighbours in the template (``Surroundings``) the largest
-    displacement of each one's bounding-box corners is tracked too (``launch_track_points``).
+    displacement of each one's bounding-box corners is tracked too (``launch_track_points``, from their poses
+    :data:`NEIGHBOUR_REST_S` after the start).
     """
 
     #: capture Warp graphs on the CPU too (Warp's CPU graph replay, MuJoCo Warp only): a test hook of the capture
@@ -158,11 +164,6 @@ class TrialBatch:
         self.ctl.joint_target_qd.zero_()
         self.body_q0 = self.s0.body_q.numpy().copy()
         if self.n_neighbours:
-            from ..hand.rotations import quat_xyzw_to_matrix
-
-            bq = self.body_q0[self.layout.neighbour_body].astype(np.float64)  # (n, M, 7)
-            Rn = quat_xyzw_to_matrix(bq[..., 3:])
-            self.d_nb_start.assign(bq[..., None, :3] + np.einsum("nmij,mej->nmei", Rn, self.nb_corners))
             self.d_nb_max.zero_()
             self.d_nb_snap.zero_()
         if task not in self._scheds:  # uploaded once per task and kept: captured graphs read these buffers
@@ -204,7 +205,8 @@ class TrialBatch:
                        self.d_p_ref, self.d_R_ref, self.d_max_dp, self.d_max_dr, self.d_last_dp, self.d_nan,
                        self.d_snap, device=dev)
         if self.n_neighbours:
-            K.launch_track_points(self.d_step, nst, int(sc["lift_end_step"]), self.s0.body_q, self.d_nb_body,
+            start = int(round(NEIGHBOUR_REST_S / cfg.physics.dt))
+            K.launch_track_points(self.d_step, nst, start, int(sc["lift_end_step"]), self.s0.body_q, self.d_nb_body,
                                   self.d_nb_points, self.d_nb_start, self.d_nb_max, self.d_nb_snap, device=dev)
         if self.d_overflow is not None:
             K.launch_overflow(self.d_overflow_step, self.d_overflow, device=dev)

@@ -40,7 +40,8 @@ def trial_verdicts(start_penetration: np.ndarray, res: dict, cfg: SimCfg, scene_
                       np.asarray(res["nan"]).astype(bool),
                       np.asarray(res["last_dp"]) > ok.drop_distance, np.asarray(res["max_dp"]) > ok.max_pos_change,
                       np.asarray(res["max_dr"]) > ok.max_rot_change],
-                     [Failure.START_COLLISION.value, Failure.SCENE_COLLISION.value, Failure.NAN.value, Failure.DROPPED.value,
+                     [Failure.START_COLLISION.value, Failure.SCENE_COLLISION.value, Failure.NAN.value,
+                      Failure.DROPPED.value,
                       Failure.SLIPPED_POS.value, Failure.SLIPPED_ROT.value], Failure.SUCCESS.value).astype(object)
 
 
