@@ -197,3 +197,43 @@ def test_scene_evaluation_known_answers(cage):
         evaluate_scene(g, _cage_scene(d, (0.0, 0.25, 0.0)), "mug")
     with pytest.raises(ValueError, match="disturb_threshold"):
         evaluate_scene(g, _cage_scene(d, (0.0, 0.25, 0.0)), "box", disturb_threshold=-1.0)
+
+
+def test_scene_grasps_command_writes_region_grasps_and_lift(tmp_path, capsys):
+    """ifg-warp scene-grasps: the mug's handle beside a cube -> region, obstacle-aware grasps in the
+    mug's frame and the world, Lift of the valid ones with the neighbours present; a prompt naming a missing part
+    exits 1 with one line."""
+    import json
+
+    from ifg_warp.cli import main
+    from ifg_warp.hand import GraspSet
+    from ifg_warp.scenes import save_scene
+    from ifg_warp.scenes.scene import yaw_quaternion
+
+    trimesh.creation.box((0.06, 0.06, 0.06)).export(tmp_path / "cube.stl")  # one convex piece: no decomposition
+    scene = TableScene(Table(), [
+        SceneObject(id="mug", builtin="mug", position=(0.02, -0.03, 0.0), quaternion=yaw_quaternion(0.4)),
+        SceneObject(id="cube", file="cube.stl", position=(-0.02, 0.16, 0.0))], base_dir=str(tmp_path))
+    save_scene(scene, tmp_path / "s.yaml")
+    out = tmp_path / "g"
+    assert main(["scene-grasps", str(tmp_path / "s.yaml"), "--prompt", "the handle of the mug", "--n-grasps", "8",
+                 "--iters", "200", "--n-views", "8", "--size", "64", "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["target"] == "mug" and summary["part"] == "handle"
+    g, gw = GraspSet.from_npz(out / "grasps.npz"), GraspSet.from_npz(out / "grasps_world.npz")
+    assert len(g) == 8
+    T = np.asarray(scene.object("mug").pose)
+    np.testing.assert_allclose(gw.wrist_pos, g.wrist_pos @ T[:3, :3].T + T[:3, 3], atol=1e-9)
+    region = json.loads((out / "region.json").read_text())
+    assert region["target"] == "mug" and len(region["faces"]) > 0 and (out / "region.png").is_file()
+    sim = summary["simulation"]
+    valid = json.loads((out / "summary.json").read_text())["optimize"]["n_valid"]
+    assert len(sim["grasp_indices"]) == valid > 0 and sorted(sim["grasp_indices"]) == sim["grasp_indices"]
+    from ifg_warp.sim import EvalResult
+
+    ev = EvalResult.from_npz(out / "evaluation.npz")
+    assert len(ev.success) == valid and sim["success"] == float(ev.success[:, 0, 0].mean())
+    assert set(sim["max_displacement_m"]) == {"cube"}
+    assert main(["scene-grasps", str(tmp_path / "s.yaml"), "--prompt", "the blade of the mug", "--out",
+                 str(tmp_path / "bad"), "--no-progress"]) == 1
+    assert "matches no part" in capsys.readouterr().err

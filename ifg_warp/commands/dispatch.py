@@ -11,17 +11,20 @@ from .generate import GenerateCommand, run_generate
 from .learn import SampleCommand, TrainCommand, run_sample, run_train
 from .optimize import OptimizeCommand, run_optimize
 from .regions import RegionsCommand, run_regions
+from .scene_grasps import SceneGraspsCommand, run_scene_grasps
 from .scenes import SceneGenerateCommand, SceneRegionsCommand, run_scene_generate, run_scene_regions
 
 #: ``ifg-warp NAME`` -> config class of the mesh command
 COMMANDS = {"regions": RegionsCommand, "optimize": OptimizeCommand, "evaluate": EvaluateCommand,
             "generate": GenerateCommand, "dataset": DatasetCommand, "train": TrainCommand, "sample": SampleCommand,
-            "scene-generate": SceneGenerateCommand, "scene-regions": SceneRegionsCommand}
+            "scene-generate": SceneGenerateCommand, "scene-regions": SceneRegionsCommand,
+            "scene-grasps": SceneGraspsCommand}
 RUNNERS = {RegionsCommand: run_regions, OptimizeCommand: run_optimize, EvaluateCommand: run_evaluate,
            GenerateCommand: run_generate, DatasetCommand: run_dataset}
 #: commands with their own settings file and runner (not mesh commands: ``--config`` is read by the runner)
 OWN_RUNNERS = {DatasetCommand: run_dataset, TrainCommand: run_train, SampleCommand: run_sample,
-               SceneGenerateCommand: run_scene_generate, SceneRegionsCommand: run_scene_regions}
+               SceneGenerateCommand: run_scene_generate, SceneRegionsCommand: run_scene_regions,
+               SceneGraspsCommand: run_scene_grasps}
 
 
 def config_file(args: list[str]) -> str | None:

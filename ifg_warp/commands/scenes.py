@@ -17,14 +17,15 @@ from .base import json_default, write_json
 SCENE_REGION_FORMAT = "ifg_warp scene region 1"
 
 
-def _stage(cfg, text: str) -> None:
+def scene_stage(cfg, text: str) -> None:
+    """One progress line of a scene command (on stderr, with ``cfg.progress``)."""
     if cfg.progress:
         import sys
 
         print(f"ifg-warp {cfg.command}: {text}", file=sys.stderr, flush=True)
 
 
-def _out(folder: str) -> Path:
+def scene_out(folder: str) -> Path:
     """The output folder, created and checked writable."""
     from types import SimpleNamespace
 
@@ -75,14 +76,14 @@ def run_scene_generate(cfg: SceneGenerateCommand) -> dict:
     seed = check_seed(cfg.seed, "--seed")
     gen = SceneGenCfg(n_objects=cfg.n_objects, objects=cfg.objects, real=cfg.real, settle=cfg.settle, rest=cfg.rest)
     dev = check_device(cfg.device)
-    out = _out(cfg.out or str(Path("outputs") / cfg.command / f"scene_{seed}"))
+    out = scene_out(cfg.out or str(Path("outputs") / cfg.command / f"scene_{seed}"))
     t0 = time.perf_counter()
-    _stage(cfg, f"[1/2] drawing scene {seed} ({'settling in Newton' if cfg.settle else 'no settling'}) ...")
+    scene_stage(cfg, f"[1/2] drawing scene {seed} ({'settling in Newton' if cfg.settle else 'no settling'}) ...")
     scene = random_scene(gen, seed)
     path = save_scene(scene, out / "scene.yaml")
     outputs = {"scene": str(path)}
     if cfg.picture:
-        _stage(cfg, "[2/2] picture ...")
+        scene_stage(cfg, "[2/2] picture ...")
         sm = build_scene_mesh(scene, table=False, device=dev)
         outputs["picture"] = str(scene_picture(sm, out / "scene.png", title=f"{scene.name}: {', '.join(scene.ids)}",
                                                device=dev))
@@ -141,9 +142,10 @@ def run_scene_regions(cfg: SceneRegionsCommand) -> dict:
     check_int(cfg.size, "--size", minimum=8, maximum=4096)
     dev = check_device(cfg.device)
     scene = load_scene(cfg.scene)
-    out = _out(cfg.out or str(Path("outputs") / cfg.command / Path(cfg.scene).stem))
+    out = scene_out(cfg.out or str(Path("outputs") / cfg.command / Path(cfg.scene).stem))
     t0 = time.perf_counter()
-    _stage(cfg, f"[1/2] scene {scene.name}: {', '.join(scene.ids)}; region for {cfg.prompt!r} ({cfg.n_views} views)")
+    scene_stage(cfg, f"[1/2] scene {scene.name}: {', '.join(scene.ids)}; region for {cfg.prompt!r} "
+                     f"({cfg.n_views} views)")
     rcfg = SceneRegionCfg(n_views=cfg.n_views, aim=cfg.aim,
                           regions=RegionCfg(width=cfg.size, height=cfg.size, elevation_deg=(25.0, 75.0)))
     sm = build_scene_mesh(scene, table=rcfg.table, device=dev)
@@ -155,7 +157,7 @@ def run_scene_regions(cfg: SceneRegionsCommand) -> dict:
            "kept_views": res.regions.kept_views[res.label].tolist(), "target_pixels": res.target_pixels.tolist(),
            "faces": res.faces.tolist(), "scene_faces": res.scene_faces.tolist()}
     write_json(out / "region.json", doc)
-    _stage(cfg, "[2/2] picture ...")
+    scene_stage(cfg, "[2/2] picture ...")
     pic = scene_picture(sm, out / "region.png", region_faces=res.scene_faces, device=dev,
                         title=f"{scene.name}: '{res.label}' of {res.target} (orange)")
     summary = {"command": cfg.command, "scene": doc["scene"], "prompt": cfg.prompt, "device": str(dev),
