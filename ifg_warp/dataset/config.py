@@ -41,7 +41,9 @@ SEGMENTERS = ("auto", "labels", "geometric")
 #: keys of a mapping entry of ``objects``
 SOURCE_KEYS = ("source", "units", "up_axis", "scale", "simplify_to", "mass")
 #: fields that choose the units of work rather than what a unit computes (left out of :func:`settings_digest`)
-GRID_FIELDS = ("out", "objects", "prompts", "scales", "seeds", "device")
+GRID_FIELDS = ("out", "objects", "scenes", "prompts", "scales", "seeds", "device")
+#: keys of a mapping entry of ``scenes``
+SCENE_KEYS = ("source", "prompts")
 
 
 class DatasetCfgError(ConfigError):
@@ -61,6 +63,10 @@ class DatasetCfg(ConfigIO):
         objects: mesh sources: a mesh file, a folder (its mesh files, sorted by name; not recursive), ``builtin:NAME``
             (see ``ifg_warp.list_builtin_objects()``), or a mapping ``{source: ..., units, up_axis, scale,
             simplify_to, mass}`` whose keys override the defaults below for that source.
+        scenes: tabletop scene files (docs/scenes.md): a path, or a mapping ``{source: PATH, prompts: [...]}``; each
+            (scene, prompt, seed) is one unit whose prompt names the object and its part ("the handle of the mug",
+            ``prompts`` when a plain path is given); its grasps are optimised with the table and the neighbours as
+            obstacles and simulated with every object present. ``scales`` do not apply (a scene sets the sizes).
         prompts: the parts to hold (part names or labels: handle, body, ...).
         scales: factors applied to every object after its ``units`` and ``scale`` (dataset augmentation) [-].
         seeds: optimiser seeds; each (object, prompt, scale, seed) is one unit of work.
@@ -82,6 +88,7 @@ class DatasetCfg(ConfigIO):
 
     out: str = "outputs/dataset"
     objects: tuple = ()
+    scenes: tuple = ()
     prompts: tuple[str, ...] = ("handle",)
     scales: tuple[float, ...] = (1.0,)
     seeds: tuple[int, ...] = (0,)
@@ -116,6 +123,7 @@ class DatasetCfg(ConfigIO):
         c.nested("regions", RegionCfg)
         c.nested("sim", SimCfg)
         self.objects = tuple(check_source(s, i) for i, s in enumerate(as_tuple(self.objects, "objects")))
+        self.scenes = tuple(check_scene_entry(s, i) for i, s in enumerate(as_tuple(self.scenes, "scenes")))
         self.prompts = as_tuple(self.prompts, "prompts")
         if not self.prompts or not all(isinstance(p, str) and p.strip() for p in self.prompts) \
                 or len(set(self.prompts)) != len(self.prompts):
@@ -192,6 +200,30 @@ def check_source(entry, i: int):
         check_mesh_options(entry, where)
         return dict(entry)
     raise DatasetCfgError(f"{where} must be a string or a mapping with 'source', got {entry!r}")
+
+
+def check_scene_entry(entry, i: int):
+    """One ``scenes`` entry: a non-empty path, or a mapping with ``source`` and optional ``prompts``."""
+    where = f"DatasetCfg.scenes[{i}]"
+    if isinstance(entry, str):
+        if not entry.strip():
+            raise DatasetCfgError(f"{where} must be a scene file (.yaml, .yml, .json), got {entry!r}")
+        return entry
+    if isinstance(entry, Mapping):
+        unknown = sorted(set(entry) - set(SCENE_KEYS))
+        if unknown:
+            raise DatasetCfgError(f"{where} has unknown keys {unknown}; its keys are {list(SCENE_KEYS)}")
+        if not isinstance(entry.get("source"), str) or not entry["source"].strip():
+            raise DatasetCfgError(f"{where} needs 'source': a scene file")
+        out = dict(entry)
+        if "prompts" in out:
+            ps = as_tuple(out["prompts"], f"scenes[{i}].prompts")
+            if not ps or not all(isinstance(p, str) and p.strip() for p in ps) or len(set(ps)) != len(ps):
+                raise DatasetCfgError(f"{where}.prompts must be distinct prompts naming an object and its part "
+                                      f"('the handle of the mug'), got {out['prompts']!r}")
+            out["prompts"] = list(ps)
+        return out
+    raise DatasetCfgError(f"{where} must be a scene file or a mapping with 'source', got {entry!r}")
 
 
 def settings_digest(cfg: DatasetCfg) -> str:

@@ -49,6 +49,13 @@ FIELDS = {
     "eval/trial_grasp_q": ("(N, D, J)", "float64", "grasp joint targets of each trial (perturbed) [rad]"),
     "eval/trial_squeeze_q": ("(N, D, J)", "float64", "squeeze joint targets of each trial (perturbed) [rad]"),
 }
+#: the datasets a scene unit's shard holds besides :data:`FIELDS` (M neighbours)
+SCENE_FIELDS = {
+    "scene_penetration": ("(N,)", "float64", "the hand's deepest depth in the neighbours and below the table (the "
+                                             "optimiser's check) [m]"),
+    "eval/neighbour_displacement": ("(N, T, D, M)", "float64", "the largest displacement of each of the M "
+                                                               "neighbours during each trial [m]"),
+}
 
 #: root attribute -> meaning (JSON text for the ones marked so)
 ATTRS = {
@@ -74,12 +81,15 @@ ATTRS = {
     "versions": "JSON: versions of Python, ifg-warp, warp-lang, newton, mujoco, numpy, h5py, ...",
     "device, device_name, platform": "the Warp device, its model, the OS",
     "sim_settings": "JSON: the SimCfg groups as run",
+    "scene, scene_sha256, target": "scene units: the scene file, its SHA-256, the target's id",
+    "target_pose": "scene units, JSON: the target's object frame -> world (4 x 4)",
+    "neighbours": "scene units, JSON: the other objects' ids (the M axis), in scene order",
     "timings": "JSON: seconds per stage (load_s, region_s, optimize_s, scene_build_s, simulate_s, assemble_s: "
                "they sum to the unit's compute time; evaluate: the simulation's own split) (not part of the data: "
                "differs between runs)",
 }
 #: attributes stored as JSON text
-JSON_ATTRS = ("versions", "timings", "tasks", "sim_settings")
+JSON_ATTRS = ("versions", "timings", "tasks", "sim_settings", "target_pose", "neighbours")
 
 
 class ShardError(ValueError):

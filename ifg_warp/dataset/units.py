@@ -18,6 +18,8 @@ from .config import MESH_SUFFIXES, SOURCE_KEYS, DatasetCfg, DatasetCfgError
 
 #: the prefix of a built-in object source
 BUILTIN = "builtin:"
+#: the prefix of a scene unit's source (the scene file; the unit's prompt names its target)
+SCENE = "scene:"
 
 
 @dataclass(frozen=True)
@@ -134,8 +136,31 @@ def expand_sources(cfg: DatasetCfg) -> list[MeshSource]:
         seen.add(key)
         out.append(MeshSource(oid, source, sha, opts["units"], opts["up_axis"], float(opts["scale"]),
                               opts["simplify_to"], None if opts["mass"] is None else float(opts["mass"])))
-    if not out:
-        raise DatasetCfgError("DatasetCfg.objects is empty: list mesh files, folders or builtin:NAME entries")
+    if not out and not cfg.scenes:
+        raise DatasetCfgError("DatasetCfg.objects is empty: list mesh files, folders or builtin:NAME entries "
+                              "(or scene files in DatasetCfg.scenes)")
+    return out
+
+
+def expand_scenes(cfg: DatasetCfg) -> list[tuple[MeshSource, tuple]]:
+    """The scenes of ``cfg.scenes`` in order, each as a :class:`MeshSource` (``scene:PATH``, the scene file's hash,
+    its stem as the object id) with its prompts; a missing file or another format is a :class:`DatasetCfgError`
+    naming the entry (a scene file that exists but does not load fails its units instead)."""
+    out = []
+    for i, entry in enumerate(cfg.scenes):
+        prompts = tuple(cfg.prompts)
+        if isinstance(entry, dict):
+            prompts = tuple(entry.get("prompts", prompts))
+            entry = entry["source"]
+        p = Path(entry).expanduser().resolve()
+        where = f"scenes[{i}] {entry!r}"
+        if not p.is_file():
+            raise DatasetCfgError(f"{where}: no such file")
+        if p.suffix.lower() not in (".yaml", ".yml", ".json"):
+            raise DatasetCfgError(f"{where}: a scene file is .yaml, .yml or .json, got {p.suffix or '(no suffix)'!r}")
+        stems = [Path(e["source"] if isinstance(e, dict) else e).stem for e in cfg.scenes]
+        oid = p.stem if stems.count(p.stem) == 1 else f"{p.stem}-{file_sha256(p)[:8]}"
+        out.append((MeshSource(oid, SCENE + str(p), file_sha256(p), "m", "+z", 1.0, None, None), prompts))
     return out
 
 
@@ -149,6 +174,9 @@ def unit_id(mesh: MeshSource, prompt: str, scale: float, seed: int) -> str:
 
 
 def plan_units(cfg: DatasetCfg) -> list[Unit]:
-    """Every unit of ``cfg``: objects x prompts x scales x seeds, in that nesting order."""
-    return [Unit(unit_id(m, p, s, k), m, p, float(s), int(k))
-            for m in expand_sources(cfg) for p in cfg.prompts for s in cfg.scales for k in cfg.seeds]
+    """Every unit of ``cfg``: objects x prompts x scales x seeds, in that nesting order, then scenes x their
+    prompts x seeds (scale 1)."""
+    units = [Unit(unit_id(m, p, s, k), m, p, float(s), int(k))
+             for m in expand_sources(cfg) for p in cfg.prompts for s in cfg.scales for k in cfg.seeds]
+    return units + [Unit(unit_id(m, p, 1.0, k), m, p, 1.0, int(k))
+                    for m, prompts in expand_scenes(cfg) for p in prompts for k in cfg.seeds]

@@ -18,6 +18,7 @@ import yaml
 
 from .config import UNITS, DatasetCfg, settings_digest
 from .shards import SHARD_FORMAT, Shard
+from .unit_parts import UnitError, eval_arrays, grasp_arrays, stage_error  # noqa: F401 (re-exported)
 from .units import BUILTIN, Unit
 
 #: packages whose versions each shard records
@@ -43,14 +44,6 @@ def clear_cache() -> None:
 
     _cache.clear()
     clear_scene_cache()
-
-
-class UnitError(RuntimeError):
-    """A unit that failed; ``stage`` is load, region, optimize, simulate or write, the message says why."""
-
-    def __init__(self, stage: str, message: str):
-        super().__init__(f"{stage}: {message}")
-        self.stage = stage
 
 
 def error_line(e: BaseException) -> str:
@@ -88,6 +81,11 @@ def load_unit_object(unit: Unit, device):
     """The ObjectMesh of the unit (its source read with its mesh options and the unit's scale)."""
     from ..objects import builtin_object, load_object
 
+    from .scene_units import is_scene_unit, load_unit_scene
+
+    if is_scene_unit(unit):  # the target of the scene, in its object frame
+        _, sm, target = load_unit_scene(unit, device)
+        return sm.objects[sm.index(target)]
     m = unit.mesh
     key = ("mesh", m, unit.scale, str(device))
     if _cache.get("mesh_key") == key:
@@ -119,11 +117,6 @@ def unit_region(cfg: DatasetCfg, unit: Unit, obj, dev):
     return _cache["region"]
 
 
-def stage_error(stage: str, e: Exception) -> UnitError:
-    msg = " ".join(str(e).split()) or type(e).__name__
-    return UnitError(stage, f"{type(e).__name__}: {msg}")
-
-
 def compute_unit(cfg: DatasetCfg, unit: Unit, device=None) -> Shard:
     """The shard of ``unit``: its kept grasps, their energies, validity and (with ``cfg.evaluate``) simulation
     outcomes, the region, and the records (object, file hash, config, versions, device). The same config, unit
@@ -133,6 +126,10 @@ def compute_unit(cfg: DatasetCfg, unit: Unit, device=None) -> Shard:
 
     unit_start(unit.unit_id)
     dev = resolve_device(cfg.device if device is None else device)
+    from .scene_units import compute_scene_unit, is_scene_unit
+
+    if is_scene_unit(unit):
+        return assemble_shard(cfg, unit, dev, *compute_scene_unit(cfg, unit, dev))
     t = {}
     t0 = time.perf_counter()
     try:
@@ -175,6 +172,13 @@ def compute_unit(cfg: DatasetCfg, unit: Unit, device=None) -> Shard:
     if cfg.evaluate:
         arrays.update(eval_arrays(cfg, ev, keep, len(res.grasps.joint_names)))
     arrays["region_faces"] = faces
+    return assemble_shard(cfg, unit, dev, res, valid, idx, keep, ev, arrays, t, t0, label, segmenter)
+
+
+def assemble_shard(cfg: DatasetCfg, unit: Unit, dev, res, valid, idx, keep, ev, arrays: dict, t: dict, t0: float,
+                   label: str, segmenter: str, extra: dict | None = None) -> Shard:
+    """The shard of a computed unit: ``arrays`` with the attributes (records of the unit, the config, the versions,
+    the device, the counts, ``timings`` ``t`` since ``t0``) and ``extra`` attributes."""
     m = unit.mesh
     plain = {k: v for k, v in cfg.to_dict().items() if k != "out"}
     attrs = {"format": SHARD_FORMAT, "unit_id": unit.unit_id, "settings_digest": settings_digest(cfg),
@@ -187,7 +191,7 @@ def compute_unit(cfg: DatasetCfg, unit: Unit, device=None) -> Shard:
              "hand": res.grasps.hand, "frames": FRAMES, "evaluated": bool(cfg.evaluate),
              "n_optimised": int(len(valid)), "n_valid": int(valid.sum()), "n_simulated": 0 if ev is None else len(idx),
              "n_kept": int(keep.sum()), "config": yaml.safe_dump(plain, sort_keys=False),
-             "versions": package_versions(), **device_record(dev), "timings": t}
+             "versions": package_versions(), **device_record(dev), "timings": t, **(extra or {})}
     if cfg.evaluate:
         attrs.update(tasks=list(cfg.tasks), perturbations=int(cfg.perturbations),
                      sim_settings={} if ev is None else {k: ev.settings[k] for k in
@@ -197,36 +201,3 @@ def compute_unit(cfg: DatasetCfg, unit: Unit, device=None) -> Shard:
     if ev is not None:
         t["evaluate"] = dict(ev.settings["timings"])
     return Shard(attrs=attrs, arrays=arrays)
-
-
-def grasp_arrays(res, idx: np.ndarray, keep: np.ndarray) -> dict:
-    """The kept grasps' arrays (see :data:`~ifg_warp.dataset.shards.FIELDS`)."""
-    sel = idx[keep]
-    g = res.grasps
-    out = {"grasp_index": sel.astype(np.int64), "wrist_pos": g.wrist_pos[sel], "wrist_rot": g.wrist_rot[sel],
-           "grasp_q": g.grasp_q[sel], "pregrasp_q": g.pregrasp_q[sel], "squeeze_q": g.squeeze_q[sel],
-           "joint_names": np.array(g.joint_names, dtype=object), "energy": np.asarray(res.energy, np.float64)[sel],
-           "valid": np.asarray(res.valid, bool)[sel],
-           "max_penetration": np.asarray(res.max_penetration, np.float64)[sel],
-           "contact_points": np.asarray(res.contact_points, np.float64)[sel],
-           "contact_on_region": np.asarray(res.contact_on_region, bool)[sel]}
-    for name in sorted(res.terms):
-        out[f"energy_terms/{name}"] = np.asarray(res.terms[name], np.float64)[sel]
-    return out
-
-
-def eval_arrays(cfg: DatasetCfg, ev, keep: np.ndarray, n_joints: int) -> dict:
-    """The kept grasps' simulation outcomes (``eval/...``); empty arrays of the right shapes when nothing was
-    simulated."""
-    T, D = len(cfg.tasks), 1 + cfg.perturbations
-    if ev is None:
-        return {"eval/label": np.zeros((0, T)), "eval/success": np.zeros((0, T, D), bool),
-                "eval/reason": np.zeros((0, T, D), dtype=object), "eval/pos_change": np.zeros((0, T, D)),
-                "eval/rot_change": np.zeros((0, T, D)), "eval/palm_rise": np.zeros((0, T, D)),
-                "eval/start_penetration": np.zeros(0), "eval/trial_grasp_q": np.zeros((0, D, n_joints)),
-                "eval/trial_squeeze_q": np.zeros((0, D, n_joints))}
-    out = {f"eval/{k}": np.asarray(getattr(ev, k))[keep] for k in
-           ("label", "success", "pos_change", "rot_change", "palm_rise", "start_penetration", "trial_grasp_q",
-            "trial_squeeze_q")}
-    out["eval/reason"] = np.asarray(ev.reason).astype(str)[keep].astype(object)
-    return out

@@ -3,7 +3,9 @@
 For every finished unit of the dataset: its kept grasps that pass the training filter (the smooth labels of
 simulated shards, the optimiser's validity of unsimulated ones), ``views_per_unit`` depth observations of the unit's
 object (:func:`~ifg_warp.sampler.observations.observe`, each seeded by the unit id and the view number), each cloud
-centred on itself (:func:`~ifg_warp.sampler.observations.centre_cloud`) and encoded as BPS features. A training
+centred on itself (:func:`~ifg_warp.sampler.observations.centre_cloud`) and encoded as BPS features. A scene
+unit's views are the target's world-frame clouds of :func:`~ifg_warp.sampler.observations.observe_scene` (the
+neighbours occlude) and its grasps move to the world frame by the target's pose. A training
 sample is a grasp and one of its unit's views; its wrist position moves into that view's centred frame. With
 ``TrainCfg.yaw_augmentation`` each view sees the object turned about +z by its own yaw (:func:`view_yaw`), and the
 grasps of that view turn with it (:func:`turn_raw`).
@@ -35,7 +37,7 @@ class TrainingData:
         hand: the hand of the grasps.
         joint_names: (J,) joint names, the order of the joint columns.
         raw: (N, D) float64 un-normalised grasp vectors (:meth:`GraspCodec.raw`) with the wrist position in the
-            **object frame** [m].
+            **object frame** [m] (a scene unit's: the world frame).
         unit: (N,) int64 the unit (row of ``centres`` / ``feats``) of each grasp.
         centres: (U, V, 3) float64 centre of each view's cloud in the object frame [m].
         feats: (U, V, n_bps) float32 BPS features of each view's centred cloud [m].
@@ -145,9 +147,10 @@ def prepare_data(cfg, bps, *, warp_device=None, progress: bool = False) -> Train
     from tqdm.auto import tqdm
 
     from ..dataset import Manifest, ManifestError, ShardError, Unit, read_shard
+    from ..dataset.scene_units import is_scene_unit, load_unit_scene
     from ..dataset.work import load_unit_object
     from .model import GraspCodec
-    from .observations import centre_cloud, observe
+    from .observations import centre_cloud, observe, observe_scene
 
     folder = Path(cfg.dataset)
     mpath = folder / "manifest.json"
@@ -185,10 +188,18 @@ def prepare_data(cfg, bps, *, warp_device=None, progress: bool = False) -> Train
         elif (str(shard.attrs["hand"]), jn) != (hand, names):
             raise TrainError(f"{where} holds grasps of the hand {shard.attrs['hand']!r} with joints {jn}, the others "
                              f"{hand!r} with {names}: train on one hand")
-        obj = load_unit_object(Unit.from_dict(rec["unit"]), warp_device)
+        unit = Unit.from_dict(rec["unit"])
+        T = np.eye(4)  # the grasps' frame -> the clouds' frame (a scene unit: its target's pose in the world)
+        scene = None
+        if is_scene_unit(unit):
+            _, sm, target = load_unit_scene(unit, warp_device)
+            scene, T = (sm, target), sm.poses[sm.index(target)]
+        else:
+            obj = load_unit_object(unit, warp_device)
         clouds, cs, ys = [], [], []
         for v in range(V):
-            o = observe(obj, cfg.observation, seed=view_seed(uid, v), device=warp_device)
+            o = (observe_scene(*scene, cfg.observation, seed=view_seed(uid, v), device=warp_device) if scene
+                 else observe(obj, cfg.observation, seed=view_seed(uid, v), device=warp_device))
             if len(o.points) == 0:
                 continue
             yaw = view_yaw(uid, v) if cfg.yaw_augmentation else 0.0
@@ -199,8 +210,9 @@ def prepare_data(cfg, bps, *, warp_device=None, progress: bool = False) -> Train
         if not clouds:
             continue
         codec = GraspCodec(names, pregrasp=cfg.pregrasp)
-        raws.append(codec.raw(a["wrist_pos"][keep], a["wrist_rot"][keep], a["grasp_q"][keep],
-                              a["pregrasp_q"][keep] if cfg.pregrasp else None))
+        wpos = a["wrist_pos"][keep] @ T[:3, :3].T + T[:3, 3]
+        wrot = np.einsum("ij,bjk->bik", T[:3, :3], a["wrist_rot"][keep])
+        raws.append(codec.raw(wpos, wrot, a["grasp_q"][keep], a["pregrasp_q"][keep] if cfg.pregrasp else None))
         units.append(np.full(int(keep.sum()), len(ids), np.int64))
         f = np.zeros((V, bps.n_points), np.float32)
         f[:len(clouds)] = bps.encode(clouds, device=warp_device).dist
