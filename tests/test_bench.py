@@ -26,7 +26,7 @@ def test_bench_help_lists_every_benchmark(capsys):
     out = capsys.readouterr().out
     for name in BENCHMARKS:
         assert name in out, name
-    assert len(BENCHMARKS) == 16
+    assert len(BENCHMARKS) == 17
 
 
 def _run(tmp_path, name: str, *args: str) -> dict:
@@ -312,3 +312,72 @@ def test_bps_and_sampler_benchmarks_at_tiny_sizes(tmp_path):
     assert sample["kind"] == "sample" and sample["returned"] == 4 and sample["seconds"] > 0
     assert train["kind"] == "train" and train["batch"] == 8 and train["samples_per_s"] > 0
     assert d["config"]["diffusion"]["sample_steps"] == 2 and (tmp_path / "s.json").is_file()
+
+
+def test_sampler_eval_at_a_tiny_size(tmp_path):
+    """``bench sampler-eval`` end to end on one object (a unit per dataset, a tiny model, a few grasps): the rows of
+    every stage and model, fractions in [0, 1], the Lift ratio = sampled / training-data Lift, the whole-object
+    dataset's shards optimised without a region, and held-out views that training never rendered."""
+    pytest.importorskip("torch")
+    pytest.importorskip("diffusers")
+    import math
+
+    import numpy as np
+
+    from ifg_warp.dataset import Manifest, read_shard
+    from ifg_warp.sampler.data import view_seed
+
+    work = tmp_path / "work"
+    d = _run(tmp_path, "sampler-eval", "--objects", "mug", "--unseen", "--seeds", "1", "--grasps", "4", "--n", "3",
+             "--views", "1", "--work", str(work), "--steps", "10",
+             "--set", "perturbations=1", "optimize.n_iters=8", "optimize.refine_iters=0", "keep_invalid=True",
+             "sim.object.decompose=never", "n_views=4",
+             "--train-set", "batch_size=8", "warmup_steps=2", "views_per_unit=2", "observation.width=64",
+             "observation.height=48", "bps.n_points=64", "model.d_model=16", "model.heads=2", "model.layers=1",
+             "min_label={'lift': 0.0}")
+    rows = d["rows"]
+    assert [(r["kind"], r["model"]) for r in rows] == [
+        ("dataset", "part"), ("data", "part"), ("train", "part"), ("dataset", "whole"), ("data", "whole"),
+        ("train", "whole"), ("sample", "part"), ("sample", "whole")]
+    assert d["scale"] == "CPU, tiny" and d["config"]["train"]["steps"] == 10 and d["config"]["dataset"]["perturbations"] == 1
+    for r in rows:
+        assert r["object"] == "mug" if r["kind"] in ("data", "sample") else True
+        for q in ([r] if r["kind"] == "sample" else [r["simulated"], r["training"]] if r["kind"] == "data" else []):
+            for k in ("lift", "lift_label", "pick_shake", "hit_rate", "touching", "functional", "within_max_penetration"):
+                if k in q and not math.isnan(q[k]):
+                    assert 0.0 <= q[k] <= 1.0, (r["kind"], k, q[k])
+            assert q["median_penetration_mm"] >= 0
+    for r in (r for r in rows if r["kind"] == "sample"):
+        assert r["grasps"] == 3 and r["sample_s"] > 0 and r["grasps_per_s"] == pytest.approx(3 / r["sample_s"])
+        assert r["functional"] <= min(r["lift"], r["hit_rate"]) and sum(r["lift_reasons"].values()) == 3
+    for model in ("part", "whole"):
+        m, (data,) = d["mean"][model], [r for r in rows if r["kind"] == "data" and r["model"] == model]
+        (smp,) = [r for r in rows if r["kind"] == "sample" and r["model"] == model]
+        assert m["train"]["lift"] == smp["lift"] and m["data_training"]["lift"] == data["training"]["lift"]
+        if data["training"]["lift"]:
+            assert m["lift_ratio"] == pytest.approx(smp["lift"] / data["training"]["lift"])
+            assert m["goal_met"] == (m["lift_ratio"] >= 0.9)
+        assert m["speedup"] == pytest.approx(m["sampler_grasps_per_s"] / data["optimiser_grasps_per_s"])
+        assert "unseen" not in m
+    # the unguided dataset: optimised on the whole object, no region proposal
+    man = Manifest.load(work / "data_whole")
+    ((uid, rec),) = man.units.items()
+    shard = read_shard(work / "data_whole" / rec["shard"], uid)
+    assert (shard.attrs["label"], shard.attrs["segmenter"], shard.attrs["prompt"]) == ("whole", "none", "whole")
+    assert shard.arrays["contact_on_region"].all()
+    assert len(shard.arrays["region_faces"]) == len(np.unique(shard.arrays["region_faces"])) > 1000
+    # held-out views: numbered after the training views of the object's seed-0 part unit
+    (part_uid,) = Manifest.load(work / "data_part").units
+    (smp,) = [r for r in rows if r["kind"] == "sample" and r["model"] == "part"]
+    assert smp["views"] == [view_seed(part_uid, 2)]
+
+
+def test_sampler_eval_refuses_what_sample_grasps_does_not_take(tmp_path):
+    from ifg_warp.bench import run
+    from ifg_warp.bench.sampler_eval import SamplerEvalBench
+
+    for kw, what in (({"sample_set": ("no_such_option=3",)}, "no_such_option"), ({"unseen": ("mug",)}, "--unseen"),
+                     ({"objects": ("teapot",)}, "--objects"), ({"set": ("region=whole",)}, "region")):
+        with pytest.raises(BenchConfigError, match=what):
+            run(SamplerEvalBench(out=tmp_path / "x.json", work=tmp_path / "w", **kw))
+    assert not (tmp_path / "x.json").exists()

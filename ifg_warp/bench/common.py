@@ -287,6 +287,30 @@ def task_region(obj, name: str):
     return np.where(obj.face_mask(TASK_PARTS[name]))[0]
 
 
+def hand_touch(grasps, obj, part_faces, *, touch_distance: float, spacing: float, device=None) -> dict:
+    """Where the hand of each grasp touches ``obj``: hand surface samples (collision boxes, ``spacing`` [m]) at the
+    grasp pose within ``touch_distance`` [m] of the object or inside it. Per grasp (B,): ``touching`` (touching
+    samples), ``on_part`` (those whose closest object face is in ``part_faces``) and ``penetration`` (the deepest
+    sample inside the object [m], 0 when none is)."""
+    import numpy as np
+
+    from ifg_warp.hand import load_hand
+
+    hand = load_hand(grasps.hand)
+    g = grasps.reorder_joints(hand.joint_names)
+    if len(g) == 0:
+        z = np.zeros(0)
+        return {"touching": z.astype(np.int64), "on_part": z.astype(np.int64), "penetration": z}
+    ps = hand.surface_samples(spacing)
+    pos, rot = hand.fk_numpy(g.wrist_pos, g.wrist_rot, g.grasp_q)
+    pts, _ = hand.points_numpy(pos, rot, ps)  # (B, P, 3) object frame
+    q = obj.sdf(pts.reshape(-1, 3), device=device)
+    dist = np.asarray(q.distance).reshape(len(g), -1)
+    touch = dist < touch_distance
+    on = np.isin(q.face, part_faces).reshape(len(g), -1) & touch
+    return {"touching": touch.sum(1), "on_part": on.sum(1), "penetration": np.maximum(0.0, -dist.min(1))}
+
+
 def load_builtin(name: str, scale: float = 1.0):
     """The built-in object ``name`` loaded (validated, SDF-ready) at ``scale``."""
     from ifg_warp.objects import builtin_object, load_object

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Literal
 
-from .common import BenchConfigError, Recorder, apply_overrides, check_positive, lookup
+from .common import BenchConfigError, Recorder, apply_overrides, check_positive, hand_touch, lookup
 
 
 @dataclasses.dataclass
@@ -66,21 +66,13 @@ def touching_on_part(res, obj, part_faces, *, touch_distance: float, spacing: fl
     the median touching samples per valid grasp. NaN share when no valid grasp touches."""
     import numpy as np
 
-    from ifg_warp.hand import load_hand
-
     v = np.flatnonzero(res.valid)
     if len(v) == 0:
         return {"share": float("nan"), "per_grasp": 0.0}
-    hand = load_hand(res.grasps.hand)
-    g = res.grasps.subset(v).reorder_joints(hand.joint_names)
-    ps = hand.surface_samples(spacing)
-    pos, rot = hand.fk_numpy(g.wrist_pos, g.wrist_rot, g.grasp_q)
-    pts, _ = hand.points_numpy(pos, rot, ps)  # (V, P, 3) object frame
-    q = obj.sdf(pts.reshape(-1, 3), device=device)
-    touch = (q.distance < touch_distance).reshape(len(v), -1)
-    on = np.isin(q.face, part_faces).reshape(len(v), -1) & touch
-    n = int(touch.sum())
-    return {"share": float(on.sum() / n) if n else float("nan"), "per_grasp": float(np.median(touch.sum(1)))}
+    t = hand_touch(res.grasps.subset(v), obj, part_faces, touch_distance=touch_distance, spacing=spacing,
+                   device=device)
+    n = int(t["touching"].sum())
+    return {"share": float(t["on_part"].sum() / n) if n else float("nan"), "per_grasp": float(np.median(t["touching"]))}
 
 
 def invalid_shares(res, vc) -> dict:

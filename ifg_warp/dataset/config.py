@@ -38,6 +38,8 @@ UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 TASKS = ("lift", "pick_shake")
 #: segmenters a dataset runs (the model-based ``transformers`` one is not offered here yet)
 SEGMENTERS = ("auto", "labels", "geometric")
+#: ``region`` choices: the prompt's region (stage 1), or the whole object (no region proposal: the unguided baseline)
+REGIONS = ("prompt", "whole")
 #: keys of a mapping entry of ``objects``
 SOURCE_KEYS = ("source", "units", "up_axis", "scale", "simplify_to", "mass")
 #: fields that choose the units of work rather than what a unit computes (left out of :func:`settings_digest`)
@@ -68,6 +70,8 @@ class DatasetCfg(ConfigIO):
             the unit of its coordinates (m, cm, mm, in), the axis that points up, a factor, a face budget for
             decimation, and the simulated mass [kg] (None: volume x ``sim.object.density``).
         segmenter: who finds the part: auto (part labels when the mesh has them, else geometric), labels, geometric.
+        region: where the grasps are seeded: ``prompt`` (the prompt's region, stage 1) or ``whole`` (the whole object,
+            ``region_faces=None``, no region proposal: unguided grasps; the prompts then only name the units).
         n_views: rendered views of the region proposal.
         n_grasps: grasps optimised per unit.
         evaluate: simulate the grasps (Lift, Pick & Shake); False writes the optimised grasps without labels.
@@ -91,6 +95,7 @@ class DatasetCfg(ConfigIO):
     simplify_to: int | None = None
     mass: float | None = None
     segmenter: str = "auto"
+    region: str = "prompt"
     n_views: int = 32
     n_grasps: int = 64
     evaluate: bool = True
@@ -131,6 +136,8 @@ class DatasetCfg(ConfigIO):
         check_mesh_options({k: getattr(self, k) for k in SOURCE_KEYS[1:]}, f"{type(self).__name__}")
         if self.segmenter not in SEGMENTERS:
             c.fail("segmenter", self.segmenter, f"one of {SEGMENTERS}")
+        if self.region not in REGIONS:
+            c.fail("region", self.region, f"one of {REGIONS}")
         c.integer("n_views", lo=1)
         c.integer("n_grasps", lo=1, hi=MAX_GRASPS)
         c.integer("perturbations", lo=0, hi=MAX_PERTURBATIONS)
@@ -199,4 +206,6 @@ def settings_digest(cfg: DatasetCfg) -> str:
     folder and the device): a dataset folder holds the shards of one digest."""
     d = {k: v for k, v in cfg.to_dict().items() if k not in GRID_FIELDS}
     d["optimize"] = {k: v for k, v in d["optimize"].items() if k != "progress"}
+    if d.get("region") == "prompt":  # the default: the digests of folders made before the field existed stay valid
+        del d["region"]
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()

@@ -1,6 +1,7 @@
 """One unit of work: (config, unit) -> shard, a pure function of its inputs (:func:`compute_unit`).
 
-The stages run in order: load the mesh, propose the region of the prompt, optimise ``n_grasps`` grasps with the
+The stages run in order: load the mesh, propose the region of the prompt (the whole object with ``region:
+whole``), optimise ``n_grasps`` grasps with the
 unit's seed, keep the valid ones (all with ``keep_invalid``), simulate them (Lift and Pick & Shake, d
 perturbations; unless ``evaluate`` is False) and keep those whose smooth labels reach ``min_label``. A stage that
 fails raises :class:`UnitError` naming the stage. Nothing here writes the manifest: a Ray worker
@@ -141,14 +142,17 @@ def compute_unit(cfg: DatasetCfg, unit: Unit, device=None) -> Shard:
         raise stage_error("load", e) from e
     t["load_s"] = time.perf_counter() - t0
     try:
-        label, segmenter, faces = unit_region(cfg, unit, obj, dev)
+        if cfg.region == "whole":  # unguided: every face, the optimiser seeded on the whole object
+            label, segmenter, faces = "whole", "none", np.arange(len(obj.trimesh.faces), dtype=np.int64)
+        else:
+            label, segmenter, faces = unit_region(cfg, unit, obj, dev)
     except Exception as e:
         raise stage_error("region", e) from e
     t["region_s"] = time.perf_counter() - t0 - sum(t.values())
     try:
         from ..synthesis import optimize
 
-        res = optimize(obj, faces, n_grasps=cfg.n_grasps, cfg=cfg.optimize.override(progress=False), device=dev,
+        res = optimize(obj, None if cfg.region == "whole" else faces, n_grasps=cfg.n_grasps, cfg=cfg.optimize.override(progress=False), device=dev,
                        seed=unit.seed)
     except Exception as e:
         raise stage_error("optimize", e) from e
