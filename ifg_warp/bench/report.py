@@ -15,6 +15,7 @@ import statistics
 from pathlib import Path
 
 from .common import TASK_PARTS, BenchConfigError
+from .sampler_eval import report_section
 from .tables import (CPU_NAME, agreement_table, card, energy_table, load_jsonl, quality_table, real_quality_table,
                      real_set_table, real_worst_table, bps_table, sampler_table, regions_table, rerun, rows_of, scene_build_table,
                      segment_real_table, segment_table, sim_rows_table, sim_setup, sim_success_table,
@@ -69,6 +70,7 @@ FILES = {
     "real": ["real_quality_b1024_h200.json", "real_quality_b64_cpu.json"],
     "bps": ["bps_cpu.json"],
     "sampler": ["sampler_cpu.json"],
+    "sampler_eval": ["sampler_eval_cpu.json"],
     "segment": ["segment_cpu.json", "segment_soft10_cpu.json", "segment_real_cpu.json"],
     "sim_throughput": ["sim_throughput_mug_h200.json"]
     + [f"sim_throughput_box_cage_h100_run{i}.json" for i in range(1, 6)]
@@ -86,6 +88,14 @@ FILES = {
 }
 
 _OUT = "--out docs/bench/"
+SAMPLER_EVAL = ("`ifg-warp bench sampler-eval`: a model trained on task-part grasps (`part`) and one on whole-object "
+                "grasps (`whole`, the unguided baseline), sampled from held-out depth views of the training objects "
+                "and of unseen ones, every sample simulated (Lift, Pick & Shake: trial 0, the grasp itself). `data "
+                "Lift`: trial-0 Lift of the grasps the model trained on (smooth Lift label >= 0.5); `ratio` = sampled "
+                "/ data Lift (goal >= 0.9). `hit rate`: grasps with at least half of the hand's touching surface on "
+                "the task part, for both models against the task part; `functional`: Lift and a hit. Grasps per "
+                "second: `sample_grasps` (BPS, sampler steps, decoding) against the optimiser's stage of the same "
+                "run's dataset units (median over units), on the same device.")
 
 def _agree(objects: str, grasps: int, out: str, settings: dict | None = None, extra: str = "") -> str:
     """The ``sim-agreement`` command of one table."""
@@ -240,6 +250,10 @@ def render(bench_dir: Path) -> str:
                      + (sampler_table([d for _, d in smp]) + "\n" if smp else "")
                      + rerun(*[f"ifg-warp bench bps --batch 1 16 {_OUT}{n}" for n, _ in bps],
                              *[f"ifg-warp bench sampler --n 64 {_OUT}{n}" for n, _ in smp]))
+    evals = [(n, d) for n in FILES["sampler_eval"] if (d := load(n)) is not None]
+    if evals:
+        parts.append("## Learned sampler in simulation\n\n" + SAMPLER_EVAL + "\n\n"
+                     + "\n".join(report_section(d, n) for n, d in evals))
 
     # -- regions
     regs = [(n, d) for n in FILES["regions"] if (d := load(n)) is not None]

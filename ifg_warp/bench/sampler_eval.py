@@ -47,8 +47,10 @@ from .common import check_positive, task_region
 
 #: the two models: the dataset's ``region`` each is trained on
 MODELS = {"part": "prompt", "whole": "whole"}
-#: TrainCfg overrides of the CPU run (a small model, a short run) unless ``full_size``
-CPU_TRAIN = {"steps": 1500, "batch_size": 64, "warmup_steps": 100, "lr": 5e-4, "views_per_unit": 8,
+#: TrainCfg overrides of the CPU run (a small model, a short run) unless ``full_size``; the EMA's horizon (~100
+#: steps) short against the run: at the default 0.999 a 1,500-step run's EMA still holds 0.999^1500 = 22 % of the
+#: initial weights, and its samples land metres from the object
+CPU_TRAIN = {"steps": 1500, "batch_size": 64, "warmup_steps": 100, "lr": 5e-4, "ema_decay": 0.99, "views_per_unit": 8,
              "model.d_model": 64, "model.heads": 4, "model.layers": 2, "bps.n_points": 1024}
 
 
@@ -279,6 +281,47 @@ def summary(rows: list[dict]) -> dict:
         m["speedup"] = m["sampler_grasps_per_s"] / m["optimiser_grasps_per_s"] if data else float("nan")
         out[model] = m
     return out
+
+
+def report_section(d: dict, name: str) -> str:
+    """The docs/benchmarks.md section of one ``sampler-eval`` file: the means per model and split, then every
+    object's row."""
+    from .tables import card, num, pct, rerun, table
+
+    c = d["config"]
+    tc, dc = c["train"], c["dataset"]
+    intro = (f"### {card(d)}: {'tiny' if 'tiny' in d.get('scale', '') else 'full'} scale\n\n{', '.join(d['objects'])} ({d['seeds']} units each of "
+             f"{d['grasps']} grasps, d = {d['perturbations']}; unseen: {', '.join(d['unseen']) or 'none'}); "
+             f"{tc['steps']:,} training steps of batch {tc['batch_size']}, d_model {tc['model']['d_model']} x "
+             f"{tc['model']['layers']} blocks, {tc['bps']['n_points']:,} basis points, {tc['views_per_unit']} views "
+             f"per unit; {c['benchmark']['n']} grasps from each of {c['benchmark']['views']} held-out views per "
+             f"object, raw samples{' with ' + str(d['sample_kwargs']) if d.get('sample_kwargs') else ''}; optimiser "
+             f"{dc['optimize']['n_iters']} steps. Date {str(d['date'])[:10]}.")
+    built = [r for r in d["rows"] if r["kind"] == "dataset"]
+    if built and not any(r["ran"] for r in built):
+        intro += (" The datasets, and with them the optimiser's timings, come from the shards an earlier run of the "
+                  f"same command left in its `--work` folder ({', '.join(sorted({x for r in d['rows'] if r['kind'] == 'data' for x in r['shard_device']}))}).")
+    intro += "\n\n"
+    rows = []
+    for model, m in d.get("mean", {}).items():
+        for split in ("train", "unseen"):
+            if split not in m:
+                continue
+            s, train = m[split], split == "train"
+            rows.append([model, f"{split} ({s['objects']})", pct(s["lift"]),
+                         pct(m["data_training"]["lift"]) if train else "-",
+                         f"**{num(m['lift_ratio'])}**" if train else "-", pct(s["pick_shake"]), pct(s["hit_rate"]),
+                         pct(m["data_training"]["hit_rate"]) if train else "-", pct(s["functional"]),
+                         num(s["median_penetration_mm"], ".1f"), f"{m['sampler_grasps_per_s']:,.0f}",
+                         num(m["optimiser_grasps_per_s"], ".1f")])
+    head = ["model", "objects", "Lift", "data Lift", "ratio (goal 0.9)", "P&S", "hit rate", "data hit rate",
+            "functional", "pen. mm", "sampled grasps/s", "optimised grasps/s"]
+    per = [[r["model"], f"{r['object']} ({r['split']})", pct(r.get("lift")), pct(r.get("pick_shake")),
+            pct(r["touching"]), pct(r["hit_rate"]), pct(r["touch_on_part"]), pct(r["functional"]), pct(r.get("start_collision"))]
+           for r in d["rows"] if r["kind"] == "sample"]
+    return (intro + table(head, rows) + "\nPer object:\n\n"
+            + table(["model", "object", "Lift", "P&S", "touching", "hit rate", "touch on part", "functional", "start collision"],
+                    per) + "\n" + rerun(f"ifg-warp bench sampler-eval --out docs/bench/{name}"))
 
 
 # ---------------------------------------------------------------------------------------------------------------------
