@@ -53,18 +53,24 @@ def compute_scene_unit(cfg, unit: Unit, dev) -> tuple:
     except Exception as e:
         raise stage_error("load", e) from e
     t["load_s"] = time.perf_counter() - t0
+    whole = cfg.region == "whole"  # unguided: seeded on the whole target, every face its region
     try:
-        if cfg.segmenter == "geometric":
+        if whole:
+            label = "whole"
+            faces = np.arange(len(sm.objects[sm.index(target)].trimesh.faces), dtype=np.int64)
+        elif cfg.segmenter == "geometric":
             raise ValueError("scene units find their part through the target's part labels (segmenter auto or "
                              "labels)")
-        rcfg = SceneRegionCfg(n_views=cfg.n_views, regions=cfg.regions.override(
-            {"elevation_deg": SceneRegionCfg().regions.elevation_deg}))
-        reg = scene_region(scene, unit.prompt, target=target, cfg=rcfg, device=dev, scene_mesh=sm)
+        else:
+            rcfg = SceneRegionCfg(n_views=cfg.n_views, regions=cfg.regions.override(
+                {"elevation_deg": SceneRegionCfg().regions.elevation_deg}))
+            reg = scene_region(scene, unit.prompt, target=target, cfg=rcfg, device=dev, scene_mesh=sm)
+            label, faces = reg.label, np.asarray(reg.faces, np.int64)
     except Exception as e:
         raise stage_error("region", e) from e
     t["region_s"] = time.perf_counter() - t0 - sum(t.values())
     try:
-        res = optimize_scene(scene, target, reg.faces, n_grasps=cfg.n_grasps,
+        res = optimize_scene(scene, target, None if whole else faces, n_grasps=cfg.n_grasps,
                              cfg=cfg.optimize.override(progress=False), device=dev, seed=unit.seed)
     except Exception as e:
         raise stage_error("optimize", e) from e
@@ -93,7 +99,7 @@ def compute_scene_unit(cfg, unit: Unit, dev) -> tuple:
         T, D = len(cfg.tasks), 1 + cfg.perturbations
         arrays["eval/neighbour_displacement"] = (np.zeros((0, T, D, len(neighbours))) if sev is None
                                                  else np.asarray(sev.displacement, np.float64)[keep])
-    arrays["region_faces"] = np.asarray(reg.faces, np.int64)
+    arrays["region_faces"] = faces
     extra = {"scene": unit.mesh.source[len(SCENE):], "scene_sha256": unit.mesh.file_sha256, "target": target,
              "target_pose": np.asarray(sm.poses[sm.index(target)], np.float64).tolist(), "neighbours": neighbours}
-    return res, valid, idx, keep, ev, arrays, t, t0, reg.label, "labels (scene)", extra
+    return res, valid, idx, keep, ev, arrays, t, t0, label, "none" if whole else "labels (scene)", extra
