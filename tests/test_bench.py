@@ -329,7 +329,7 @@ def test_sampler_eval_at_a_tiny_size(tmp_path):
 
     work = tmp_path / "work"
     d = _run(tmp_path, "sampler-eval", "--objects", "mug", "--unseen", "--seeds", "1", "--grasps", "4", "--n", "3",
-             "--views", "1", "--work", str(work), "--steps", "10",
+             "--views", "1", "--work", str(work), "--steps", "10", "--refine-steps", "2",
              "--set", "perturbations=1", "optimize.n_iters=8", "optimize.refine_iters=0", "keep_invalid=True",
              "sim.object.decompose=never", "n_views=4",
              "--train-set", "batch_size=8", "warmup_steps=2", "views_per_unit=2", "observation.width=64",
@@ -338,7 +338,8 @@ def test_sampler_eval_at_a_tiny_size(tmp_path):
     rows = d["rows"]
     assert [(r["kind"], r["model"]) for r in rows] == [
         ("dataset", "part"), ("data", "part"), ("train", "part"), ("dataset", "whole"), ("data", "whole"),
-        ("train", "whole"), ("sample", "part"), ("sample", "whole")]
+        ("train", "whole"), ("sample", "part"), ("sample", "part+refined"), ("sample", "whole"),
+        ("sample", "whole+refined")]
     assert d["scale"] == "CPU, tiny" and d["config"]["train"]["steps"] == 10 and d["config"]["dataset"]["perturbations"] == 1
     for r in rows:
         assert r["object"] == "mug" if r["kind"] in ("data", "sample") else True
@@ -359,6 +360,9 @@ def test_sampler_eval_at_a_tiny_size(tmp_path):
             assert m["goal_met"] == (m["lift_ratio"] >= 0.9)
         assert m["speedup"] == pytest.approx(m["sampler_grasps_per_s"] / data["optimiser_grasps_per_s"])
         assert "unseen" not in m
+        # the refined samples: their own rows, scored against the same model's data
+        r = d["mean"][f"{model}+refined"]
+        assert r["data_training"] == m["data_training"] and 0.0 <= r["train"]["lift"] <= 1.0
     # the unguided dataset: optimised on the whole object, no region proposal
     man = Manifest.load(work / "data_whole")
     ((uid, rec),) = man.units.items()

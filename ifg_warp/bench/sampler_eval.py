@@ -14,7 +14,10 @@ the optimiser's own grasps, for a model trained on task-part grasps and one trai
    held-out depth views (views ``views_per_unit``, ``views_per_unit + 1``, ... of the object's seed-0 ``part``
    unit, seeded as training seeds its views 0 .. ``views_per_unit - 1``: no training view is among them; the same
    clouds for both models), ``n`` grasps from each (:func:`~ifg_warp.sampler.sample_grasps`, timed after one
-   warm-up call; ``--sample-set`` passes keyword arguments that ``sample_grasps`` accepts, e.g. a refinement).
+   warm-up call; ``--sample-set`` passes keyword arguments that ``sample_grasps`` accepts); with
+   ``--refine-steps N`` the same samples also refined by N optimiser steps on the object (on the task part for the
+   ``part`` model) and ranked (:func:`~ifg_warp.sampler.refine_grasps`; rows of model ``<model>+refined``, whose
+   grasps per second include the refinement).
 4. **Evaluation.** The sampled grasps through :func:`~ifg_warp.sim.evaluate` with the dataset's tasks,
    perturbations and SimCfg: Lift and Pick & Shake success of trial 0 (the grasp itself) and the smooth labels;
    where the hand touches (hand surface samples within ``touch_distance`` of the object or inside it): the share of
@@ -82,6 +85,9 @@ class SamplerEvalBench:
     """held-out depth views per object"""
     sample_set: tuple[str, ...] = ()
     """extra sample_grasps keyword arguments KEY=VALUE, refused unless sample_grasps takes them"""
+    refine_steps: int = 0
+    """also simulate the samples refined by this many optimiser steps on the object and ranked (sampler.refine_grasps;
+    rows of model '<model>+refined'; 0: raw samples only)"""
     touch_distance: float = 0.002
     """hand surface samples closer to the object than this [m] (or inside it) touch it"""
     touch_spacing: float = 0.004
@@ -255,8 +261,8 @@ def summary(rows: list[dict]) -> dict:
     out = {}
     keys = ("lift", "lift_label", "pick_shake", "pick_shake_label", "hit_rate", "touch_on_part", "functional",
             "median_penetration_mm", "within_max_penetration", "start_collision")
-    for model in MODELS:
-        data = [r for r in rows if r["kind"] == "data" and r["model"] == model]
+    for model in dict.fromkeys([*MODELS, *(r["model"] for r in rows)]):
+        data = [r for r in rows if r["kind"] == "data" and r["model"] == model.split("+")[0]]
         smp = [r for r in rows if r["kind"] == "sample" and r["model"] == model]
         if not smp and not data:
             continue
@@ -348,8 +354,9 @@ def held_out_views(cfg: SamplerEvalBench, dcfg, names, views_per_unit: int, obs_
 
 
 def sample_row(model: str, name: str, split: str, ck, views, dcfg, tcfg, cfg: SamplerEvalBench, dev, tdev,
-               kwargs) -> dict:
-    """Sample from every held-out view of ``name``, simulate, measure."""
+               kwargs, refine: int = 0) -> dict:
+    """Sample from every held-out view of ``name`` (with ``refine`` > 0: then refined by that many optimiser steps on
+    the object, on the task part for the ``part`` model, ranked), simulate, measure."""
     import numpy as np
 
     from ifg_warp.hand import GraspSet
@@ -365,6 +372,14 @@ def sample_row(model: str, name: str, split: str, ck, views, dcfg, tcfg, cfg: Sa
     g0 = sets[0]
     g = GraspSet(g0.hand, g0.joint_names, *(np.concatenate([getattr(s, f) for s in sets]) for f in
                                             ("wrist_pos", "wrist_rot", "grasp_q", "pregrasp_q", "squeeze_q")))
+    if refine:
+        from ifg_warp.sampler import refine_grasps
+
+        t = time.perf_counter()
+        region = task_region(obj, name) if model == "part" else None
+        g = refine_grasps(g, obj, region, steps=refine, cfg=dcfg.optimize, device=dev, seed=0).grasps
+        secs += time.perf_counter() - t
+        model = f"{model}+refined"
     t = time.perf_counter()
     ev = evaluate(g, obj, tasks=tuple(dcfg.tasks), perturbations=dcfg.perturbations, cfg=dcfg.sim, device=dev)
     sim_s = time.perf_counter() - t
@@ -391,6 +406,8 @@ def run(cfg: SamplerEvalBench) -> dict:
     if set(cfg.objects) & set(cfg.unseen):
         raise BenchConfigError(f"--unseen: {sorted(set(cfg.objects) & set(cfg.unseen))} are training objects")
     check_positive(n=cfg.n, views=cfg.views)
+    if isinstance(cfg.refine_steps, bool) or not isinstance(cfg.refine_steps, int) or cfg.refine_steps < 0:
+        raise BenchConfigError(f"--refine-steps must be an integer >= 0, got {cfg.refine_steps!r}")
     if not cfg.touch_distance > 0 or not cfg.touch_spacing > 0:
         raise BenchConfigError("--touch-distance and --touch-spacing must be > 0 [m]")
     kwargs = sample_kwargs(cfg.sample_set)
@@ -439,11 +456,12 @@ def run(cfg: SamplerEvalBench) -> dict:
 
             sample_grasps(ck, views[names[0][0]][0][1], cfg.n, device=tdev, **kwargs)  # warm-up: BPS JIT, allocator
             for name, split in names:
-                row = sample_row(model, name, split, ck, views[name], first, tcfg, cfg, dev, tdev, kwargs)
-                rec.add(row, mean=summary(rec.rows))
-                print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()
-                       if k in ("model", "object", "split", "lift", "hit_rate", "functional", "grasps_per_s")},
-                      flush=True)
+                for steps in (0, cfg.refine_steps) if cfg.refine_steps else (0,):
+                    row = sample_row(model, name, split, ck, views[name], first, tcfg, cfg, dev, tdev, kwargs, steps)
+                    rec.add(row, mean=summary(rec.rows))
+                    print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()
+                           if k in ("model", "object", "split", "lift", "hit_rate", "functional", "grasps_per_s")},
+                          flush=True)
         out = rec.write(mean=summary(rec.rows))
         for model, m in out["mean"].items():
             print(model, {k: v for k, v in m.items() if not isinstance(v, dict)}, flush=True)
