@@ -269,3 +269,23 @@ def test_a_process_computing_units_of_two_configs_keeps_them_apart(tmp_path):
     fresh = compute_unit(b, handle)
     assert len(after_a.arrays["region_faces"]) > 0
     assert all(np.array_equal(after_a.arrays[k], fresh.arrays[k]) for k in ("region_faces", "wrist_pos", "grasp_q"))
+
+
+#: settings_digest(DatasetCfg()) of the shard format's first release, before the ADDED_FIELDS existed; a change of a
+#: default that changes what a unit computes changes it on purpose (then update it and say so in CHANGELOG.md)
+FIRST_DEFAULT_DIGEST = "d68208966ba7063e7666a15137ad50f0ba9fa151859e166e4e3487c6f789e31e"
+
+
+def test_fields_added_later_keep_the_digests_of_earlier_folders():
+    from ifg_warp.dataset.config import ADDED_FIELDS, settings_digest
+
+    assert settings_digest(DatasetCfg()) == FIRST_DEFAULT_DIGEST
+    assert settings_digest(DatasetCfg(objects=("builtin:mug",), scenes=("a.yaml",), seeds=(3,))) == FIRST_DEFAULT_DIGEST
+    assert settings_digest(DatasetCfg(region="whole")) != FIRST_DEFAULT_DIGEST
+    assert settings_digest(DatasetCfg(optimize={"init": {"obstacle_reach": 0.05}})) != FIRST_DEFAULT_DIGEST
+    d = DatasetCfg().to_dict()
+    for path, default in ADDED_FIELDS.items():  # each default is the config's own
+        node = d
+        for p in path.split("."):
+            node = node[p]
+        assert node == default, path

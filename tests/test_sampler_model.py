@@ -142,3 +142,31 @@ def test_checkpoint_round_trip_and_refusals(overfit, tmp_path):
         load_checkpoint(tmp_path / "bad_bps.pt")
     with pytest.raises(CheckpointError, match="does not exist"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_ema_warmup_forgets_the_initial_weights():
+    """TrainCfg.ema_warmup: the n-th update's decay is min(decay, (1 + n) / (10 + n)); against a float64 recurrence,
+    and the initial weights' share after 1,500 updates at 0.999 is ~1e-4 with it, 22 % without."""
+    torch = pytest.importorskip("torch")
+    from torch.optim.swa_utils import AveragedModel
+
+    from ifg_warp.sampler.training import ema_update
+
+    for warmup in (True, False):
+        w = torch.nn.Parameter(torch.zeros(3))
+        m = torch.nn.Module()
+        m.w = w
+        ema = AveragedModel(m, multi_avg_fn=ema_update(0.999, warmup))
+        ref, share = 0.0, 1.0
+        for n in range(1500):
+            with torch.no_grad():
+                w.fill_(float(n + 1))
+            ema.update_parameters(m)
+            if n == 0:
+                ref = 1.0  # the first update copies the weights
+                continue
+            d = min(0.999, (1 + n) / (10 + n)) if warmup else 0.999
+            ref = d * ref + (1 - d) * (n + 1)
+            share *= d
+        assert float(ema.module.w[0]) == pytest.approx(ref, rel=1e-5)
+        assert (share < 1e-3) if warmup else (0.2 < share < 0.25), share

@@ -44,6 +44,9 @@ REGIONS = ("prompt", "whole")
 SOURCE_KEYS = ("source", "units", "up_axis", "scale", "simplify_to", "mass")
 #: fields that choose the units of work rather than what a unit computes (left out of :func:`settings_digest`)
 GRID_FIELDS = ("out", "objects", "scenes", "prompts", "scales", "seeds", "device")
+#: settings added after the shard format, with the default that computes what the settings did before them: at
+#: that value they stay out of :func:`settings_digest`, so the folders made before them still resume
+ADDED_FIELDS = {"region": "prompt", "optimize.init.obstacle_clearance": 0.01, "optimize.init.obstacle_reach": 0.04}
 #: keys of a mapping entry of ``scenes``
 SCENE_KEYS = ("source", "prompts")
 
@@ -238,6 +241,11 @@ def settings_digest(cfg: DatasetCfg) -> str:
     folder and the device): a dataset folder holds the shards of one digest."""
     d = {k: v for k, v in cfg.to_dict().items() if k not in GRID_FIELDS}
     d["optimize"] = {k: v for k, v in d["optimize"].items() if k != "progress"}
-    if d.get("region") == "prompt":  # the default: the digests of folders made before the field existed stay valid
-        del d["region"]
+    for path, default in ADDED_FIELDS.items():  # at their defaults, fields added later leave the digest as it was
+        *parents, leaf = path.split(".")
+        node = d
+        for p in parents:
+            node = node.get(p, {})
+        if leaf in node and node[leaf] == default:
+            del node[leaf]
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()

@@ -117,6 +117,8 @@ def data_key(cfg, manifest_bytes: bytes) -> str:
     """16 hex digits of SHA-256 over the manifest and the settings that decide the training data."""
     keys = ("min_label", "valid_only", "views_per_unit", "observation", "bps", "pregrasp", "yaw_augmentation")
     d = {k: cfg.to_dict()[k] for k in keys}
+    if not d["yaw_augmentation"]:  # added later: off, the keys of earlier training folders stay valid
+        del d["yaw_augmentation"]
     h = hashlib.sha256(manifest_bytes)
     h.update(json.dumps(d, sort_keys=True).encode())
     return h.hexdigest()[:16]

@@ -61,6 +61,9 @@ class TrainCfg(ConfigIO):
         weight_decay: AdamW's decoupled weight decay.
         warmup_steps: steps of the linear warmup from 0 to ``lr``, then a cosine decay to 0 at ``steps``.
         ema_decay: decay of the exponential moving average of the weights per step, in [0, 1).
+        ema_warmup: the decay of the n-th update is ``min(ema_decay, (1 + n) / (10 + n))`` (as diffusers'
+            ``EMAModel``): a short run's average forgets the random initial weights (at 0.999 without it, 22 % of
+            them are left after 1,500 steps).
         grad_clip: the gradients' global norm is clipped to this (0: no clipping).
         checkpoint_every: ``last.pt`` is written every this many steps (and at the end).
         seed: seed of the weights' initialisation and of every batch draw.
@@ -90,6 +93,7 @@ class TrainCfg(ConfigIO):
     weight_decay: float = 0.01
     warmup_steps: int = 500
     ema_decay: float = 0.999
+    ema_warmup: bool = True
     grad_clip: float = 1.0
     checkpoint_every: int = 1000
     seed: int = 0
@@ -110,7 +114,7 @@ class TrainCfg(ConfigIO):
                 for v in self.min_label.values()):
             c.fail("min_label", self.min_label, f"a mapping of tasks of {TASKS} to thresholds in [0, 1]")
         self.min_label = {str(k): float(v) for k, v in self.min_label.items()}
-        c.flag("valid_only", "mixed_precision", "pregrasp", "yaw_augmentation", "prompt")
+        c.flag("valid_only", "mixed_precision", "pregrasp", "yaw_augmentation", "prompt", "ema_warmup")
         from ..regions.segmenters.text_embedding import TEXT_EMBEDDING_DIM
 
         if self.prompt and self.model.prompt_dim == 0:
@@ -175,6 +179,21 @@ def prompt_table(prompts) -> dict:
         raise TrainError(f"TrainCfg.prompt: {e}") from e
 
 
+def ema_update(decay: float, warmup: bool):
+    """The ``multi_avg_fn`` of the EMA (``AveragedModel``): ``ema = d ema + (1 - d) w`` over every parameter, ``d``
+    the decay of update ``n`` (``num_averaged``; see ``TrainCfg.ema_warmup``)."""
+    import torch
+
+    @torch.no_grad()
+    def update(ema_params, params, num_averaged):
+        n = float(num_averaged.item() if torch.is_tensor(num_averaged) else num_averaged)
+        d = min(decay, (1.0 + n) / (10.0 + n)) if warmup else decay
+        for e, w in zip(ema_params, params, strict=True):
+            e.lerp_(w, 1.0 - d) if e.is_floating_point() else e.copy_(w)
+
+    return update
+
+
 def identity(cfg: TrainCfg) -> dict:
     """The settings a resumed run must share with ``last.pt``."""
     return {k: v for k, v in cfg.to_dict().items() if k not in RESUME_FREE}
@@ -188,7 +207,7 @@ class Trainer:
 
     def __init__(self, cfg: TrainCfg, data: TrainingData, *, rank: int = 0, world: int = 1):
         import torch
-        from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+        from torch.optim.swa_utils import AveragedModel
 
         from .bps import Bps
         from .diffusion import train_scheduler
@@ -215,7 +234,7 @@ class Trainer:
         self.std = torch.as_tensor(self.codec.std, dtype=f32, device=dev)
         torch.manual_seed(cfg.seed)
         self.model = GraspDenoiser(self.codec.dim, self.bps.n_points, cfg.model).to(dev)
-        self.ema = AveragedModel(self.model, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema_decay))
+        self.ema = AveragedModel(self.model, multi_avg_fn=ema_update(cfg.ema_decay, cfg.ema_warmup))
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.sched = torch.optim.lr_scheduler.LambdaLR(
             self.opt, lambda s: lr_factor(s, cfg.warmup_steps, cfg.steps))
