@@ -57,6 +57,11 @@ def test_a_scene_unit_writes_its_shard_with_the_scene_records(scene_dataset):
 
     mug = load_unit_object(Unit.from_dict(rec["unit"]), "cpu")
     assert mug.face_mask("handle")[a["region_faces"]].mean() > 0.9
+    # the viewer reads the unit: the target's mesh, its grasps and region
+    from ifg_warp.viewer.sources import load_view_units
+
+    (vu,) = load_view_units(cfg.out)
+    assert len(vu.grasps) == n and len(vu.load_object().trimesh.faces) == len(mug.trimesh.faces)
     # a rerun computes nothing and keeps the shard
     again = build_dataset(cfg)
     assert json.loads(json.dumps(again))["grasps"] == scene_dataset["summary"]["grasps"]

@@ -94,14 +94,15 @@ def shard_unit(shard, unit, meshes: dict, device=None) -> ViewUnit:
 
 def unit_object(unit, meshes: dict, device=None):
     """The ObjectMesh of a dataset unit, as the dataset loaded it (a mesh file that changed since is refused)."""
-    from ..dataset.units import BUILTIN, file_sha256
+    from ..dataset.units import BUILTIN, SCENE, file_sha256
     from ..dataset.work import load_unit_object
 
     m = unit.mesh
-    key = (m.source, m.units, m.up_axis, m.scale, m.simplify_to, unit.scale)
+    scene = m.source.startswith(SCENE)  # a scene unit: its target, named by the prompt, in its object frame
+    key = (m.source, m.units, m.up_axis, m.scale, m.simplify_to, unit.scale, unit.prompt if scene else None)
     if key not in meshes:
         if not m.source.startswith(BUILTIN):
-            src = Path(m.source)
+            src = Path(m.source[len(SCENE):] if scene else m.source)
             if not src.is_file():
                 raise ViewerError(f"mesh {m.source!r} of object {m.object_id!r}: no such file")
             if file_sha256(src) != m.file_sha256:
