@@ -315,3 +315,33 @@ def test_yaw_augmented_views_turn_their_grasps(dataset, tmp_path):
     d_turned = np.linalg.norm(g.wrist_pos[:, None] - turned[None], axis=2).min(1)
     d_plain = np.linalg.norm(g.wrist_pos[:, None] - a["wrist_pos"][None], axis=2).min(1)
     assert np.median(d_turned) < 0.02 and (d_turned < d_plain).mean() >= 0.75, (d_turned, d_plain)
+
+
+def test_sampling_the_target_of_a_scene(overfit, tmp_path, capsys):
+    """sample_scene_grasps / ifg-warp sample --scene: the mug's cloud cut out of a scene beside a cube, grasps in
+    the world frame and (the same ones) in the mug's frame; refined with the cube and the table as obstacles."""
+    import trimesh
+
+    from ifg_warp.sampler import sample_scene_grasps
+    from ifg_warp.scenes import SceneObject, Table, TableScene, save_scene
+    from ifg_warp.scenes.scene import yaw_quaternion
+
+    trimesh.creation.box((0.06, 0.06, 0.06)).export(tmp_path / "cube.stl")
+    scene = TableScene(Table(), [
+        SceneObject(id="mug", builtin="mug", position=(0.02, -0.03, 0.0), quaternion=yaw_quaternion(0.4)),
+        SceneObject(id="cube", file="cube.stl", position=(-0.02, 0.16, 0.0))], base_dir=str(tmp_path))
+    res = sample_scene_grasps(overfit.final, scene, "the handle of the mug", 6, refine_steps=3, seed=1)
+    assert res.target == "mug" and res.part == "handle" and res.cloud_points > 50
+    T = np.asarray(scene.object("mug").pose)
+    np.testing.assert_allclose(res.grasps.wrist_pos, res.object_grasps.wrist_pos @ T[:3, :3].T + T[:3, 3], atol=1e-9)
+    assert len(res.grasps) == 6 and res.refined is not None and res.refined.scene_penetration is not None
+    assert res.grasps.meta["frame"] == "world" and res.object_grasps.meta["scene"]["target"] == "mug"
+    save_scene(scene, tmp_path / "s.yaml")
+    capsys.readouterr()
+    assert main(["sample", str(overfit.final), "--scene", str(tmp_path / "s.yaml"), "--prompt",
+                 "the handle of the mug", "--n", "4", "--out", str(tmp_path / "w.npz")]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["target"] == "mug" and len(GraspSet.from_npz(tmp_path / "w_object.npz")) == 4
+    assert main(["sample", str(overfit.final), "--scene", str(tmp_path / "s.yaml"), "--out",
+                 str(tmp_path / "x.npz")]) == 1
+    assert "--scene needs --prompt" in capsys.readouterr().err

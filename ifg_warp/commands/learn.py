@@ -1,5 +1,6 @@
 """``ifg-warp train DATASET``: train the learned sampler on a dataset folder (resumes from ``last.pt``);
-``ifg-warp sample CHECKPOINT (--mesh MESH | --cloud FILE)``: grasps from a trained sampler (docs/sampler.md)."""
+``ifg-warp sample CHECKPOINT (--mesh MESH | --cloud FILE | --scene SCENE --prompt TEXT)``: grasps from a trained
+sampler (docs/sampler.md)."""
 
 from __future__ import annotations
 
@@ -52,6 +53,9 @@ class SampleCommand:
     """a mesh file (OBJ, STL, PLY, GLB, OFF) to observe with the checkpoint's depth cameras"""
     cloud: Annotated[str | None, tyro.conf.arg(metavar="FILE")] = None
     """a point cloud in the object frame [m]: .npy (P, 3), .npz ('points'), .ply, .xyz, ..."""
+    scene: Annotated[str | None, tyro.conf.arg(metavar="SCENE")] = None
+    """a tabletop scene file: the object --prompt names ("the handle of the mug") seen among its neighbours; the
+    grasps are written in the world frame (and beside them, <out>_object.npz, in the target's frame)"""
     n: Annotated[int, tyro.conf.arg(metavar="N")] = 64
     """grasps to sample"""
     out: Annotated[str, tyro.conf.arg(metavar="FILE")] = "grasps.npz"
@@ -67,7 +71,8 @@ class SampleCommand:
     seed: int = 0
     """seed of the sampler's noise and of the mesh's views"""
     prompt: Annotated[str | None, tyro.conf.arg(metavar="TEXT")] = None
-    """the part to hold, for a checkpoint trained with prompts (train --set prompt=true)"""
+    """the part to hold, for a checkpoint trained with prompts (train --set prompt=true); with --scene the object
+    and its part"""
     refine_steps: Annotated[int, tyro.conf.arg(metavar="N")] = 0
     """optimiser steps on every sampled grasp against --mesh, then the grasps ranked (0: no refinement)"""
     rank: tyro.conf.FlagCreatePairsOff[bool] = False
@@ -120,18 +125,22 @@ def run_sample(cmd: SampleCommand) -> dict:
 
     if not cmd.checkpoint:
         raise ValueError("give the CHECKPOINT (final.pt of ifg-warp train)")
-    if (cmd.mesh is None) == (cmd.cloud is None):
-        raise ValueError("give exactly one of --mesh MESH and --cloud FILE")
+    if sum(x is not None for x in (cmd.mesh, cmd.cloud, cmd.scene)) != 1:
+        raise ValueError("give exactly one of --mesh MESH, --cloud FILE and --scene SCENE")
     if isinstance(cmd.refine_steps, bool) or not isinstance(cmd.refine_steps, int) or cmd.refine_steps < 0:
         raise ValueError(f"--refine-steps must be an integer >= 0, got {cmd.refine_steps!r}")
     scoring = cmd.refine_steps > 0 or cmd.rank
-    if scoring and cmd.mesh is None:
+    if scoring and cmd.cloud is not None:
         raise ValueError("--refine-steps / --rank score the grasps on the object's mesh: give --mesh MESH")
+    if cmd.scene is not None and cmd.region is not None:
+        raise ValueError("--region is for --mesh; with --scene the prompt's part is the region")
     if cmd.region is not None and not scoring:
         raise ValueError("--region is the part the refinement pulls contacts to: give --refine-steps N or --rank")
     if not str(cmd.out).endswith(".npz"):
         raise ValueError(f"--out {cmd.out!r}: the grasps are written as a .npz file")
     ck = load_checkpoint(cmd.checkpoint)
+    if cmd.scene is not None:
+        return sample_scene(cmd, ck)
     if cmd.cloud is not None:
         source = load_point_cloud(cmd.cloud)
     else:
@@ -169,5 +178,34 @@ def run_sample(cmd: SampleCommand) -> dict:
                              "median_energy": float(np.median(refined.energy)),
                              "median_max_penetration_mm": float(np.median(refined.max_penetration) * 1e3),
                              "seconds": float(sum(refined.timings.values()))}
+    print(json.dumps(summary, indent=2))
+    return summary
+
+
+def sample_scene(cmd: SampleCommand, ck) -> dict:
+    """``ifg-warp sample --scene``: the target's grasps in the world frame to ``--out``, in its object frame to
+    ``<out>_object.npz``; prints the summary."""
+    from ..sampler.scene_sample import sample_scene_grasps
+    from ..scenes import load_scene
+
+    if not cmd.prompt:
+        raise ValueError("--scene needs --prompt naming the object and its part ('the handle of the mug')")
+    scene = load_scene(cmd.scene)
+    res = sample_scene_grasps(ck, scene, cmd.prompt, cmd.n, refine_steps=cmd.refine_steps, rank=cmd.rank,
+                              device=cmd.device, seed=cmd.seed)
+    out = Path(cmd.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    obj_out = out.with_name(out.stem + "_object.npz")
+    for g in (res.grasps, res.object_grasps):
+        g.meta.setdefault("sampler", {})["checkpoint"] = str(Path(cmd.checkpoint).resolve())
+    res.grasps.to_npz(out)
+    res.object_grasps.to_npz(obj_out)
+    summary = {"grasps": str(out), "object_grasps": str(obj_out), "n": len(res.grasps), "target": res.target,
+               "part": res.part, "cloud_points": res.cloud_points, **res.grasps.meta.get("sampler", {})}
+    if res.refined is not None:
+        r = res.refined
+        summary["refine"] = {"steps": int(cmd.refine_steps), "n_valid": int(r.valid.sum()),
+                             "median_energy": float(np.median(r.energy)),
+                             "median_scene_penetration_mm": float(np.median(r.scene_penetration) * 1e3)}
     print(json.dumps(summary, indent=2))
     return summary

@@ -9,11 +9,12 @@ from .observations import (DepthNoiseCfg, Observation, ObservationCfg, Observati
                            subsample)
 from .refine import refine_grasps
 from .sample import SampleError, sample_grasps
+from .scene_sample import SceneSampleResult, sample_scene_grasps
 from .training import TrainCfg, TrainResult, train
 
 __all__ = [
     "Bps", "BpsCfg", "BpsError", "BpsResult", "ball_points",
     "DepthNoiseCfg", "Observation", "ObservationCfg", "ObservationError", "add_depth_noise", "backproject",
     "centre_cloud", "load_point_cloud", "observation_cameras", "observe", "observe_scene", "subsample",
-    "TrainError", "TrainingData", "prepare_data", "SampleError", "sample_grasps", "refine_grasps", "TrainCfg", "TrainResult", "train",
+    "TrainError", "TrainingData", "prepare_data", "SampleError", "sample_grasps", "refine_grasps", "SceneSampleResult", "sample_scene_grasps", "TrainCfg", "TrainResult", "train",
 ]

@@ -16,7 +16,7 @@ import numpy as np
 
 
 def refine_grasps(grasps, mesh, region_faces=None, *, steps: int = 20, cfg=None, device=None, seed: int = 0,
-                  rank: bool = True):
+                  rank: bool = True, obstacles=None):
     """``grasps`` (a :class:`~ifg_warp.hand.grasp_set.GraspSet` in the object frame) refined on ``mesh``; returns
     a :class:`~ifg_warp.synthesis.result.GraspResult` (best first when ``rank``).
 
@@ -33,15 +33,20 @@ def refine_grasps(grasps, mesh, region_faces=None, *, steps: int = 20, cfg=None,
         seed: seed of the contact proposals.
         rank: order the result valid first, then by energy; ``grasps.meta["refine"]["sampled_index"]`` maps each
             row back to its input grasp.
+        obstacles: an :class:`~ifg_warp.synthesis.Obstacles` in the grasps' frame (a scene's neighbours and table,
+            :func:`ifg_warp.scenes.scene_obstacles`): penetration terms of the energy and part of the validity.
     """
     from ..runtime.args import check_int
-    from ..synthesis import OptimizeCfg, optimize
+    from ..synthesis import OptimizeCfg, optimize_batch
 
     steps = check_int(steps, "steps", minimum=0)
     cfg = dataclasses.replace(cfg or OptimizeCfg(), n_iters=steps, progress=False)
     if steps == 0:  # score only: no dense refinement either
         cfg = dataclasses.replace(cfg, refine_iters=0)
-    res = optimize(mesh, region_faces, hand=grasps.hand, cfg=cfg, device=device, seed=seed, init=grasps)
+    if not hasattr(grasps, "wrist_pos"):
+        raise ValueError(f"grasps must be a GraspSet, got {type(grasps).__name__}")
+    res = optimize_batch([mesh], [region_faces], hand=grasps.hand, cfg=cfg, device=device, seed=seed, init=[grasps],
+                         obstacles=None if obstacles is None else [obstacles])[0]
     order = res.best_first() if rank else np.arange(len(res))
     res = res.subset(order)
     meta = res.grasps.meta
