@@ -9,28 +9,22 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated
 
 import numpy as np
 import tyro
 
 from .base import json_default, write_json
-from .scenes import SCENE_REGION_FORMAT, scene_stage, scene_out
+from .scenes import SCENE_REGION_FORMAT, SceneRegionsCommand, scene_out, scene_stage
 
 
 @dataclass
-class SceneGraspsCommand:
+class SceneGraspsCommand(SceneRegionsCommand):
     """Grasps of a named object's part in a scene file: the region from dome cameras among the neighbours, grasps
     optimised with the table and every other object as penetration terms, then (--simulate) Lift in Newton with
     the neighbours as free bodies (disturbed neighbours and scene collisions reported); writes region.json,
     grasps.npz (the target's object frame), grasps_world.npz, evaluation.npz, region.png and summary.json."""
 
-    scene: Annotated[str, tyro.conf.arg(metavar="SCENE"), tyro.conf.Positional] = ""
-    """scene file (.yaml, .yml or .json; docs/scenes.md)"""
-    prompt: str = "the handle of the mug"
-    """the object and its part: "the handle of the mug", "kettle handle"; with --target only the part"""
-    target: Annotated[str | None, tyro.conf.arg(metavar="ID")] = None
-    """the object's id (default: the object the prompt names)"""
     n_grasps: int = 32
     """grasps to optimise"""
     iters: Annotated[int, tyro.conf.arg(metavar="N")] = 300
@@ -41,20 +35,6 @@ class SceneGraspsCommand:
     """simulate Lift of every valid grasp with the neighbours present"""
     perturbations: int = 0
     """perturbed copies of each simulated grasp (the smooth label's d)"""
-    n_views: int = 24
-    """dome cameras above the table"""
-    size: Annotated[int, tyro.conf.arg(metavar="PX")] = 128
-    """render width and height of each view [px]"""
-    aim: Literal["target", "scene"] = "target"
-    """where the cameras look: at the target, zoomed, or at the centre of all objects"""
-    out: Annotated[str | None, tyro.conf.arg(metavar="DIR")] = None
-    """output folder (default: outputs/scene-grasps/<scene file stem>)"""
-    device: Annotated[str | None, tyro.conf.arg(metavar="DEVICE")] = None
-    """Warp device: cpu or cuda:0 (default: $IFG_WARP_DEVICE, else cpu)"""
-    progress: bool = True
-    """one line per stage (on stderr)"""
-    debug: tyro.conf.FlagCreatePairsOff[bool] = False
-    """on an error, show the full traceback instead of one line"""
 
     command = "scene-grasps"
 

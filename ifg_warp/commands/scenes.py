@@ -116,7 +116,7 @@ class SceneRegionsCommand:
     aim: Literal["target", "scene"] = "target"
     """where the cameras look: at the target, zoomed (more of its pixels), or at the centre of all objects"""
     out: Annotated[str | None, tyro.conf.arg(metavar="DIR")] = None
-    """output folder (default: outputs/scene-regions/<scene file stem>)"""
+    """output folder (default: outputs/<command>/<scene file stem>)"""
     device: Annotated[str | None, tyro.conf.arg(metavar="DEVICE")] = None
     """Warp device: cpu or cuda:0 (default: $IFG_WARP_DEVICE, else cpu)"""
     progress: bool = True

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from .unit_parts import eval_arrays, grasp_arrays, stage_error
+from .unit_parts import eval_arrays, grasp_arrays, kept_and_timed, stage_error
 from .units import SCENE, Unit
 
 #: the last scene read: (key, (scene, scene mesh, target id))
@@ -85,12 +85,7 @@ def compute_scene_unit(cfg, unit: Unit, dev) -> tuple:
             ev = sev.eval
         except Exception as e:
             raise stage_error("simulate", e) from e
-        keep = np.all(np.asarray(ev.label) >= cfg.min_label - 1e-12, axis=1)
-    else:
-        keep = np.ones(len(idx), bool)
-    sim_s = time.perf_counter() - t0 - sum(t.values())
-    t["scene_build_s"] = 0.0 if ev is None else min(float(ev.settings["timings"]["scene_build_s"]), sim_s)
-    t["simulate_s"] = sim_s - t["scene_build_s"]
+    keep = kept_and_timed(cfg, ev, len(idx), t, t0)
     arrays = grasp_arrays(res, idx, keep)
     arrays["scene_penetration"] = np.asarray(res.scene_penetration, np.float64)[idx[keep]]
     neighbours = [i for i in sm.ids if i != target]

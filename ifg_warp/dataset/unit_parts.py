@@ -20,6 +20,19 @@ def stage_error(stage: str, e: Exception) -> UnitError:
     return UnitError(stage, f"{type(e).__name__}: {msg}")
 
 
+def kept_and_timed(cfg, ev, n: int, t: dict, t0: float) -> np.ndarray:
+    """(n,) bool: the simulated grasps whose smooth labels reach ``cfg.min_label`` in every task (all of them
+    without ``ev``); records the simulation's ``scene_build_s`` and ``simulate_s`` in ``t`` (seconds since ``t0``
+    not yet in ``t``)."""
+    import time
+
+    keep = np.all(np.asarray(ev.label) >= cfg.min_label - 1e-12, axis=1) if ev is not None else np.ones(n, bool)
+    sim_s = time.perf_counter() - t0 - sum(t.values())
+    t["scene_build_s"] = 0.0 if ev is None else min(float(ev.settings["timings"]["scene_build_s"]), sim_s)
+    t["simulate_s"] = sim_s - t["scene_build_s"]
+    return keep
+
+
 def grasp_arrays(res, idx: np.ndarray, keep: np.ndarray) -> dict:
     """The kept grasps' arrays (see :data:`~ifg_warp.dataset.shards.FIELDS`)."""
     sel = idx[keep]

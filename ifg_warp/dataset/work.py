@@ -19,7 +19,7 @@ import yaml
 
 from .config import UNITS, DatasetCfg, settings_digest
 from .shards import SHARD_FORMAT, Shard
-from .unit_parts import UnitError, eval_arrays, grasp_arrays, stage_error  # noqa: F401 (re-exported)
+from .unit_parts import UnitError, eval_arrays, grasp_arrays, kept_and_timed, stage_error  # noqa: F401 (UnitError)
 from .units import BUILTIN, Unit
 
 #: packages whose versions each shard records
@@ -166,12 +166,7 @@ def compute_unit(cfg: DatasetCfg, unit: Unit, device=None) -> Shard:
                           cfg=sim, device=dev)
         except Exception as e:
             raise stage_error("simulate", e) from e
-        keep = np.all(np.asarray(ev.label) >= cfg.min_label - 1e-12, axis=1)
-    else:
-        keep = np.ones(len(idx), bool)
-    sim_s = time.perf_counter() - t0 - sum(t.values())
-    t["scene_build_s"] = 0.0 if ev is None else min(float(ev.settings["timings"]["scene_build_s"]), sim_s)
-    t["simulate_s"] = sim_s - t["scene_build_s"]
+    keep = kept_and_timed(cfg, ev, len(idx), t, t0)
     arrays = grasp_arrays(res, idx, keep)
     if cfg.evaluate:
         arrays.update(eval_arrays(cfg, ev, keep, len(res.grasps.joint_names)))
