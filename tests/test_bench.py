@@ -26,7 +26,7 @@ def test_bench_help_lists_every_benchmark(capsys):
     out = capsys.readouterr().out
     for name in BENCHMARKS:
         assert name in out, name
-    assert len(BENCHMARKS) == 16
+    assert len(BENCHMARKS) == 17
 
 
 def _run(tmp_path, name: str, *args: str) -> dict:
@@ -147,6 +147,48 @@ def test_throughput_times_whole_dataset_units(tmp_path):
     assert sum(m["share"].values()) == pytest.approx(r["stage_sum_s"] / r["wall_s"])
 
 
+def test_clutter_runs_every_scene_chain_and_averages_its_rows(tmp_path):
+    """``bench clutter`` on two tiny scenes: one row per scene with its prompt, region and the three runs; every
+    share in [0, 1]; the simulated grasps as asked; the means are the means of the rows, the pooled Lift the
+    success over every simulated grasp."""
+    import numpy as np
+
+    from ifg_warp.bench.clutter import RUN_KEYS, RUNS, SIM_KEYS
+
+    d = _run(tmp_path, "clutter", "--scenes", "2", "--grasps", "2", "--simulate", "2", "--n-views", "4", "--size",
+             "64", "--no-warmup", "--set", "n_iters=5", "refine_iters=0", "--sim-set", "object.decompose=never")
+    assert [r["seed"] for r in d["rows"]] == [0, 1] and d["runs"] == list(RUNS) and d["goal"]["lift_prompted"] == 0.4
+    shares = ("valid_fraction", "contacts_on_target", "contacts_on_part", "valid_contacts_on_part",
+              "grasps_mostly_on_part")
+    for r in d["rows"]:
+        assert r["prompt"] == f"the {r['part']} of the {r['target']}" and r["prompt_target"] == r["target"]
+        assert r["target"] in r["objects"] and 3 <= len(r["objects"]) <= 4 and 0.0 <= r["region_iou"] <= 1.0
+        assert set(r["drift_m"]) == set(r["objects"]) - {r["target"]} and r["region_s"] > 0 and r["control_s"] > 0
+        assert set(r["runs"]) == set(RUNS)
+        for q in r["runs"].values():
+            assert q["grasps"] == 2 and q["optimize_s"] > 0 and q["scene_penetration_mm_max"] >= 0
+            assert all(np.isnan(q[k]) or 0.0 <= q[k] <= 1.0 for k in shares)
+            assert q["contacts_on_part"] <= q["contacts_on_target"]
+            s = q["sim"]
+            assert s["simulated"] == 2 and sum(s["reasons"].values()) == 2
+            assert all(np.isnan(s[k]) or 0.0 <= s[k] <= 1.0 for k in SIM_KEYS if k != "simulate_s")
+            assert s["lift"] == pytest.approx(s["reasons"].get("success", 0) / 2)
+            assert s["disturbed_beyond_drift"] <= s["disturbed"] <= s["touched"]
+            assert set(s["max_displacement_m"]) == set(r["drift_m"])
+    m = d["mean"]
+    assert m["scenes"] == 2 and m["region_iou"] == pytest.approx(np.mean([r["region_iou"] for r in d["rows"]]))
+    for kind in RUNS:
+        qs = [r["runs"][kind] for r in d["rows"]]
+        for k in RUN_KEYS:
+            vals = [q[k] for q in qs if not np.isnan(q[k])]
+            assert (np.isnan(m[kind][k]) and not vals) or m[kind][k] == pytest.approx(np.mean(vals)), (kind, k)
+        for k in SIM_KEYS:
+            vals = [q["sim"][k] for q in qs if not np.isnan(q["sim"][k])]
+            assert (np.isnan(m[kind]["sim"][k]) and not vals) or m[kind]["sim"][k] == pytest.approx(np.mean(vals))
+        assert m[kind]["sim"]["simulated"] == 4
+        assert m[kind]["sim"]["lift_pooled"] == pytest.approx(np.mean([q["sim"]["lift"] for q in qs]))
+
+
 def lookup_cfg(cfg: dict, leaf: str):
     """A leaf field of a recorded (possibly nested) config dict."""
     if leaf in cfg:
@@ -178,7 +220,10 @@ def test_bad_options_fail_before_any_work(tmp_path, capsys):
                        (["bench", "sim-throughput", "--set", "dt=-1"], "dt"),
                        (["bench", "sim-agreement", "--settings", "{not json"], "--settings"),
                        (["bench", "throughput", "--batch", "0"], "--batch"),
-                       (["bench", "throughput", "--set", "perturbations=-1"], "perturbations")):
+                       (["bench", "throughput", "--set", "perturbations=-1"], "perturbations"),
+                       (["bench", "clutter", "--scenes", "0"], "--scenes"),
+                       (["bench", "clutter", "--objects", "teapot"], "--objects"),
+                       (["bench", "clutter", "--set", "energy.w_nope=1"], "w_nope")):
         assert main([*argv, "--out", str(out)]) == 1, argv
         err = [line for line in capsys.readouterr().err.splitlines() if not line.startswith("Warp CUDA warning")]
         assert len(err) == 1 and err[0].startswith("ifg-warp: error: ") and what in err[0], (argv, err)

@@ -22,6 +22,7 @@ stopped early keeps what it measured. ``ifg-warp bench report`` renders ``docs/b
 ``throughput``              dataset units end to end: sim-validated grasps per second, per object and stage
 ``bps``                     BPS features of depth clouds: the Warp kernel against a k-d tree
 ``sampler``                 the learned sampler: grasps per sample call, training samples per second
+``clutter``                 random tabletop scenes: Lift of the prompted object, grasps on the part, neighbours moved
 ``report``                  docs/benchmarks.md from the JSON files
 ==========================  =====================================================================================
 """
@@ -50,6 +51,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "throughput": ("throughput", "ThroughputBench"),
     "bps": ("bps", "BpsBench"),
     "sampler": ("sampler", "SamplerBench"),
+    "clutter": ("clutter", "ClutterBench"),
     "report": ("report", "ReportCfg"),
 }
 

@@ -14,6 +14,7 @@ import json
 import statistics
 from pathlib import Path
 
+from .clutter import clutter_command, clutter_tables
 from .common import TASK_PARTS, BenchConfigError
 from .tables import (CPU_NAME, agreement_table, card, energy_table, load_jsonl, quality_table, real_quality_table,
                      real_set_table, real_worst_table, bps_table, sampler_table, regions_table, rerun, rows_of, scene_build_table,
@@ -79,6 +80,7 @@ FILES = {
        "sim_throughput_box_cage_jacobian_dense_dt2ms_h200.json", "sim_throughput_box_cage_jacobian_sparse_dt2ms_h200.json",
        "sim_throughput_box_cage_cpu.json"],
     "scene_build": ["scene_build_h100.json", "scene_build_cpu.json"],
+    "clutter": ["clutter_cpu.json"],
     "profile_sim_step": ["profile_sim_step_kernels_h200.jsonl", "profile_sim_step_hull_vertices_mug_h100.jsonl"],
     "sim_success": ["sim_success_h100.json", "sim_success_region_cpu.json", "sim_success_whole_cpu.json"],
     "sim_agreement": ["sim_agreement_protocol_cpu.json", "sim_agreement_friction_cone_dt_cpu.json",
@@ -88,6 +90,22 @@ FILES = {
 }
 
 _OUT = "--out docs/bench/"
+
+CLUTTER = """## Grasping in clutter
+
+Random tabletop scenes ([scenes.md](scenes.md)): 3-4 built-in objects placed apart on a table and settled in
+Newton, one prompt per scene, "the <task part> of the <object>", for an object chosen by the seed. `prompted` = the
+method: the part's region found among the neighbours (`scene_region`, 16 dome views at 128 px), grasps optimised on
+it with the table and the neighbours as obstacles (`optimize_scene`); `unprompted` = the same on the whole target;
+`unaware` = the plain optimiser on the prompted region, no obstacles. Every grasp of a run is simulated (the raw
+grasps, validity ignored, as the paper counts; `Lift of the valid` = those among them that pass the validity
+check): Lift in Newton with every neighbour a free body. `contacts on target` / `on part` = share of all contacts
+within 5 mm of the target's surface / and closest to a face of its labelled part. A neighbour resting untouched
+drifts in the simulator (the knife by about 11 mm in every scene it is in), so `disturbed` / `touched` count a
+neighbour moved 1 cm / 5 mm more than it drifted in a control trial with the hand 0.5 m above the table (or,
+touched, the hand starting in it). Goal: Lift >= 40 % on the prompted object; the paper's clutter Lift (35 scenes of
+DexGraspNet 2.0, IsaacGym) is 32.23 % for its method and 36.71 % for DexGraspNet 2.0.
+"""
 
 def _agree(objects: str, grasps: int, out: str, settings: dict | None = None, extra: str = "") -> str:
     """The ``sim-agreement`` command of one table."""
@@ -227,6 +245,16 @@ def render(bench_dir: Path) -> str:
     reals = [(n, d) for n in FILES["real"] if (d := load(n)) is not None]
     for k, (name, d) in enumerate(reals):
         parts.append(real_section(d, real_command(d, name), intro=k == 0))
+
+    # -- clutter
+    clut = [(n, d) for n in FILES["clutter"] if (d := load(n)) is not None]
+    if clut:
+        parts.append(CLUTTER)
+    for n, d in clut:
+        c, rows = d["config"]["benchmark"], rows_of(d)
+        minutes = f", {d['elapsed_s'] / 60:.0f} min" if d.get("elapsed_s") else ""
+        parts.append(f"### {card(d)}: {len(rows)} scenes, {c['grasps']} grasps per run{date_note(d)}{minutes}\n\n"
+                     + clutter_tables(d) + "\n" + rerun(clutter_command(d, n)))
 
     # -- the learned sampler
     bps = [(n, d) for n in FILES["bps"] if (d := load(n)) is not None]
