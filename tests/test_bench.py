@@ -177,8 +177,13 @@ def test_clutter_runs_every_scene_chain_and_averages_its_rows(tmp_path):
             assert set(s["max_displacement_m"]) == set(r["drift_m"])
     m = d["mean"]
     assert m["scenes"] == 2 and m["region_iou"] == pytest.approx(np.mean([r["region_iou"] for r in d["rows"]]))
+    calm = [r for r in d["rows"] if max(r["drift_m"].values()) <= 0.01]
+    assert m["still_scenes"]["seeds"] == [r["seed"] for r in calm]
     for kind in RUNS:
         qs = [r["runs"][kind] for r in d["rows"]]
+        if calm:
+            assert m["still_scenes"][f"{kind}_disturbed"] == pytest.approx(
+                np.mean([r["runs"][kind]["sim"]["disturbed"] for r in calm]))
         for k in RUN_KEYS:
             vals = [q[k] for q in qs if not np.isnan(q[k])]
             assert (np.isnan(m[kind][k]) and not vals) or m[kind][k] == pytest.approx(np.mean(vals)), (kind, k)

@@ -208,10 +208,19 @@ def neighbour_drift(grasps, scene, target, scfg, dev) -> tuple[dict, object]:
     return {n: float(d[j]) for j, n in enumerate(ev.neighbours)}, d
 
 
+def still(row: dict, threshold: float = 0.01) -> bool:
+    """Whether every neighbour of the scene ``row`` stayed within ``threshold`` [m] in the control trial (no hand):
+    a scene where the simulator's own drift cannot pass for a disturbance."""
+    return bool(row.get("drift_m")) and max(row["drift_m"].values()) <= threshold
+
+
 def summarise(rows: list[dict]) -> dict:
-    """Per run kind: the mean over the scenes of each figure (NaN rows left out), and the Lift pooled over every
-    simulated grasp."""
-    out = {"scenes": len(rows), "region_iou": _nanmean(r.get("region_iou") for r in rows)}
+    """Per run kind: the mean over the scenes of each figure (NaN rows left out), the Lift pooled over every
+    simulated grasp, and ``still_scenes``: the disturbed / touched shares over the scenes whose neighbours stay
+    within 1 cm alone (:func:`still`)."""
+    calm = [r for r in rows if still(r)]
+    out = {"scenes": len(rows), "region_iou": _nanmean(r.get("region_iou") for r in rows),
+           "still_scenes": {"scenes": len(calm), "seeds": [r["seed"] for r in calm]}}
     for kind in RUNS:
         runs = [r["runs"][kind] for r in rows if kind in r.get("runs", {})]
         if not runs:
@@ -223,6 +232,9 @@ def summarise(rows: list[dict]) -> dict:
             n = sum(s["simulated"] for s in sims)
             m["sim"]["lift_pooled"] = sum(s["lift"] * s["simulated"] for s in sims) / n if n else float("nan")
             m["sim"]["simulated"] = n
+            for k in ("disturbed", "touched"):
+                out["still_scenes"][f"{kind}_{k}"] = _nanmean(r["runs"][kind]["sim"][k] for r in calm
+                                                              if (r["runs"].get(kind) or {}).get("sim"))
         out[kind] = m
     return out
 
@@ -352,7 +364,8 @@ def clutter_command(d: dict, name: str) -> str:
 
 def clutter_tables(d: dict) -> str:
     """The mean of each run over the scenes, then every scene."""
-    m, rows = d["mean"], d["rows"]
+    rows = d["rows"]
+    m = summarise(rows)
     runs = [k for k in RUNS if k in m]
     mean_rows = []
     for k in runs:
@@ -360,10 +373,12 @@ def clutter_tables(d: dict) -> str:
         mean_rows.append([k, _pct(q["valid_fraction"]), _pct(q["contacts_on_target"]), _pct(q["contacts_on_part"]),
                           _num(q["scene_penetration_mm_median"]), f"**{_pct(s.get('lift'))}**",
                           _pct(s.get("lift_valid")), _pct(s.get("disturbed_beyond_drift")),
-                          _pct(s.get("touched_beyond_drift")), _pct(s.get("scene_collision")), _num(q["optimize_s"])])
+                          _pct(s.get("touched_beyond_drift")), _pct(m["still_scenes"].get(f"{k}_disturbed")),
+                          _pct(s.get("scene_collision")), _num(q["optimize_s"])])
     out = _table(["run", "valid", "contacts on target", "contacts on part", "hand in obstacles, median [mm]",
                   "Lift", "Lift of the valid", "disturbed a neighbour",
-                  "touched a neighbour", "scene collision", "optimise [s]"], mean_rows)
+                  "touched a neighbour", f"disturbed, {m['still_scenes']['scenes']} still scenes", "scene collision",
+                  "optimise [s]"], mean_rows)
     per = []
     for r in rows:
         q = r["runs"]
