@@ -23,6 +23,7 @@ stopped early keeps what it measured. ``ifg-warp bench report`` renders ``docs/b
 ``bps``                     BPS features of depth clouds: the Warp kernel against a k-d tree
 ``sampler``                 the learned sampler: grasps per sample call, training samples per second
 ``sampler-eval``            the learned sampler's grasps from held-out views, simulated, against the optimiser's
+``clutter``                 random tabletop scenes: Lift of the prompted object, grasps on the part, neighbours moved
 ``report``                  docs/benchmarks.md from the JSON files
 ==========================  =====================================================================================
 """
@@ -52,6 +53,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "bps": ("bps", "BpsBench"),
     "sampler": ("sampler", "SamplerBench"),
     "sampler-eval": ("sampler_eval", "SamplerEvalBench"),
+    "clutter": ("clutter", "ClutterBench"),
     "report": ("report", "ReportCfg"),
 }
 
