@@ -183,6 +183,14 @@ def test_scene_evaluation_known_answers(cage):
     assert far.eval.reason[0, 0, 0] == "success", far.eval.reason
     assert far.neighbours == ["cube"] and not far.disturbed.any() and far.displacement.max() < 0.005
     np.testing.assert_array_equal(far.start_penetration, 0.0)
+    # the same cube placed 4 mm into the table is lifted onto it: it rests as the one on the table does
+    sunk = evaluate_scene(g, _cage_scene(d, (0.0, 0.25, -0.004)), "box")
+    np.testing.assert_allclose(sunk.displacement, far.displacement, atol=1e-4)
+    from ifg_warp.scenes.scene_eval import rest_on_table
+
+    cube = trimesh.creation.box((0.04, 0.04, 0.04))
+    (up,) = rest_on_table([cube], 0.03)
+    assert up.vertices[:, 2].min() == pytest.approx(0.03) and rest_on_table([up], 0.0)[0] is up
     # a neighbour where the hand starts (behind the palm's side): placement fails with the scene collision
     hit = evaluate_scene(g, _cage_scene(d, (0.0, -0.045, 0.0)), "box")
     assert hit.eval.reason[0, 0, 0] == "scene_collision" and hit.start_penetration[0, 0] > 0.01

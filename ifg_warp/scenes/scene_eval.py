@@ -80,6 +80,18 @@ def _transform(tm: trimesh.Trimesh, T: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(v, np.asarray(tm.faces), process=False)
 
 
+def rest_on_table(pieces: list, top: float) -> list:
+    """A neighbour's convex pieces (simulation frame) lifted until none reaches below the table top ``top`` [m]:
+    convex decompositions bulge out of the mesh by a millimetre or two, and pieces that start inside the table are
+    thrown out of it by the contact solver. Pieces above the table are left where they are."""
+    low = min(float(np.asarray(p.vertices)[:, 2].min()) for p in pieces)
+    if low >= top:
+        return pieces
+    T = np.eye(4)
+    T[2, 3] = top - low
+    return [_transform(p, T) for p in pieces]
+
+
 def simulation_frame(scene: TableScene, target: str) -> np.ndarray:
     """(4, 4) the simulation frame -> world: at the target's origin, turned like the target about z when the target
     stands upright (its z axis within 1e-6 of the world's), else like the world."""
@@ -129,6 +141,7 @@ def evaluate_scene(grasps: GraspSet, scene: TableScene, target: str, *, tasks=("
         names.append(sm.ids[j])
     tb = scene.table
     top = float(tb.height - F[2, 3])
+    neighbours = [rest_on_table(pieces, top) for pieces in neighbours]
     centre = F_inv[:3, :3] @ (np.array([tb.center[0], tb.center[1], tb.height]) - F[:3, 3])
     half = 0.5 * np.asarray(tb.size, np.float64)
     if abs(F[0, 1]) > 1e-9:  # turned about z: a square holding the turned top
