@@ -107,21 +107,22 @@ if(NOT _ifg_no_pytest EQUAL 0)
     "(pip install -e \".[test]\"; \".[dev]\" adds the optional packages some tests need, else they skip).")
 endif()
 file(GLOB IFG_WARP_TEST_FILES CONFIGURE_DEPENDS "${CMAKE_SOURCE_DIR}/tests/test_*.py")
-# a plain ".[test]" install lacks the optional extras: their tests skip here instead of failing (tests/conftest.py)
-set(_test_env "WARP_CACHE_PATH=${IFG_WARP_WARP_CACHE}" "IFG_WARP_ALLOW_MISSING_EXTRAS=1")
+# a plain ".[test]" install lacks the optional extras: their tests (marker "extras", tests/conftest.py) are left out
+set(_test_env "WARP_CACHE_PATH=${IFG_WARP_WARP_CACHE}")
 if(IFG_WARP_TEST_WITH_AOT)
   list(APPEND _test_env "IFG_WARP_AOT_DIR=${IFG_WARP_AOT_DIR}")
 endif()
 foreach(_test_file IN LISTS IFG_WARP_TEST_FILES)
   get_filename_component(_test_name "${_test_file}" NAME_WE)
   add_test(NAME "${_test_name}"
-           COMMAND "${Python3_EXECUTABLE}" -m pytest "${_test_file}" -q -p no:cacheprovider
+           COMMAND "${Python3_EXECUTABLE}" -m pytest "${_test_file}" -q -p no:cacheprovider -m "not extras"
            WORKING_DIRECTORY "${CMAKE_SOURCE_DIR}")
   set(_labels full)
   if(_test_name IN_LIST IFG_WARP_QUICK_TESTS)
     list(APPEND _labels quick)
   endif()
-  # pytest's exit code 5 (no test ran: a file that skips itself whole, e.g. without torch) -> ctest "skipped"
+  # pytest's exit code 5 (no test ran: a file that skips itself whole, e.g. without torch, or whose tests are all
+  # "extras") -> ctest "skipped"
   set_tests_properties("${_test_name}" PROPERTIES ENVIRONMENT "${_test_env}" TIMEOUT 1800 LABELS "${_labels}"
                        SKIP_RETURN_CODE 5)
 endforeach()

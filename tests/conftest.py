@@ -29,19 +29,12 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.skip(reason="no CUDA device"))
 
 
-#: set to 1 where a test may skip when an optional extra or the browser it needs is missing (the ctest entries of the
-#: CMake build set it: they run on a plain ``.[test]`` install); without it, as under the README's test command (the
-#: ``dev`` extra and Chromium), a missing one fails the test that needs it
-ALLOW_MISSING = "IFG_WARP_ALLOW_MISSING_EXTRAS"
-
-
 def need(what: str, present: bool, hint: str) -> None:
-    """Fail (or, with ``$IFG_WARP_ALLOW_MISSING_EXTRAS=1``, skip) the calling test when ``what`` is not present."""
-    if present:
-        return
-    if os.environ.get(ALLOW_MISSING) == "1":
-        pytest.skip(f"{what} is missing ({hint})")
-    pytest.fail(f"{what} is missing: {hint} (or set {ALLOW_MISSING}=1 to skip the tests that need it)")
+    """Fail the calling test when ``what`` is not present. Tests that call it carry the ``extras`` marker: an install
+    without the optional extras (the CMake build's ctest entries, a plain ``.[test]`` install) deselects them with
+    ``-m "not extras"`` instead of running them."""
+    if not present:
+        pytest.fail(f"{what} is missing: {hint} (or deselect the tests that need it: pytest -m 'not extras')")
 
 
 @pytest.fixture

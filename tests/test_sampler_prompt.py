@@ -20,6 +20,8 @@ from ifg_warp.hand import GraspSet  # noqa: E402
 from ifg_warp.sampler.sample import SampleError, sample_grasps  # noqa: E402
 from ifg_warp.sampler.training import TrainCfg, train  # noqa: E402
 
+pytestmark = pytest.mark.extras  # the MiniLM package (extra "embed", in "dev")
+
 TINY = {"valid_only": False, "views_per_unit": 2, "observation": {"width": 64, "height": 48, "max_points": 400},
         "bps": {"n_points": 64}, "model": {"d_model": 64, "heads": 2, "layers": 1, "query_tokens": 2,
                                            "cond_tokens": 2},

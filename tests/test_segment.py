@@ -175,6 +175,7 @@ def tiny_models(tmp_path_factory):
     return str(det_dir), str(sam_dir)
 
 
+@pytest.mark.extras
 def test_transformers_segmenter_runs_offline(tiny_models, mug_views, monkeypatch):
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     tm, views = mug_views
@@ -278,6 +279,7 @@ def test_label_proposer_against_stub(stub_server, mug_views, monkeypatch):
         LabelProposer(LabelProposalCfg(url="ftp://x"))
 
 
+@pytest.mark.extras
 def test_demo_builds_the_transformers_segmenter_from_local_folders(tiny_models, monkeypatch):
     """``ifg-warp demo --segmenter transformers --detector-dir D --sam-dir S`` reads the saved models in D and S."""
     from ifg_warp.cli import Demo, check_segmenter_args, make_segmenter

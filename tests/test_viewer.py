@@ -272,6 +272,7 @@ def object_pixels(png: Path) -> int:
 
 
 @pytest.mark.slow
+@pytest.mark.extras
 def test_browser_renders_the_grasp_file_offline(grasp_run, tmp_path):
     from conftest import need
 
