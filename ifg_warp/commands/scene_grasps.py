@@ -15,7 +15,7 @@ import numpy as np
 import tyro
 
 from .base import json_default, write_json
-from .scenes import SCENE_REGION_FORMAT, SceneRegionsCommand, scene_out, scene_stage
+from .scenes import SceneRegionsCommand, check_scene_region_options, scene_out, scene_region_document, scene_stage
 
 
 @dataclass
@@ -41,20 +41,15 @@ class SceneGraspsCommand(SceneRegionsCommand):
 
 def run_scene_grasps(cfg: SceneGraspsCommand) -> dict:
     """Run ``ifg-warp scene-grasps``; returns the summary."""
-    from ..regions import RegionCfg
     from ..runtime.args import check_int, check_seed
-    from ..scenes import (SceneRegionCfg, build_scene_mesh, evaluate_scene, grasps_to_world, load_scene,
-                          optimize_scene, scene_picture, scene_region)
+    from ..scenes import evaluate_scene, grasps_to_world, load_scene, optimize_scene, scene_picture
     from ..synthesis import OptimizeCfg
     from .base import check_device
 
-    if not cfg.scene:
-        raise ValueError("give the SCENE file (.yaml, .yml or .json; docs/scenes.md)")
+    check_scene_region_options(cfg)
     check_int(cfg.n_grasps, "--n-grasps", minimum=1)
     check_int(cfg.iters, "--iters", minimum=0)
     check_int(cfg.perturbations, "--perturbations", minimum=0, maximum=64)
-    check_int(cfg.n_views, "--n-views", minimum=1, maximum=1024)
-    check_int(cfg.size, "--size", minimum=8, maximum=4096)
     seed = check_seed(cfg.seed, "--seed")
     dev = check_device(cfg.device)
     scene = load_scene(cfg.scene)
@@ -62,14 +57,8 @@ def run_scene_grasps(cfg: SceneGraspsCommand) -> dict:
     t0 = time.perf_counter()
     n = 3 if cfg.simulate else 2
     scene_stage(cfg, f"[1/{n}] scene {scene.name}: {', '.join(scene.ids)}; region for {cfg.prompt!r}")
-    rcfg = SceneRegionCfg(n_views=cfg.n_views, aim=cfg.aim,
-                          regions=RegionCfg(width=cfg.size, height=cfg.size, elevation_deg=(25.0, 75.0)))
-    sm = build_scene_mesh(scene, table=rcfg.table, device=dev)
-    reg = scene_region(scene, cfg.prompt, target=cfg.target, cfg=rcfg, device=dev, scene_mesh=sm)
-    write_json(out / "region.json", {
-        "format": SCENE_REGION_FORMAT, "scene": str(Path(cfg.scene).resolve()), "prompt": cfg.prompt,
-        "target": reg.target, "label": reg.label, "parts": reg.parts, "n_faces": int(len(reg.faces)),
-        "faces": reg.faces.tolist(), "scene_faces": reg.scene_faces.tolist()})
+    sm, reg, doc = scene_region_document(cfg, scene, dev)
+    write_json(out / "region.json", doc)
     scene_stage(cfg, f"[2/{n}] {cfg.n_grasps} grasps of {reg.target}'s {reg.label} ({cfg.iters} steps, the table "
                      "and the neighbours as obstacles) ...")
     res = optimize_scene(scene, reg.target, reg.faces, n_grasps=cfg.n_grasps, cfg=OptimizeCfg(n_iters=cfg.iters),

@@ -127,25 +127,22 @@ class SceneRegionsCommand:
     command = "scene-regions"
 
 
-def run_scene_regions(cfg: SceneRegionsCommand) -> dict:
-    """Run ``ifg-warp scene-regions``; returns the summary."""
-    import json
-
-    from ..regions import RegionCfg
+def check_scene_region_options(cfg: SceneRegionsCommand) -> None:
+    """The SCENE file and the view options of a scene command (``ValueError`` naming the option)."""
     from ..runtime.args import check_int
-    from ..scenes import SceneRegionCfg, build_scene_mesh, load_scene, scene_picture, scene_region
-    from .base import check_device
 
     if not cfg.scene:
         raise ValueError("give the SCENE file (.yaml, .yml or .json; docs/scenes.md)")
     check_int(cfg.n_views, "--n-views", minimum=1, maximum=1024)
     check_int(cfg.size, "--size", minimum=8, maximum=4096)
-    dev = check_device(cfg.device)
-    scene = load_scene(cfg.scene)
-    out = scene_out(cfg.out or str(Path("outputs") / cfg.command / Path(cfg.scene).stem))
-    t0 = time.perf_counter()
-    scene_stage(cfg, f"[1/2] scene {scene.name}: {', '.join(scene.ids)}; region for {cfg.prompt!r} "
-                     f"({cfg.n_views} views)")
+
+
+def scene_region_document(cfg: SceneRegionsCommand, scene, dev) -> tuple:
+    """(the scene mesh with the table, the :class:`~ifg_warp.scenes.SceneRegionResult`, the ``region.json``
+    document) of the command's prompt in ``scene``."""
+    from ..regions import RegionCfg
+    from ..scenes import SceneRegionCfg, build_scene_mesh, scene_region
+
     rcfg = SceneRegionCfg(n_views=cfg.n_views, aim=cfg.aim,
                           regions=RegionCfg(width=cfg.size, height=cfg.size, elevation_deg=(25.0, 75.0)))
     sm = build_scene_mesh(scene, table=rcfg.table, device=dev)
@@ -156,6 +153,24 @@ def run_scene_regions(cfg: SceneRegionsCommand) -> dict:
            "area_fraction": float(own.area_faces[res.faces].sum() / own.area_faces.sum()),
            "kept_views": res.regions.kept_views[res.label].tolist(), "target_pixels": res.target_pixels.tolist(),
            "faces": res.faces.tolist(), "scene_faces": res.scene_faces.tolist()}
+    return sm, res, doc
+
+
+def run_scene_regions(cfg: SceneRegionsCommand) -> dict:
+    """Run ``ifg-warp scene-regions``; returns the summary."""
+    import json
+
+    from ..scenes import load_scene, scene_picture
+    from .base import check_device
+
+    check_scene_region_options(cfg)
+    dev = check_device(cfg.device)
+    scene = load_scene(cfg.scene)
+    out = scene_out(cfg.out or str(Path("outputs") / cfg.command / Path(cfg.scene).stem))
+    t0 = time.perf_counter()
+    scene_stage(cfg, f"[1/2] scene {scene.name}: {', '.join(scene.ids)}; region for {cfg.prompt!r} "
+                     f"({cfg.n_views} views)")
+    sm, res, doc = scene_region_document(cfg, scene, dev)
     write_json(out / "region.json", doc)
     scene_stage(cfg, "[2/2] picture ...")
     pic = scene_picture(sm, out / "region.png", region_faces=res.scene_faces, device=dev,
