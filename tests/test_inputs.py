@@ -144,6 +144,21 @@ def test_subset_and_reorder_good_inputs():
             g.reorder_joints(bad)
 
 
+def test_transformed_moves_the_wrists_as_the_transform_moves_points():
+    g = _grasps()
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = Rotation.from_euler("zyx", [0.7, -0.2, 0.4]).as_matrix(), [0.1, -0.3, 0.75]
+    m = g.transformed(T)
+    np.testing.assert_allclose(m.wrist_pos, g.wrist_pos @ T[:3, :3].T + T[:3, 3], atol=1e-12)
+    np.testing.assert_allclose(m.wrist_rot, T[:3, :3] @ g.wrist_rot, atol=1e-12)
+    np.testing.assert_array_equal(m.grasp_q, g.grasp_q)
+    back = m.transformed(np.linalg.inv(T))
+    np.testing.assert_allclose(back.wrist_pos, g.wrist_pos, atol=1e-12)
+    np.testing.assert_allclose(back.wrist_rot, g.wrist_rot, atol=1e-12)
+    with pytest.raises(GraspSetError, match="4 x 4"):
+        g.transformed(np.eye(3))
+
+
 # ----------------------------------------------------------------------------------------------- grasp files
 def _rewrite(src, dst, **changes):
     with np.load(src) as z:

@@ -175,6 +175,17 @@ class GraspSet:
                         self.grasp_q[a], self.pregrasp_q[a], self.squeeze_q[a], self.object_scale,
                         dict(self.meta))
 
+    def transformed(self, T) -> "GraspSet":
+        """A copy with the wrist poses moved into another frame by the rigid transform ``T`` (4 x 4, this set's
+        frame -> the new one): positions ``R p + t`` [m], rotations ``R W``; joints and meta unchanged."""
+        T = np.asarray(T, np.float64)
+        if T.shape != (4, 4):
+            raise GraspSetError(f"transformed: T must be a 4 x 4 rigid transform, got shape {T.shape}")
+        R, t = T[:3, :3], T[:3, 3]
+        return GraspSet(self.hand, list(self.joint_names), np.asarray(self.wrist_pos, np.float64) @ R.T + t,
+                        np.einsum("ij,bjk->bik", R, np.asarray(self.wrist_rot, np.float64)), self.grasp_q.copy(),
+                        self.pregrasp_q.copy(), self.squeeze_q.copy(), self.object_scale, dict(self.meta))
+
     def reorder_joints(self, names: list[str]) -> "GraspSet":
         """Return a copy whose joint arrays follow ``names`` (must be a permutation of ``joint_names``)."""
         if isinstance(names, str) or not hasattr(names, "__iter__"):

@@ -61,10 +61,7 @@ def sample_scene_grasps(checkpoint, scene, prompt: str, n: int = 64, *, refine_s
     conditioned = ck["model"].prompt_proj is not None
     world = sample_grasps(ck, obs, n, device=device, seed=seed, prompt=part if conditioned else None)
     T = np.asarray(sm.poses[sm.index(target)], np.float64)
-    Ti = np.linalg.inv(T)
-    obj_g = world.subset(np.arange(len(world)))
-    obj_g.wrist_pos = world.wrist_pos @ Ti[:3, :3].T + Ti[:3, 3]
-    obj_g.wrist_rot = np.einsum("ij,bjk->bik", Ti[:3, :3], world.wrist_rot)
+    obj_g = world.transformed(np.linalg.inv(T))
     refined = None
     if refine_steps or rank:
         tgt = sm.objects[sm.index(target)]

@@ -93,10 +93,7 @@ def optimize_scene(scene: TableScene, target: str, region_faces=None, *, hand="l
 
 def grasps_to_world(grasps: GraspSet, scene: TableScene, target: str) -> GraspSet:
     """``grasps`` of ``target`` (wrist poses in its object frame) with their wrist poses in the world frame."""
-    T = target_pose(scene, target)
-    out = grasps.subset(np.arange(len(grasps)))
-    out.wrist_pos = np.asarray(grasps.wrist_pos, np.float64) @ T[:3, :3].T + T[:3, 3]
-    out.wrist_rot = np.einsum("ij,bjk->bik", T[:3, :3], np.asarray(grasps.wrist_rot, np.float64))
+    out = grasps.transformed(target_pose(scene, target))
     out.meta = dict(out.meta, frame="world")
     return out
 

@@ -148,10 +148,7 @@ def evaluate_scene(grasps: GraspSet, scene: TableScene, target: str, *, tasks=("
         half = np.full(2, np.linalg.norm(half))
     surroundings = Surroundings(neighbours, table_center=tuple(centre), table_half=tuple(half), names=names)
     cfg = cfg.override({"object.table_height": top, "object.gravity_during_close": True})
-    g = grasps.subset(np.arange(len(grasps)))
-    R = to_sim[:3, :3]
-    g.wrist_pos = np.asarray(grasps.wrist_pos, np.float64) @ R.T
-    g.wrist_rot = np.einsum("ij,bjk->bik", R, np.asarray(grasps.wrist_rot, np.float64))
+    g = grasps.transformed(to_sim)
     res = evaluate(g, mesh, tasks=tasks, perturbations=perturbations, cfg=cfg, device=device,
                    surroundings=surroundings)
     return SceneEvalResult(res, target, names, res.neighbour_displacement, res.scene_start_penetration,
