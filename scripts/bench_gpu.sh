@@ -1,23 +1,33 @@
 #!/usr/bin/env bash
-# The GPU rows of docs/benchmarks.md that a CPU cannot give, most wanted first, each JSON written as it goes.
-#   bash scripts/bench_gpu.sh OUT_DIR [DEVICE]      (DEVICE: cuda:0 by default)
-# Every benchmark runs under a time limit (seconds, $IFG_WARP_BENCH_LIMIT, default 540), so a time-boxed GPU
-# still returns what finished. Name the card in the file names when you copy them to docs/bench/
-# (e.g. throughput_b1024_h100.json) and list them in ifg_warp/bench/report.py's FILES.
+# The GPU rows of docs/benchmarks.md, most wanted first, each JSON written as it goes.
+#   bash scripts/bench_gpu.sh OUT_DIR [DEVICE [NAME ...]]   (DEVICE: cuda:0 by default; NAMEs: a subset, in order)
+# NAMEs: throughput clutter sampler bps real cuda-tests. Every benchmark runs under a time limit (seconds,
+# $IFG_WARP_BENCH_LIMIT, default 540), so a time-boxed GPU still returns what finished; a fresh machine spends
+# minutes compiling kernels and decomposing meshes in the first benchmark's warm-up. Name the card in the file
+# names when you copy them to docs/bench/ (e.g. throughput_b1024_h100.json) and list them in
+# ifg_warp/bench/report.py's FILES.
 set -u
 out=${1:?give the output folder}
 dev=${2:-cuda:0}
+shift $(( $# < 2 ? $# : 2 ))
+names=("$@")
+[ ${#names[@]} -eq 0 ] && names=(throughput clutter sampler bps real cuda-tests)
 limit=${IFG_WARP_BENCH_LIMIT:-540}
 mkdir -p "$out"
 run() {  # name, then the bench command's arguments
     local name=$1; shift
-    echo "== $name: ifg-warp bench $*"
+    echo "== $name: ifg-warp bench $* ($(date +%T))"
     timeout "$limit" ifg-warp bench "$@" || echo "!! $name stopped (exit $?)"
 }
-torch_dev=$dev; [[ $dev == cuda:* ]] && torch_dev=cuda:${dev#cuda:}
-run sampler     sampler --device "$torch_dev" --n 64 1024 --train-batch 256 --out "$out/sampler.json"
-run bps         bps --device "$dev" --batch 1 64 1024 --out "$out/bps.json"
-run throughput  throughput --device "$dev" --batch 1024 --out "$out/throughput_b1024.json"
-run real        real --device "$dev" --batch 1024 --simulate 64 --objects tomato_soup_can stanford_bunny \
-                --out "$out/real_quality_b1024_rest.json"
-python -m pytest -q -m cuda tests 2>&1 | tail -3
+for name in "${names[@]}"; do
+    case $name in
+        throughput) run throughput throughput --device "$dev" --batch 1024 --out "$out/throughput_b1024.json" ;;
+        clutter)    run clutter clutter --device "$dev" --scenes 35 --grasps 256 --simulate 256 --out "$out/clutter.json" ;;
+        sampler)    run sampler sampler --device "$dev" --n 64 1024 --train-batch 256 --out "$out/sampler.json" ;;
+        bps)        run bps bps --device "$dev" --batch 1 64 1024 --out "$out/bps.json" ;;
+        real)       run real real --device "$dev" --batch 1024 --simulate 64 --objects mustard_bottle power_drill \
+                        --out "$out/real_quality_b1024_real_mass.json" ;;
+        cuda-tests) python -m pytest -q -m cuda tests 2>&1 | tail -3 ;;
+        *) echo "!! unknown benchmark name: $name (throughput clutter sampler bps real cuda-tests)"; exit 2 ;;
+    esac
+done

@@ -129,7 +129,9 @@ def test_throughput_times_whole_dataset_units(tmp_path):
     (r,) = d["rows"]
     assert (r["object"], r["part"], r["grasps"], r["simulated"], r["trials"]) == ("mug", "handle", 3, 3, 3 * 2 * 2)
     assert d["grasps"] == 3 and d["perturbations"] == 1 and d["config"]["dataset"]["keep_invalid"] is True
-    assert set(d["warmup"]) == {"unit_s", "unit_object", "decompose_s"} and d["warmup"]["unit_s"] > 0
+    w = d["warmup"]
+    assert set(w) == {"unit_s", "unit_object", "decompose_s", "stages_s", "simulation"} and w["unit_s"] > 0
+    assert sum(w["stages_s"].values()) <= w["unit_s"] and w["simulation"]["total_s"] > 0
     stages = ("load_s", "region_s", "optimize_s", "scene_build_s", "simulate_s", "write_s")
     assert all(r[k] >= 0 for k in stages)
     assert abs(sum(r[k] for k in stages) - r["wall_s"]) <= 0.02 * r["wall_s"] + 0.05  # nothing left out

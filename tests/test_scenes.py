@@ -162,6 +162,18 @@ def test_generator_same_seed_same_scene_apart_on_the_table():
         assert rest_report(scene, scene_mesh=sm, samples=300).max_penetration == 0.0
 
 
+def test_settling_uses_the_cpu_device_where_warp_has_one(monkeypatch):
+    # a GPU-only Warp build has no "cpu" device: the settling model then goes to Warp's default device
+    import warp as wp
+
+    from ifg_warp.scenes.generate import settle_device
+
+    monkeypatch.setattr(wp, "is_cpu_available", lambda: True)
+    assert settle_device() == "cpu"
+    monkeypatch.setattr(wp, "is_cpu_available", lambda: False)
+    assert settle_device() is None
+
+
 def test_footprint_separation_finds_overlap_and_gap():
     sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
     assert np.isclose(separation(sq, sq + [1.5, 0]), 0.5)

@@ -14,8 +14,10 @@ import json
 import statistics
 from pathlib import Path
 
+from .bps import bps_command
 from .clutter import clutter_command, clutter_tables
 from .common import TASK_PARTS, BenchConfigError
+from .sampler import sampler_command
 from .sampler_eval import report_section
 from .tables import (CPU_NAME, agreement_table, card, energy_table, load_jsonl, quality_table, real_quality_table,
                      real_set_table, real_worst_table, bps_table, sampler_table, regions_table, rerun, rows_of, scene_build_table,
@@ -48,9 +50,9 @@ the like-for-like references a ratio needs, measured in the same run on the same
 
 **Cards.** GPU tables name the device as Warp reports it (an NVIDIA H100 80GB HBM3 or an NVIDIA H200). CPU tables
 come from the project's 2-core CI-class VM: Warp's CPU kernels are single-threaded, torch uses both cores, and the
-VM is shared with other jobs, so expect +-30 % between runs. The GPU rows still missing (the learned sampler, the
-BPS kernel and the dataset throughput on a GPU, two whole-object rows of the real set) run in one call of
-`bash scripts/bench_gpu.sh OUT_DIR [cuda:0]`, each under a time limit, most wanted first.
+VM is shared with other jobs, so expect +-30 % between runs. The GPU rows still missing (the dataset throughput and
+the learned sampler in simulation on a GPU) and the reruns of the others run in one call of
+`bash scripts/bench_gpu.sh OUT_DIR [cuda:0 [NAME ...]]`, each under a time limit, most wanted first.
 
 **Workloads.** Headline figures are on realistic work: the built-in objects (procedural, real scale, their convex
 decompositions in the simulator) with grasps from the optimiser. The box-cage known case (a box caged by closed
@@ -71,8 +73,8 @@ FILES = {
     "quality": ["quality_b1024_h100.json", "quality_whole_b1024_h100.json", "quality_b64_cpu.json"],
     "regions": ["regions_h100.json", "regions_h200.json", "regions_cpu.json"],
     "real": ["real_quality_b1024_h200.json", "real_quality_b64_cpu.json"],
-    "bps": ["bps_cpu.json"],
-    "sampler": ["sampler_cpu.json"],
+    "bps": ["bps_h200.json", "bps_cpu.json"],
+    "sampler": ["sampler_h200.json", "sampler_cpu.json"],
     "sampler_eval": ["sampler_eval_cpu.json"],
     "segment": ["segment_cpu.json", "segment_soft10_cpu.json", "segment_real_cpu.json"],
     "sim_throughput": ["sim_throughput_mug_h200.json"]
@@ -82,7 +84,7 @@ FILES = {
        "sim_throughput_box_cage_jacobian_dense_dt2ms_h200.json", "sim_throughput_box_cage_jacobian_sparse_dt2ms_h200.json",
        "sim_throughput_box_cage_cpu.json"],
     "scene_build": ["scene_build_h100.json", "scene_build_cpu.json"],
-    "clutter": ["clutter_cpu.json"],
+    "clutter": ["clutter_h200.json", "clutter_cpu.json"],
     "profile_sim_step": ["profile_sim_step_kernels_h200.jsonl", "profile_sim_step_hull_vertices_mug_h100.jsonl"],
     "sim_success": ["sim_success_h100.json", "sim_success_region_cpu.json", "sim_success_whole_cpu.json"],
     "sim_agreement": ["sim_agreement_protocol_cpu.json", "sim_agreement_friction_cone_dt_cpu.json",
@@ -263,7 +265,8 @@ def render(bench_dir: Path) -> str:
     for n, d in clut:
         c, rows = d["config"]["benchmark"], rows_of(d)
         minutes = f", {d['elapsed_s'] / 60:.0f} min" if d.get("elapsed_s") else ""
-        parts.append(f"### {card(d)}: {len(rows)} scenes, {c['grasps']} grasps per run{date_note(d)}{minutes}\n\n"
+        stopped = f" (time-limited: {len(rows)} of the {c['scenes']} scenes asked for)" if len(rows) < c["scenes"] else ""
+        parts.append(f"### {card(d)}: {len(rows)} scenes{stopped}, {c['grasps']} grasps per run{date_note(d)}{minutes}\n\n"
                      + clutter_tables(d) + "\n" + rerun(clutter_command(d, n)))
 
     # -- the learned sampler
@@ -278,8 +281,7 @@ def render(bench_dir: Path) -> str:
                      "joints) and a training step (loss, backward, AdamW). Goals: 1,024 grasps < 50 ms on an H100, 64 "
                      "grasps < 2 s on the CPU.\n\n" + (bps_table([d for _, d in bps]) + "\n" if bps else "")
                      + (sampler_table([d for _, d in smp]) + "\n" if smp else "")
-                     + rerun(*[f"ifg-warp bench bps --batch 1 16 {_OUT}{n}" for n, _ in bps],
-                             *[f"ifg-warp bench sampler --n 64 {_OUT}{n}" for n, _ in smp]))
+                     + rerun(*[bps_command(d, n) for n, d in bps], *[sampler_command(d, n) for n, d in smp]))
     evals = [(n, d) for n in FILES["sampler_eval"] if (d := load(n)) is not None]
     if evals:
         parts.append("## Learned sampler in simulation\n\n" + SAMPLER_EVAL + "\n\n"

@@ -158,8 +158,9 @@ def run(cfg: ThroughputBench) -> dict:
         if cfg.warmup:
             t = time.perf_counter()
             name = cfg.objects[0]
-            compute_unit(dcfgs[name], units[name][0], dev)
-            warm = {"unit_s": time.perf_counter() - t, "unit_object": name, "decompose_s": {}}
+            tm = compute_unit(dcfgs[name], units[name][0], dev).attrs["timings"]
+            warm = {"unit_s": time.perf_counter() - t, "unit_object": name, "decompose_s": {},
+                    "stages_s": {k: float(tm[k]) for k in STAGES[:-1]}, "simulation": dict(tm.get("evaluate") or {})}
             for name, d in dcfgs.items():
                 clear_cache()
                 obj = load_unit_object(units[name][0], dev)
