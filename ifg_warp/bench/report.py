@@ -275,7 +275,8 @@ def render(bench_dir: Path) -> str:
                      "kernel (brute force, exact) against scipy's k-d tree, the same distances to float32 rounding. "
                      "Then the diffusion sampler at the default size with random weights (speed does not depend on "
                      "them): a `sample_grasps` call on one cloud (BPS, 10 DDIM steps, decoding, pregrasp and squeeze "
-                     "joints) and a training step (loss, backward, AdamW). Goals: 1,024 grasps < 50 ms on an H100, 64 "
+                     "joints; where recorded, its phases: BPS features on the device, the sampler's steps, decoding on "
+                     "the host) and a training step (loss, backward, AdamW). Goals: 1,024 grasps < 50 ms on an H100, 64 "
                      "grasps < 2 s on the CPU.\n\n" + (bps_table([d for _, d in bps]) + "\n" if bps else "")
                      + (sampler_table([d for _, d in smp]) + "\n" if smp else "")
                      + rerun(*[f"ifg-warp bench bps --batch 1 16 {_OUT}{n}" for n, _ in bps],

@@ -6,8 +6,10 @@
 The weights are random (speed does not depend on them): the default ``DenoiserCfg`` (d_model 128, 4 blocks), the
 default BPS (4,096 basis points) and sampler (DDIM, 10 steps). ``sample`` rows time :func:`sample_grasps` on one
 single-view depth cloud of the built-in mug (BPS encoding, the sampler's steps, decoding, the pregrasp and squeeze
-joints), best of ``repeats`` after a warm-up; ``train`` rows time a training step (diffusion loss, backward, AdamW)
-at ``train_batch`` samples. Goals: 1,024 grasps < 50 ms on an H100, 64 grasps < 2 s on the CPU.
+joints), best of ``repeats`` after a warm-up, with that call's phases (``sample_grasps(timings=)``):
+``observation_s`` (the cloud's BPS features on the device), ``denoise_s`` (the condition and the sampler's steps;
+``step_s`` per step), ``decode_s`` (the vectors back on the host, decoded); the rest of ``seconds`` is the call's
+set-up. ``train`` rows time a training step (diffusion loss, backward, AdamW) at ``train_batch`` samples. Goals: 1,024 grasps < 50 ms on an H100, 64 grasps < 2 s on the CPU.
 """
 
 from __future__ import annotations
@@ -88,15 +90,17 @@ def run(cfg: SamplerBench) -> dict:
 
     for n in cfg.n:
         sample_grasps(ck, cloud, n, device=dev)  # warm-up: JIT of the BPS kernel, allocator, cuDNN
-        best = float("inf")
+        best, split = float("inf"), {}
         for r in range(cfg.repeats):
             sync()
-            t0 = time.perf_counter()
-            g = sample_grasps(ck, cloud, n, device=dev, seed=r)
+            t0, phases = time.perf_counter(), {}
+            g = sample_grasps(ck, cloud, n, device=dev, seed=r, timings=phases)
             sync()
-            best = min(best, time.perf_counter() - t0)
+            if (s := time.perf_counter() - t0) < best:
+                best, split = s, phases
         rec.add({"kind": "sample", "grasps": n, "cloud_points": len(cloud), "seconds": best,
-                 "grasps_per_s": n / best, "parameters": params, "returned": len(g)})
+                 "grasps_per_s": n / best, "parameters": params, "returned": len(g), **split,
+                 "step_s": split["denoise_s"] / cfg.sample_steps})
     if cfg.train_batch:
         model = ck["model"].train()
         sched = train_scheduler(ck["diffusion_cfg"])

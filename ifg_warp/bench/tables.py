@@ -434,14 +434,17 @@ def bps_table(files: list[dict]) -> str:
 
 
 def sampler_table(files: list[dict]) -> str:
-    """``bench sampler`` rows: a sample_grasps call's seconds, a training step's samples per second."""
+    """``bench sampler`` rows: a sample_grasps call's seconds and, where recorded, its phases (BPS features, the
+    sampler's steps, decoding); a training step's samples per second."""
     out = []
     for d in files:
         for r in rows_of(d):
             if r["kind"] == "sample":
-                out.append([card(d), "sample", f"{r['grasps']:,} grasps", num(1e3 * r["seconds"], ".1f"),
+                split = (" / ".join(num(1e3 * r[k], ".1f") for k in ("observation_s", "denoise_s", "decode_s"))
+                         if "denoise_s" in r else "-")
+                out.append([card(d), "sample", f"{r['grasps']:,} grasps", num(1e3 * r["seconds"], ".1f"), split,
                             f"{r['grasps_per_s']:,.0f} grasps/s", f"{r['parameters'] / 1e6:.1f} M"])
             else:
                 out.append([card(d), "train step", f"{r['batch']:,} samples", num(1e3 * r["seconds_per_step"], ".1f"),
-                            f"{r['samples_per_s']:,.0f} samples/s", f"{r['parameters'] / 1e6:.1f} M"])
-    return table(["card", "what", "size", "ms", "rate", "parameters"], out)
+                            "-", f"{r['samples_per_s']:,.0f} samples/s", f"{r['parameters'] / 1e6:.1f} M"])
+    return table(["card", "what", "size", "ms", "BPS / steps / decoding [ms]", "rate", "parameters"], out)

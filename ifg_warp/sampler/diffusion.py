@@ -8,6 +8,8 @@ training schedule). Sample clipping is off: grasp vectors are normalised per coo
 
 from __future__ import annotations
 
+import copy
+
 import torch
 
 from ..enums import SamplerKind
@@ -27,16 +29,24 @@ def train_scheduler(cfg: DiffusionCfg):
 
 
 def sample_scheduler(cfg: DiffusionCfg):
-    """The inference scheduler of ``cfg.sampler`` on the training schedule, its timesteps set."""
-    from diffusers import DDIMScheduler, DPMSolverMultistepScheduler
+    """The inference scheduler of ``cfg.sampler`` on the training schedule, its timesteps set: a fresh one per call
+    (DPM-Solver++ keeps its past outputs in it), a shallow copy of one built once per schedule."""
+    key = (cfg.train_timesteps, cfg.beta_start, cfg.beta_end, SamplerKind(cfg.sampler))
+    if key not in _SCHEDULERS:
+        from diffusers import DDIMScheduler, DPMSolverMultistepScheduler
 
-    if SamplerKind(cfg.sampler) == SamplerKind.DDIM:
-        s = DDIMScheduler(**_schedule(cfg), clip_sample=False, set_alpha_to_one=True, timestep_spacing="trailing")
-    else:
-        s = DPMSolverMultistepScheduler(**_schedule(cfg), algorithm_type="dpmsolver++", solver_order=2,
-                                        timestep_spacing="trailing")
+        if key[-1] == SamplerKind.DDIM:
+            s = DDIMScheduler(**_schedule(cfg), clip_sample=False, set_alpha_to_one=True, timestep_spacing="trailing")
+        else:
+            s = DPMSolverMultistepScheduler(**_schedule(cfg), algorithm_type="dpmsolver++", solver_order=2,
+                                            timestep_spacing="trailing")
+        _SCHEDULERS[key] = s
+    s = copy.copy(_SCHEDULERS[key])
     s.set_timesteps(cfg.sample_steps)
     return s
+
+
+_SCHEDULERS: dict = {}
 
 
 def diffusion_loss(model, scheduler, x0: torch.Tensor, bps: torch.Tensor, prompt=None, generator=None):
@@ -56,13 +66,31 @@ def noise_loss(model, scheduler, x0: torch.Tensor, bps: torch.Tensor, t: torch.T
     return torch.nn.functional.mse_loss(model(xt, t, bps, prompt), noise)
 
 
-@torch.no_grad()
-def sample_vectors(model, cfg: DiffusionCfg, bps: torch.Tensor, prompt=None, generator=None) -> torch.Tensor:
-    """Normalised grasp vectors (B, D), one per row of ``bps`` (B, N), by ``cfg.sample_steps`` sampler steps."""
+@torch.inference_mode()
+def sample_vectors(model, cfg: DiffusionCfg, bps: torch.Tensor, prompt=None, generator=None, *, n: int | None = None,
+                   plain: bool = False) -> torch.Tensor:
+    """Normalised grasp vectors (B, D) by ``cfg.sample_steps`` sampler steps: one per row of ``bps`` (B, N) [m] (and
+    of ``prompt`` (B, prompt_dim)), or, with ``n``, ``n`` vectors of one condition (``bps`` (1, N)).
+
+    The condition (the denoiser's key and value tokens and every block's projected cross-attention keys and values)
+    and the timesteps' embeddings are computed once before the steps (:meth:`GraspDenoiser.condition`); the steps
+    read nothing back to the host. ``plain`` runs the model's whole forward at every step instead (the reference
+    path: the same vectors to float32 rounding). The noise is drawn from ``generator`` in the same order either way.
+    """
+    if n is not None and (bps.shape[0] != 1 or (prompt is not None and prompt.shape[0] != 1)):
+        raise ValueError(f"n = {n} grasps of one condition need bps (1, N) and prompt (1, P), got {tuple(bps.shape)}")
+    B = bps.shape[0] if n is None else int(n)
     sched = sample_scheduler(cfg)
-    x = torch.randn((bps.shape[0], model.grasp_dim), device=bps.device, generator=generator)
-    for t in sched.timesteps:
-        tt = torch.full((bps.shape[0],), int(t), device=bps.device, dtype=torch.long)
-        eps = model(x, tt, bps, prompt)
-        x = sched.step(eps, t, x).prev_sample
+    x = torch.randn((B, model.grasp_dim), device=bps.device, generator=generator)
+    if plain:
+        bps = bps.expand(B, -1)
+        prompt = None if prompt is None else prompt.expand(B, -1)
+        for t in sched.timesteps:
+            tt = torch.full((B,), int(t), device=bps.device, dtype=torch.long)
+            x = sched.step(model(x, tt, bps, prompt), t, x).prev_sample
+        return x
+    cond = model.condition(bps, prompt, batch=B)
+    temb = model.time_embedding(sched.timesteps.to(device=bps.device, dtype=torch.long))[:, None]  # (S, 1, 1, d)
+    for i, t in enumerate(sched.timesteps):
+        x = sched.step(model.denoise(x, temb[i], cond), t, x).prev_sample
     return x

@@ -15,6 +15,8 @@ token, so one model can serve several parts of an object.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
+
 import numpy as np
 import torch
 from torch import nn
@@ -45,6 +47,38 @@ class _Block(nn.Module):
         x = x + self.cross_attn(self.n2(x), keys, values, need_weights=False)[0]
         return x + self.mlp(self.n3(x))
 
+    def cross_kv(self, keys: torch.Tensor, values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The cross-attention's projected keys and values (B, heads, C, d_model / heads) of the condition tokens
+        ``keys`` / ``values`` (B, C, d_model), which :meth:`forward` projects anew at every call."""
+        a = self.cross_attn
+        _, w_k, w_v = a.in_proj_weight.chunk(3)
+        _, b_k, b_v = a.in_proj_bias.chunk(3)
+        B, C, d = keys.shape
+        split = (B, C, a.num_heads, d // a.num_heads)
+        return (nn.functional.linear(keys, w_k, b_k).view(split).transpose(1, 2),
+                nn.functional.linear(values, w_v, b_v).view(split).transpose(1, 2))
+
+    def forward_kv(self, x, k, v):
+        """:meth:`forward` with the cross-attention's keys and values already projected (:meth:`cross_kv`), in
+        ``nn.MultiheadAttention``'s arithmetic: query projection, scaled dot-product attention, output projection."""
+        h = self.n1(x)
+        x = x + self.self_attn(h, h, h, need_weights=False)[0]
+        a, h = self.cross_attn, self.n2(x)
+        B, Q, d = h.shape
+        q = nn.functional.linear(h, a.in_proj_weight.chunk(3)[0], a.in_proj_bias.chunk(3)[0])
+        q = q.view(B, Q, a.num_heads, d // a.num_heads).transpose(1, 2)
+        o = nn.functional.scaled_dot_product_attention(q, k, v, dropout_p=a.dropout if self.training else 0.0)
+        x = x + a.out_proj(o.transpose(1, 2).reshape(B, Q, d))
+        return x + self.mlp(self.n3(x))
+
+
+class Condition(NamedTuple):
+    """What the denoiser's output depends on besides the noisy grasp and the timestep, computed once per sampling
+    call (:meth:`GraspDenoiser.condition`): per block the cross-attention's projected keys and values, each
+    (B, heads, C, d_model / heads) with C the condition tokens (``cond_tokens``, plus one with a prompt)."""
+
+    kv: tuple[tuple[torch.Tensor, torch.Tensor], ...]
+
 
 class GraspDenoiser(nn.Module):
     """Predicts the noise of a noisy normalised grasp vector ``x`` (B, D) at timesteps ``t`` (B,) given BPS features
@@ -68,8 +102,10 @@ class GraspDenoiser(nn.Module):
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
 
-    def forward(self, x: torch.Tensor, t: torch.Tensor, bps: torch.Tensor, prompt: torch.Tensor | None = None):
-        B, d, q, c = x.shape[0], self.cfg.d_model, self.cfg.query_tokens, self.cfg.cond_tokens
+    def condition_tokens(self, bps: torch.Tensor, prompt: torch.Tensor | None = None):
+        """The key and the value tokens (B, C, d_model) of BPS features ``bps`` (B, N) [m] (and of the prompt
+        embeddings (B, prompt_dim) as one more token)."""
+        B, d, c = bps.shape[0], self.cfg.d_model, self.cfg.cond_tokens
         keys = self.key_branch(bps).view(B, c, d)
         values = self.value_branch(bps).view(B, c, d)
         if self.prompt_proj is not None:
@@ -77,12 +113,45 @@ class GraspDenoiser(nn.Module):
                 raise ValueError("this model is conditioned on a prompt: pass its embedding (prompt=)")
             kp, vp = self.prompt_proj(prompt).view(B, 2, 1, d).unbind(1)
             keys, values = torch.cat([keys, kp], 1), torch.cat([values, vp], 1)
-        temb = self.time_mlp(timestep_embedding(t, d))[:, None, :]
-        h = self.grasp_in(x).view(B, q, d) + self.pos + temb
-        h = h + self.res_mlp(h)
+        return keys, values
+
+    def time_embedding(self, t: torch.Tensor) -> torch.Tensor:
+        """The timestep tokens' offset (B, 1, d_model) of integer diffusion timesteps ``t`` (B,)."""
+        return self.time_mlp(timestep_embedding(t, self.cfg.d_model))[:, None, :]
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, bps: torch.Tensor, prompt: torch.Tensor | None = None):
+        keys, values = self.condition_tokens(bps, prompt)
+        h = self._tokens(x, self.time_embedding(t))
         for blk in self.blocks:
             h = blk(h, keys, values)
-        return self.head(self.norm(h).reshape(B, q * d))
+        return self._head(h)
+
+    def condition(self, bps: torch.Tensor, prompt: torch.Tensor | None = None, batch: int | None = None) -> Condition:
+        """The :class:`Condition` of BPS features ``bps`` (B, N) [m] (and prompt embeddings (B, prompt_dim)) for
+        :meth:`denoise`. With ``batch``, one condition row (B = 1) serves ``batch`` grasps: it is computed once and
+        repeated."""
+        keys, values = self.condition_tokens(bps, prompt)
+        kv = [blk.cross_kv(keys, values) for blk in self.blocks]
+        if batch is not None and keys.shape[0] != batch:
+            if keys.shape[0] != 1:
+                raise ValueError(f"a condition of {keys.shape[0]} rows cannot serve {batch} grasps (one row can)")
+            kv = [tuple(a.expand(batch, -1, -1, -1).contiguous() for a in p) for p in kv]
+        return Condition(tuple(kv))
+
+    def denoise(self, x: torch.Tensor, temb: torch.Tensor, cond: Condition) -> torch.Tensor:
+        """:meth:`forward` from the precomputed parts: the predicted noise (B, D) of noisy vectors ``x`` (B, D) with
+        timestep offsets ``temb`` (B or 1, 1, d_model) (:meth:`time_embedding`) and a :class:`Condition` of B rows."""
+        h = self._tokens(x, temb)
+        for blk, (k, v) in zip(self.blocks, cond.kv):
+            h = blk.forward_kv(h, k, v)
+        return self._head(h)
+
+    def _tokens(self, x, temb):
+        h = self.grasp_in(x).view(x.shape[0], self.cfg.query_tokens, self.cfg.d_model) + self.pos + temb
+        return h + self.res_mlp(h)
+
+    def _head(self, h):
+        return self.head(self.norm(h).reshape(h.shape[0], self.cfg.query_tokens * self.cfg.d_model))
 
 
 class GraspCodec:

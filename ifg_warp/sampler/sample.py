@@ -11,6 +11,8 @@ no penetration check, so the full opening); the squeeze targets are the grasp cl
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 
@@ -68,7 +70,7 @@ def prompt_embedding(ck: dict, prompt) -> "np.ndarray | None":
 
 
 def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 0, hand=None, open_angle=None,
-                  squeeze=None, prompt: str | None = None):
+                  squeeze=None, prompt: str | None = None, timings: dict | None = None):
     """``n`` grasps (a :class:`~ifg_warp.hand.grasp_set.GraspSet` in the object frame) for the object that
     ``source`` shows (see the module docstring).
 
@@ -83,11 +85,16 @@ def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 
         open_angle, squeeze: pregrasp opening and squeeze angles [rad] (default: ``OptimizeCfg``'s).
         prompt: the part to hold, for a checkpoint trained with ``TrainCfg.prompt`` (required there, refused
             elsewhere); a training prompt uses its stored embedding, another one MiniLM's (extra ``embed``).
+        timings: a dict that receives the call's phases [s]: ``observation_s`` (the cloud, its BPS features and
+            the prompt's embedding on the device), ``denoise_s`` (the condition and the sampler's steps),
+            ``decode_s`` (the vectors back on the host, decoded into the GraspSet). The device is synchronised at
+            the phases' ends only when it is given.
     """
+    import time
+
     import torch
 
     from ..hand import GraspSet, load_hand
-    from ..synthesis import OptimizeCfg
     from .checkpoint import load_checkpoint
     from .diffusion import sample_vectors
     from .observations import centre_cloud
@@ -100,31 +107,64 @@ def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 
         dev = torch.device(device)
     except RuntimeError as e:
         raise SampleError(f"device {device!r} is not a torch device ({e})") from e
+
+    def lap(key, t0):
+        if timings is not None:
+            if dev.type == "cuda":
+                torch.cuda.synchronize(dev)
+            timings[key] = time.perf_counter() - t0
+        return time.perf_counter()
+
+    t0 = time.perf_counter()
     wdev = warp_device(dev)
     emb = prompt_embedding(ck, prompt)
     cloud = as_cloud(source, ck.get("observation_cfg"), seed, wdev)
     centred, centre = centre_cloud(cloud)
-    feats = torch.as_tensor(ck["bps"].encode(centred, device=wdev).dist, device=dev).repeat(int(n), 1)
-    model = ck["model"].to(dev).eval()
+    feats = torch.as_tensor(ck["bps"].encode(centred, device=wdev).dist, device=dev)  # (1, N): one cloud
+    cond = None if emb is None else torch.as_tensor(emb, device=dev)[None]
+    t0 = lap("observation_s", t0)
+    model = on_device(ck["model"], dev)
     gen = torch.Generator(device=dev).manual_seed(int(seed))
-    cond = None if emb is None else torch.as_tensor(emb, device=dev).repeat(int(n), 1)
-    z = sample_vectors(model, ck["diffusion_cfg"], feats, cond, generator=gen).double().cpu().numpy()
+    z = sample_vectors(model, ck["diffusion_cfg"], feats, cond, generator=gen, n=int(n))
+    t0 = lap("denoise_s", t0)
+    z = z.cpu().double().numpy()
     codec = ck["codec"]
     g = codec.decode(z)
     h = load_hand(hand or ck["hand"])
     if list(h.joint_names) != list(codec.joint_names):
         raise SampleError(f"the hand {h.name!r} has the joints {list(h.joint_names)}, the checkpoint "
                          f"{list(codec.joint_names)}")
-    ocfg = OptimizeCfg()
+    default_open, default_squeeze = optimiser_angles()
     q = np.clip(g["grasp_q"], h.lower, h.upper)
     pre = (np.clip(g["pregrasp_q"], h.lower, h.upper) if codec.pregrasp
-           else h.open_q(q, ocfg.pregrasp_open if open_angle is None else open_angle))
-    sq = h.squeeze_q(q, ocfg.squeeze if squeeze is None else squeeze)
-    return GraspSet(hand=ck["hand"], joint_names=list(codec.joint_names), wrist_pos=g["wrist_pos"] + centre,
-                    wrist_rot=g["wrist_rot"], grasp_q=q, pregrasp_q=pre, squeeze_q=sq,
-                    meta={"sampler": {"step": int(ck["step"]), "seed": int(seed), "cloud_points": int(len(cloud)),
-                                      "cloud_centre": centre.tolist(),
-                                      "sampler": str(ck["diffusion_cfg"].sampler.value),
-                                      "sample_steps": int(ck["diffusion_cfg"].sample_steps),
-                                      "pregrasp": "model" if codec.pregrasp else "opened",
-                                      "prompt": prompt}})
+           else h.open_q(q, default_open if open_angle is None else open_angle))
+    sq = h.squeeze_q(q, default_squeeze if squeeze is None else squeeze)
+    out = GraspSet(hand=ck["hand"], joint_names=list(codec.joint_names), wrist_pos=g["wrist_pos"] + centre,
+                   wrist_rot=g["wrist_rot"], grasp_q=q, pregrasp_q=pre, squeeze_q=sq,
+                   meta={"sampler": {"step": int(ck["step"]), "seed": int(seed), "cloud_points": int(len(cloud)),
+                                     "cloud_centre": centre.tolist(),
+                                     "sampler": str(ck["diffusion_cfg"].sampler.value),
+                                     "sample_steps": int(ck["diffusion_cfg"].sample_steps),
+                                     "pregrasp": "model" if codec.pregrasp else "opened",
+                                     "prompt": prompt}})
+    lap("decode_s", t0)
+    return out
+
+
+def on_device(model, dev):
+    """``model`` in eval mode on the torch device ``dev``, moved only when a parameter or a module is not so
+    already (``Module.to`` and ``eval`` walk every module)."""
+    if any(p.device.type != dev.type or dev.index not in (None, p.device.index) for p in model.parameters()):
+        model.to(dev)
+    if any(m.training for m in model.modules()):
+        model.eval()
+    return model
+
+
+@functools.cache
+def optimiser_angles() -> tuple[float, float]:
+    """The default pregrasp opening and squeeze angles [rad] (``OptimizeCfg.pregrasp_open``, ``.squeeze``)."""
+    from ..synthesis import OptimizeCfg
+
+    c = OptimizeCfg()
+    return c.pregrasp_open, c.squeeze
