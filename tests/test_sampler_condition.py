@@ -105,3 +105,37 @@ def test_sample_grasps_equal_the_plain_path_decoded():
     again = sample_grasps(ck, cloud, 12, seed=5)
     np.testing.assert_array_equal(again.wrist_pos, g.wrist_pos)
     assert np.abs(sample_grasps(ck, cloud, 12, seed=6).wrist_pos - g.wrist_pos).max() > 1e-3
+
+
+def test_cuda_graph_is_ignored_on_the_cpu():
+    m = random_model(8, seed=3)
+    cfg = DiffusionCfg(sample_steps=10)
+    bps, p = torch.rand(1, N_BPS) * 0.3, torch.randn(1, 8)
+    a = sample_vectors(m, cfg, bps, p, generator=torch.Generator().manual_seed(1), n=9, cuda_graph=True)
+    b = sample_vectors(m, cfg, bps, p, generator=torch.Generator().manual_seed(1), n=9)
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("sampler", ["ddim", "dpm"])
+def test_cuda_graph_replays_the_eager_steps(sampler):
+    from ifg_warp.sampler.diffusion import SamplerGraph
+
+    m = random_model(8, seed=4).cuda()
+    cfg = DiffusionCfg(sampler=sampler, sample_steps=10)
+    bps, p = torch.rand(1, N_BPS, device="cuda") * 0.3, torch.randn(1, 8, device="cuda")
+
+    def run(seed, **kw):
+        g = torch.Generator(device="cuda").manual_seed(seed)
+        return sample_vectors(m, cfg, bps, p, generator=g, n=32, **kw)
+
+    eager = run(1)
+    graphed = run(1, cuda_graph=True)  # the capture
+    torch.testing.assert_close(graphed, eager, rtol=1e-5, atol=1e-5)
+    graph = SamplerGraph.cached(m, cfg, bps, p, 32)
+    assert graph is not None and SamplerGraph.cached(m, cfg, bps, p, 32) is graph  # captured once
+    torch.testing.assert_close(run(2, cuda_graph=True), run(2), rtol=1e-5, atol=1e-5)  # a replay, new noise
+    bps2 = torch.rand(1, N_BPS, device="cuda") * 0.3
+    g1, g2 = torch.Generator(device="cuda").manual_seed(3), torch.Generator(device="cuda").manual_seed(3)
+    torch.testing.assert_close(sample_vectors(m, cfg, bps2, p, generator=g1, n=32, cuda_graph=True),
+                               sample_vectors(m, cfg, bps2, p, generator=g2, n=32), rtol=1e-5, atol=1e-5)

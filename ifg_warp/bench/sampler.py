@@ -36,6 +36,8 @@ class SamplerBench:
     """samples per training step (0: no training row)"""
     repeats: int = 3
     """timed repeats (the best is reported)"""
+    cuda_graph: bool = False
+    """replay the sampler's steps as one CUDA graph (sample_grasps(cuda_graph=True); ignored on the CPU)"""
     out: Path = Path("outputs/bench/sampler.json")
     """JSON output [path]"""
 
@@ -89,18 +91,19 @@ def run(cfg: SamplerBench) -> dict:
             torch.cuda.synchronize(dev)
 
     for n in cfg.n:
-        sample_grasps(ck, cloud, n, device=dev)  # warm-up: JIT of the BPS kernel, allocator, cuDNN
+        sample_grasps(ck, cloud, n, device=dev, cuda_graph=cfg.cuda_graph)  # warm-up: BPS kernel JIT, allocator, graph
         best, split = float("inf"), {}
         for r in range(cfg.repeats):
             sync()
             t0, phases = time.perf_counter(), {}
-            g = sample_grasps(ck, cloud, n, device=dev, seed=r, timings=phases)
+            g = sample_grasps(ck, cloud, n, device=dev, seed=r, timings=phases, cuda_graph=cfg.cuda_graph)
             sync()
             if (s := time.perf_counter() - t0) < best:
                 best, split = s, phases
         rec.add({"kind": "sample", "grasps": n, "cloud_points": len(cloud), "seconds": best,
                  "grasps_per_s": n / best, "parameters": params, "returned": len(g), **split,
-                 "step_s": split["denoise_s"] / cfg.sample_steps})
+                 "step_s": split["denoise_s"] / cfg.sample_steps,
+                 "cuda_graph": bool(cfg.cuda_graph and dev.type == "cuda")})
     if cfg.train_batch:
         model = ck["model"].train()
         sched = train_scheduler(ck["diffusion_cfg"])

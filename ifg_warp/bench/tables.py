@@ -442,7 +442,8 @@ def sampler_table(files: list[dict]) -> str:
             if r["kind"] == "sample":
                 split = (" / ".join(num(1e3 * r[k], ".1f") for k in ("observation_s", "denoise_s", "decode_s"))
                          if "denoise_s" in r else "-")
-                out.append([card(d), "sample", f"{r['grasps']:,} grasps", num(1e3 * r["seconds"], ".1f"), split,
+                what = "sample (CUDA graph)" if r.get("cuda_graph") else "sample"
+                out.append([card(d), what, f"{r['grasps']:,} grasps", num(1e3 * r["seconds"], ".1f"), split,
                             f"{r['grasps_per_s']:,.0f} grasps/s", f"{r['parameters'] / 1e6:.1f} M"])
             else:
                 out.append([card(d), "train step", f"{r['batch']:,} samples", num(1e3 * r["seconds_per_step"], ".1f"),

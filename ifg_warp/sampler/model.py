@@ -59,17 +59,24 @@ class _Block(nn.Module):
                 nn.functional.linear(values, w_v, b_v).view(split).transpose(1, 2))
 
     def forward_kv(self, x, k, v):
-        """:meth:`forward` with the cross-attention's keys and values already projected (:meth:`cross_kv`), in
-        ``nn.MultiheadAttention``'s arithmetic: query projection, scaled dot-product attention, output projection."""
-        h = self.n1(x)
-        x = x + self.self_attn(h, h, h, need_weights=False)[0]
-        a, h = self.cross_attn, self.n2(x)
-        B, Q, d = h.shape
-        q = nn.functional.linear(h, a.in_proj_weight.chunk(3)[0], a.in_proj_bias.chunk(3)[0])
-        q = q.view(B, Q, a.num_heads, d // a.num_heads).transpose(1, 2)
-        o = nn.functional.scaled_dot_product_attention(q, k, v, dropout_p=a.dropout if self.training else 0.0)
-        x = x + a.out_proj(o.transpose(1, 2).reshape(B, Q, d))
+        """:meth:`forward` with the cross-attention's keys and values already projected (:meth:`cross_kv`). Both
+        attentions run in ``nn.MultiheadAttention``'s arithmetic (input projection, scaled dot-product attention,
+        output projection) without its per-call argument checks."""
+        B, Q, d = x.shape
+        a = self.self_attn
+        split = (B, Q, a.num_heads, d // a.num_heads)
+        q, k_s, v_s = nn.functional.linear(self.n1(x), a.in_proj_weight, a.in_proj_bias).chunk(3, dim=-1)
+        x = x + self._attend(a, q.reshape(split).transpose(1, 2), k_s.reshape(split).transpose(1, 2),
+                             v_s.reshape(split).transpose(1, 2))
+        a = self.cross_attn
+        q = nn.functional.linear(self.n2(x), a.in_proj_weight.chunk(3)[0], a.in_proj_bias.chunk(3)[0])
+        x = x + self._attend(a, q.view(split).transpose(1, 2), k, v)
         return x + self.mlp(self.n3(x))
+
+    def _attend(self, a: nn.MultiheadAttention, q, k, v):
+        o = nn.functional.scaled_dot_product_attention(q, k, v, dropout_p=a.dropout if self.training else 0.0)
+        B, H, Q, hd = o.shape
+        return a.out_proj(o.transpose(1, 2).reshape(B, Q, H * hd))
 
 
 class Condition(NamedTuple):

@@ -70,7 +70,7 @@ def prompt_embedding(ck: dict, prompt) -> "np.ndarray | None":
 
 
 def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 0, hand=None, open_angle=None,
-                  squeeze=None, prompt: str | None = None, timings: dict | None = None):
+                  squeeze=None, prompt: str | None = None, timings: dict | None = None, cuda_graph: bool = False):
     """``n`` grasps (a :class:`~ifg_warp.hand.grasp_set.GraspSet` in the object frame) for the object that
     ``source`` shows (see the module docstring).
 
@@ -89,6 +89,9 @@ def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 
             the prompt's embedding on the device), ``denoise_s`` (the condition and the sampler's steps),
             ``decode_s`` (the vectors back on the host, decoded into the GraspSet). The device is synchronised at
             the phases' ends only when it is given.
+        cuda_graph: on a CUDA device, replay the sampler's steps as one CUDA graph, captured at the first call of a
+            checkpoint and ``n`` (:class:`~ifg_warp.sampler.diffusion.SamplerGraph`; the same grasps, less launch
+            overhead); ignored on the CPU.
     """
     import time
 
@@ -125,7 +128,7 @@ def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 
     t0 = lap("observation_s", t0)
     model = on_device(ck["model"], dev)
     gen = torch.Generator(device=dev).manual_seed(int(seed))
-    z = sample_vectors(model, ck["diffusion_cfg"], feats, cond, generator=gen, n=int(n))
+    z = sample_vectors(model, ck["diffusion_cfg"], feats, cond, generator=gen, n=int(n), cuda_graph=cuda_graph)
     t0 = lap("denoise_s", t0)
     z = z.cpu().double().numpy()
     codec = ck["codec"]
