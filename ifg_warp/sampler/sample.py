@@ -157,7 +157,11 @@ def sample_grasps(checkpoint, source, n: int = 64, *, device="cpu", seed: int = 
 def on_device(model, dev):
     """``model`` in eval mode on the torch device ``dev``, moved only when a parameter or a module is not so
     already (``Module.to`` and ``eval`` walk every module)."""
-    if any(p.device.type != dev.type or dev.index not in (None, p.device.index) for p in model.parameters()):
+    import torch
+
+    if dev.type == "cuda" and dev.index is None:
+        dev = torch.device("cuda", torch.cuda.current_device())
+    if any(p.device != dev for p in model.parameters()):
         model.to(dev)
     if any(m.training for m in model.modules()):
         model.eval()
