@@ -23,7 +23,10 @@ for name in "${names[@]}"; do
     case $name in
         throughput) run throughput throughput --device "$dev" --batch 1024 --out "$out/throughput_b1024.json" ;;
         clutter)    run clutter clutter --device "$dev" --scenes 35 --grasps 256 --simulate 256 --out "$out/clutter.json" ;;
-        sampler)    run sampler sampler --device "$dev" --n 64 1024 --train-batch 256 --out "$out/sampler.json" ;;
+        sampler)    run sampler sampler --device "$dev" --n 64 1024 --train-batch 256 --out "$out/sampler.json"
+                    run sampler-graph sampler --device "$dev" --n 64 1024 --train-batch 0 --cuda-graph \
+                        --out "$out/sampler_cuda_graph.json"
+                    python -m pytest -q tests/test_sampler_condition.py 2>&1 | tail -2 ;;
         bps)        run bps bps --device "$dev" --batch 1 64 1024 --out "$out/bps.json" ;;
         real)       run real real --device "$dev" --batch 1024 --simulate 64 --objects mustard_bottle power_drill \
                         --out "$out/real_quality_b1024_real_mass.json" ;;
