@@ -3,11 +3,16 @@ top) and simulated (MuJoCo C on the CPU) until they rest; their final poses beco
 contacts let a resting object sink a fraction of a millimetre into the table; each settled object is lifted by
 that depth, so that its lowest point lies on the table top.
 
-Each object collides as the convex hull of its mesh. How an object rests on a flat table depends on its convex
-hull only, so the resting poses are exact for the table contacts; between objects the hull is larger than the
-object (a mug's hull fills the space inside its handle), which only matters when objects touch, and the scene
-generator keeps their footprints apart. :func:`rest_report` measures the result on the real meshes: each object's
-height above the table and how deep the objects reach into one another.
+Each object collides as the convex pieces that the grasp evaluation simulates it with
+(:func:`ifg_warp.sim.object_pieces_for` with the ``SimCfg.object`` decomposition settings), on the same plane as
+the evaluation's table (:func:`ifg_warp.scenes.evaluate_scene`). A pose that rests for the object's convex hull
+need not rest for its pieces: the pieces' lowest points differ from the hull's, and a thin or round object (a knife
+lying on its handle and blade tip, a drill on its battery pack) that rests on a hull facet tips over onto its
+pieces. Settled as pieces, the scene's poses are rest poses of the evaluation's bodies: in the evaluation's control
+trial (no hand near) a settled drill that fell 34 cm when settled as a hull stays within 0.1 mm. Between objects
+the pieces follow the mesh closely (a mug's handle stays open); the scene generator keeps the footprints apart.
+:func:`rest_report` measures the result on the real meshes: each object's height above the table and how deep the
+objects reach into one another.
 """
 
 from __future__ import annotations
@@ -79,16 +84,21 @@ class SettleResult:
     seconds: float
 
 
-def settle_scene(scene: TableScene, cfg: SettleCfg | None = None, *, objects=None, device="cpu") -> SettleResult:
+def settle_scene(scene: TableScene, cfg: SettleCfg | None = None, *, objects=None, device="cpu",
+                 sim=None) -> SettleResult:
     """Drop every object of ``scene`` from ``cfg.drop_height`` above its pose onto the table and simulate
     ``cfg.duration`` seconds in Newton; the result's scene holds the final poses (``objects``: the object meshes,
-    already loaded, one per scene object)."""
+    already loaded, one per scene object; ``sim``: the :class:`~ifg_warp.sim.SimCfg` whose ``object``
+    decomposition settings give each object's convex pieces, None: the defaults, as the evaluation's)."""
     import newton
     import warp as wp
 
     from ..runtime.args import check_cfg
 
+    from ..sim import SimCfg, object_pieces_for
+
     cfg = check_cfg(cfg, SettleCfg, error=SceneError)
+    sim = check_cfg(sim, SimCfg, name="sim", error=SceneError)
     t0 = time.perf_counter()
     if objects is None:
         objects = [load_scene_object(scene, o) for o in scene.objects]
@@ -101,12 +111,13 @@ def settle_scene(scene: TableScene, cfg: SettleCfg | None = None, *, objects=Non
                                                                             mu_rolling=cfg.rolling_friction))
     bodies = []
     for so, om in zip(scene.objects, objects):
-        hull = om.trimesh.convex_hull
+        pieces = object_pieces_for(om, sim.object)  # the evaluation's collision pieces of the object
         w, x, y, z = so.quaternion
         p = np.asarray(so.position, float) + np.array([0.0, 0.0, cfg.drop_height])
         body = b.add_body(xform=wp.transform(wp.vec3(*map(float, p)), wp.quat(x, y, z, w)), label=so.id)
-        b.add_shape_mesh(body, mesh=newton.Mesh(np.asarray(hull.vertices, np.float32),
-                                                np.asarray(hull.faces, np.int32).reshape(-1)), cfg=shape_cfg)
+        for pc in pieces:
+            b.add_shape_mesh(body, mesh=newton.Mesh(np.asarray(pc.vertices, np.float32),
+                                                    np.asarray(pc.faces, np.int32).reshape(-1)), cfg=shape_cfg)
         bodies.append(body)
     if cfg.rolling_friction > 0 and "mujoco:condim" in b.custom_attributes:
         for k in range(b.shape_count):  # rolling friction acts in MuJoCo's 6-D contacts only

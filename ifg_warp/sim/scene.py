@@ -44,9 +44,12 @@ class Surroundings:
         neighbours: per neighbour, its convex collision pieces already at its start pose in the object frame; each
             neighbour is a free body (density ``SimCfg.object.density``) whose body frame is the object frame at the
             start, so its pieces' points are its body-frame points.
-        table_center: (3,) the centre of the table top [m] (its z is the top's height; it replaces
-            ``SimCfg.object.table_height``, which the caller sets to the same height).
-        table_half: (2,) half side lengths of the top along x and y [m].
+        table_center: (3,) the centre of the table top [m] (its z is the top's height, which the caller also sets as
+            ``SimCfg.object.table_height``). The table collides as the unbounded plane of its top: MuJoCo's plane
+            contacts hold a thin convex piece still where a box's top rocks it (docs/scenes.md, *Neighbours at
+            rest*); the scene generator keeps every object on the top.
+        table_half: (2,) half side lengths of the top along x and y [m] (the extent of the top; the plane has
+            none).
         names: the neighbours' names (reports).
     """
 
@@ -174,17 +177,19 @@ class HandObjectTemplate:
                                                                      mu=cfg.contact.object_friction))
             self.neighbour_bodies.append(nb)
         table_height = cfg.object.table_height
-        if table_height is not None:
+        table_cfg = newton.ModelBuilder.ShapeConfig(mu=cfg.contact.object_friction)
+        if table_height is not None and surroundings is not None and surroundings.table_center is not None:
+            # a scene's table: the plane of its top (MuJoCo's plane-convex contacts, as the scene settling's), where
+            # a box's general convex contacts rock a thin piece resting on it (a knife's blade) and can throw it
+            b.add_shape_plane(plane=(0.0, 0.0, 1.0, -float(table_height)), width=0.0, length=0.0, body=-1,
+                              cfg=table_cfg)
+        elif table_height is not None:
             lo, hi = np.min([p.bounds[0] for p in pieces], 0), np.max([p.bounds[1] for p in pieces], 0)
             c = 0.5 * (lo + hi)
             half = (0.35, 0.35, 0.02)
-            if surroundings is not None and surroundings.table_center is not None:
-                c = np.asarray(surroundings.table_center, np.float64)
-                half = (float(surroundings.table_half[0]), float(surroundings.table_half[1]), 0.02)
             b.add_shape_box(-1, xform=wp.transform(wp.vec3(float(c[0]), float(c[1]), table_height - half[2]),
                                                    wp.quat_identity()),
-                            hx=half[0], hy=half[1], hz=half[2],
-                            cfg=newton.ModelBuilder.ShapeConfig(mu=cfg.contact.object_friction))
+                            hx=half[0], hy=half[1], hz=half[2], cfg=table_cfg)
         if cfg.contact.timeconst is not None and "mujoco:solref" in b.custom_attributes:
             sr, mode = b.custom_attributes["mujoco:solref"], b.custom_attributes["mujoco:solref_mode"]
             for s_ in range(b.shape_count):
