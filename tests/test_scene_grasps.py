@@ -245,3 +245,17 @@ def test_scene_grasps_command_writes_region_grasps_and_lift(tmp_path, capsys):
     assert main(["scene-grasps", str(tmp_path / "s.yaml"), "--prompt", "the blade of the mug", "--out",
                  str(tmp_path / "bad"), "--no-progress"]) == 1
     assert "matches no part" in capsys.readouterr().err
+
+
+def test_untouched_neighbours_stay_at_rest_in_the_hand_free_control():
+    """A settled random scene of a bottle (the target), a thin knife and a round screwdriver, with the hand 0.5 m
+    above everything (the clutter benchmark's control trial): no neighbour moves more than 2 mm. Settled as convex
+    hulls and evaluated on a box table, this knife rocked 13 mm and the screwdriver 16 mm."""
+    from ifg_warp.bench.clutter import lifted_above
+    from ifg_warp.scenes import SceneGenCfg, random_scene
+
+    scene = random_scene(SceneGenCfg(objects=("knife", "screwdriver", "bottle"), n_objects=(3, 3)), 3)
+    _, g = box_cage_grasp()
+    ev = evaluate_scene(lifted_above(g, scene, "bottle"), scene, "bottle")
+    assert sorted(ev.neighbours) == ["knife", "screwdriver"]
+    assert ev.start_penetration.max() == 0.0 and ev.displacement.max() < 0.002, ev.summary()["max_displacement_m"]

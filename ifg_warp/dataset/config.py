@@ -46,7 +46,8 @@ SOURCE_KEYS = ("source", "units", "up_axis", "scale", "simplify_to", "mass")
 GRID_FIELDS = ("out", "objects", "scenes", "prompts", "scales", "seeds", "device")
 #: settings added after the shard format, with the default that computes what the settings did before them: at
 #: that value they stay out of :func:`settings_digest`, so the folders made before them still resume
-ADDED_FIELDS = {"region": "prompt", "optimize.init.obstacle_clearance": 0.01, "optimize.init.obstacle_reach": 0.04}
+ADDED_FIELDS = {"region": "prompt", "optimize.init.obstacle_clearance": 0.01, "optimize.init.obstacle_reach": 0.04,
+                "sim.protocol.rest_time": 0.0}
 #: keys of a mapping entry of ``scenes``
 SCENE_KEYS = ("source", "prompts")
 

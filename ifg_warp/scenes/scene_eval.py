@@ -25,6 +25,9 @@ from .scene import TableScene
 DISTURB_THRESHOLD = 0.01
 #: [m] a neighbour moved farther than this counts as touched (above the 2-4 mm an untouched neighbour drifts)
 TOUCH_THRESHOLD = 0.005
+#: [s] ``SimCfg.protocol.rest_time`` of a scene's trials: the hand holds its pregrasp pose while every object comes to
+#: rest on its convex pieces and the table, before the close; the neighbours' displacement is counted from then
+SCENE_REST_TIME = 0.3
 
 
 @dataclass
@@ -106,23 +109,28 @@ def simulation_frame(scene: TableScene, target: str) -> np.ndarray:
 
 def evaluate_scene(grasps: GraspSet, scene: TableScene, target: str, *, tasks=("lift",), perturbations: int = 0,
                    cfg: SimCfg | None = None, device=None, disturb_threshold: float = DISTURB_THRESHOLD,
-                   touch_threshold: float = TOUCH_THRESHOLD) -> SceneEvalResult:
+                   touch_threshold: float = TOUCH_THRESHOLD, rest_time: float = SCENE_REST_TIME) -> SceneEvalResult:
     """Simulate ``grasps`` of ``target`` (wrist poses in the target's object frame, e.g. :func:`optimize_scene`'s)
     in ``scene`` with every other object present as a free body and the scene's table.
 
     Args:
         tasks, perturbations, device: as :func:`ifg_warp.evaluate`.
-        cfg: a :class:`~ifg_warp.sim.SimCfg`; its ``object.table_height`` and ``object.gravity_during_close`` are
-            set for the scene (the table top; gravity on from the start, the objects rest on the table).
+        cfg: a :class:`~ifg_warp.sim.SimCfg`; its ``object.table_height``, ``object.gravity_during_close`` and
+            ``protocol.rest_time`` are set for the scene (the table top; gravity on from the start, the objects rest
+            on the table; ``rest_time``).
         disturb_threshold, touch_threshold: [m] (:class:`SceneEvalResult`).
+        rest_time: [s] the objects rest this long, the hand still at its pregrasp pose, before the close
+            (:data:`SCENE_REST_TIME`): a pose at rest for the scene settling's model may still move a little on the
+            evaluation's (a thin knife rocks onto its blade tip); the neighbours' displacement is counted from then.
     """
 
     if not isinstance(scene, TableScene):
         raise ValueError(f"scene must be a TableScene, got {type(scene).__name__}")
     i = scene.index(target)
-    for name, v in (("disturb_threshold", disturb_threshold), ("touch_threshold", touch_threshold)):
+    for name, v in (("disturb_threshold", disturb_threshold), ("touch_threshold", touch_threshold),
+                    ("rest_time", rest_time)):
         if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
-            raise ValueError(f"{name} must be a finite number >= 0 [m], got {v!r}")
+            raise ValueError(f"{name} must be a finite number >= 0 [{'s' if name == 'rest_time' else 'm'}], got {v!r}")
     cfg = SimCfg() if cfg is None else cfg
     sm = build_scene_mesh(scene, table=False, device=device)
     F = simulation_frame(scene, target)
@@ -147,7 +155,8 @@ def evaluate_scene(grasps: GraspSet, scene: TableScene, target: str, *, tasks=("
     if abs(F[0, 1]) > 1e-9:  # turned about z: a square holding the turned top
         half = np.full(2, np.linalg.norm(half))
     surroundings = Surroundings(neighbours, table_center=tuple(centre), table_half=tuple(half), names=names)
-    cfg = cfg.override({"object.table_height": top, "object.gravity_during_close": True})
+    cfg = cfg.override({"object.table_height": top, "object.gravity_during_close": True,
+                        "protocol.rest_time": float(rest_time)})
     g = grasps.transformed(to_sim)
     res = evaluate(g, mesh, tasks=tasks, perturbations=perturbations, cfg=cfg, device=device,
                    surroundings=surroundings)

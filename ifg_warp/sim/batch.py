@@ -11,8 +11,9 @@ from .timeline import schedule
 from .solver import quiet_iteration_warnings, solver_options
 
 
-#: [s] the neighbours' displacement is measured from their poses this long after the start: MuJoCo's soft contacts
-#: with the detection distance ``SimCfg.contact.gap`` move a body resting on the table by ~3 mm in its first steps
+#: [s] the neighbours' displacement is measured from their poses this long after the start, or from the end of
+#: ``SimCfg.protocol.rest_time`` when that is later: MuJoCo's soft contacts move a body resting on the table by a
+#: fraction of a millimetre in its first steps, as it sinks to its contact depth
 NEIGHBOUR_REST_S = 0.05
 
 
@@ -28,7 +29,7 @@ class TrialBatch:
     reused in place), so later tasks and batches replay them without a new capture. The step results come
     back to the host once, at the end of :meth:`run`. With neighbours in the template (``Surroundings``) the largest
     displacement of each one's bounding-box corners is tracked too (``launch_track_points``, from their poses
-    :data:`NEIGHBOUR_REST_S` after the start).
+    :data:`NEIGHBOUR_REST_S` or ``protocol.rest_time`` after the start, whichever is later).
     """
 
     #: capture Warp graphs on the CPU too (Warp's CPU graph replay, MuJoCo Warp only): a test hook of the capture
@@ -205,7 +206,7 @@ class TrialBatch:
                        self.d_p_ref, self.d_R_ref, self.d_max_dp, self.d_max_dr, self.d_last_dp, self.d_nan,
                        self.d_snap, device=dev)
         if self.n_neighbours:
-            start = int(round(NEIGHBOUR_REST_S / cfg.physics.dt))
+            start = int(round(max(NEIGHBOUR_REST_S, cfg.protocol.rest_time) / cfg.physics.dt))
             K.launch_track_points(self.d_step, nst, start, int(sc["lift_end_step"]), self.s0.body_q, self.d_nb_body,
                                   self.d_nb_points, self.d_nb_start, self.d_nb_max, self.d_nb_snap, device=dev)
         if self.d_overflow is not None:

@@ -139,6 +139,9 @@ class ProtocolCfg(ConfigIO):
     #: lifting only ``shake_lift_height`` before shaking. Sequential simulates the shared close/squeeze/lift
     #: once: the Lift outcomes are identical to separate runs (tested), P&S is judged over lift + shake.
     order: Protocol = Protocol.SEQUENTIAL
+    #: [s] before the close: the hand holds its pregrasp pose and the free bodies rest under gravity (scenes: the
+    #: neighbours come to rest on their own convex pieces; their displacement is measured from its end). 0: none
+    rest_time: float = 0.0
     close_time: float = 0.25  #: pregrasp -> grasp (Get a Grip: 15 steps at 60 Hz)
     squeeze_time: float = 0.15  #: grasp -> squeeze
     settle_time: float = 0.15  #: gravity on, wrist still
@@ -158,7 +161,7 @@ class ProtocolCfg(ConfigIO):
         c = Checks(self)
         c.option("order", Protocol)
         c.positive("close_time", "lift_time", "shake_frequency")
-        c.nonnegative("squeeze_time", "settle_time", "hold_time", "shake_lift_time", "lift_height",
+        c.nonnegative("rest_time", "squeeze_time", "settle_time", "hold_time", "shake_lift_time", "lift_height",
                       "shake_lift_height", "shake_amplitude", "joint_noise_std")
         c.integer("shake_cycles", lo=0)
         c.integer("seed")

@@ -24,7 +24,7 @@ def smoothstep_derivative(x):
 def schedule(task: str, cfg: SimCfg) -> dict:
     """Per-step schedule of one simulated run: finger blend, wrist displacement (world) and velocity, flags.
 
-    ``task="lift"``: close, squeeze, settle, lift, hold. ``task="pick_shake"``: the same up to the lift
+    ``task="lift"``: rest (``protocol.rest_time``), close, squeeze, settle, lift, hold. ``task="pick_shake"``: the same up to the lift
     (``protocol.order="sequential"``: the full lift and its hold; ``"separate"``: ``shake_lift_height`` in
     ``shake_lift_time``), then one shake per axis and a hold.
 
@@ -36,7 +36,8 @@ def schedule(task: str, cfg: SimCfg) -> dict:
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; choose from {TASKS}")
     dt, p = cfg.physics.dt, cfg.protocol
-    t_close = p.close_time + p.squeeze_time
+    t0 = p.rest_time  # the close starts after the rest
+    t_close = t0 + p.close_time + p.squeeze_time
     t_ref = t_close  # the reference pose is taken when gravity switches on (end of closing)
     full_lift = task == Task.LIFT or p.order == Protocol.SEQUENTIAL
     if full_lift:
@@ -52,8 +53,9 @@ def schedule(task: str, cfg: SimCfg) -> dict:
     t_motion = t_lifted if task == Task.LIFT else t_lifted + per_axis * len(p.shake_axes) + p.hold_time
     n = n_lift if task == Task.LIFT else int(np.ceil((t_move0 + t_motion) / dt - 1e-9))
     t = (np.arange(n) + 1) * dt  # time at the end of each step
-    s_close = np.clip(t / p.close_time, 0, 1)
-    s_squeeze = np.clip((t - p.close_time) / p.squeeze_time, 0, 1) if p.squeeze_time > 0 else (t >= p.close_time).astype(float)
+    s_close = np.clip((t - t0) / p.close_time, 0, 1)
+    t_sq = t0 + p.close_time
+    s_squeeze = np.clip((t - t_sq) / p.squeeze_time, 0, 1) if p.squeeze_time > 0 else (t >= t_sq).astype(float)
     tm = t - t_move0  # motion time
     disp = np.zeros((n, 3))
     vel = np.zeros((n, 3))
