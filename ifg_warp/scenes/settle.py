@@ -36,9 +36,11 @@ class SettleCfg(ConfigIO):
         duration: simulated time [s].
         dt: time step [s].
         density: density of every object [kg/m^3].
-        friction: friction coefficient of objects and table [-].
-        rolling_friction: MuJoCo's rolling friction of every contact [m] (a cylinder lying on the table stops
-            rolling); 0: none.
+        friction: friction coefficient of objects and table [-] (1: the evaluation's
+            ``SimCfg.contact.object_friction``).
+        rolling_friction: MuJoCo's rolling friction of every contact [m]; 0: none, as in the evaluation (whose
+            contacts have no rolling friction: an object held still by it here would roll there; with 2 mm a spoon's
+            pieces kept rocking).
         rest_speed: an object whose speeds at the end stay below this [m/s] (and rad/s) has settled.
     """
 
@@ -46,8 +48,8 @@ class SettleCfg(ConfigIO):
     duration: float = 1.0
     dt: float = 0.002
     density: float = 500.0
-    friction: float = 0.8
-    rolling_friction: float = 0.002
+    friction: float = 1.0
+    rolling_friction: float = 0.0
     rest_speed: float = 0.01
 
     error_type = SceneCfgError
