@@ -220,6 +220,13 @@ def test_schedule_known_values():
     np.testing.assert_allclose(np.diff(s["disp"][:, 2]) / dt0, s["vel"][1:, 2], atol=0.02)  # vel = d disp/dt
     assert not s["gravity"][0] and s["gravity"][-1]
     assert s["s_close"][-1] == 1.0 and s["s_squeeze"][-1] == 1.0
+    # a rest before the close: the same schedule, later by rest_time; the fingers and the wrist hold still meanwhile
+    r = schedule("lift", SimCfg(protocol={"rest_time": 0.1}))
+    k = int(round(0.1 / dt0))
+    assert r["n_steps"] == s["n_steps"] + k and r["ref_step"] == s["ref_step"] + k
+    assert not r["s_close"][:k].any() and not r["disp"][:k].any()
+    for key in ("s_close", "s_squeeze", "disp", "vel", "gravity"):
+        np.testing.assert_allclose(r[key][k:], s[key], atol=1e-9)
     # separate protocol: Pick & Shake lifts a little, then shakes
     sep = SimCfg(protocol={"order": "separate"})
     sh = schedule("pick_shake", sep)

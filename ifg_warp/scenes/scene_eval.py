@@ -1,7 +1,17 @@
 """Simulated evaluation of grasps in tabletop scenes: Newton with every object present. The target is the simulated
 free object (Lift, Pick & Shake as :func:`ifg_warp.evaluate`), the neighbours are free bodies with their convex
-pieces, the table a static box; a hand that starts in a neighbour or below the table fails (``scene_collision``),
-and how far each neighbour was moved is reported.
+pieces, the table the static plane of its top; a hand that starts in a neighbour or below the table fails
+(``scene_collision``), and how far each neighbour was moved is reported.
+
+Untouched neighbours stay where they are (within 0.05 mm in the hand-free control trials of 24 random scenes, where
+knives and screwdrivers moved 1-7 cm before), for three reasons: the table is a plane, whose MuJoCo contacts hold a
+thin convex piece still where a box's top rocks it and can throw it; the scene settling
+(:func:`~ifg_warp.scenes.settle_scene`) rests every object on these same convex pieces, not on its hull, on which a
+drill or a knife rests in poses that tip over on its pieces; and every trial starts with a rest
+(:data:`SCENE_REST_TIME`, ``SimCfg.protocol.rest_time``) in which the hand holds its pregrasp pose while the bodies
+come to rest in this model, which differs a little from the settling's (contact settings, body frames): a knife on a
+rounded handle still rocks a few degrees in its first 0.3 s. The neighbours' displacement is counted from the end of
+the rest.
 
 Frame of the simulation: the target's object frame turned about z only (gravity stays -z): for a target standing
 upright (a yaw) that is its object frame, where the grasps already are; a tilted target's mesh and grasps are turned
@@ -23,7 +33,7 @@ from .scene import TableScene
 
 #: [m] a neighbour moved farther than this (any bounding-box corner) counts as disturbed
 DISTURB_THRESHOLD = 0.01
-#: [m] a neighbour moved farther than this counts as touched (above the 2-4 mm an untouched neighbour drifts)
+#: [m] a neighbour moved farther than this counts as touched (a brush that moves it less goes unseen)
 TOUCH_THRESHOLD = 0.005
 #: [s] ``SimCfg.protocol.rest_time`` of a scene's trials: the hand holds its pregrasp pose while every object comes to
 #: rest on its convex pieces and the table, before the close; the neighbours' displacement is counted from then

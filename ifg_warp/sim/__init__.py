@@ -6,6 +6,7 @@ Protocol (per trial; times and sizes in :class:`SimCfg`, by group: ``protocol``,
    at ``pregrasp_q``; the object is a free rigid body at rest in its mesh frame (z up, gravity -z). A
    geometric check flags trials whose hand boxes already penetrate the object more than
    ``success.start_penetration_tol`` ("start_collision": the trial is still simulated but counts as failed).
+   With ``protocol.rest_time`` > 0 the hand then holds that pose while the free bodies rest under gravity.
 2. Close: finger PD targets move linearly pregrasp -> grasp (``protocol.close_time``), then grasp -> squeeze
    (``squeeze_time``). Unless ``object.gravity_during_close``, the object's weight is cancelled by an external
    force during closing (it floats, as if on a support that adapts to any approach direction; Get a Grip
