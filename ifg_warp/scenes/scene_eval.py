@@ -3,7 +3,7 @@ free object (Lift, Pick & Shake as :func:`ifg_warp.evaluate`), the neighbours ar
 pieces, the table the static plane of its top; a hand that starts in a neighbour or below the table fails
 (``scene_collision``), and how far each neighbour was moved is reported.
 
-Untouched neighbours stay where they are (within 0.05 mm in the hand-free control trials of 24 random scenes, where
+Untouched neighbours stay where they are (within 0.15 mm in the hand-free control trials of 24 random scenes, where
 knives and screwdrivers moved 1-7 cm before), for three reasons: the table is a plane, whose MuJoCo contacts hold a
 thin convex piece still where a box's top rocks it and can throw it; the scene settling
 (:func:`~ifg_warp.scenes.settle_scene`) rests every object on these same convex pieces, not on its hull, on which a
