@@ -1,7 +1,17 @@
 """Simulated evaluation of grasps in tabletop scenes: Newton with every object present. The target is the simulated
 free object (Lift, Pick & Shake as :func:`ifg_warp.evaluate`), the neighbours are free bodies with their convex
-pieces, the table a static box; a hand that starts in a neighbour or below the table fails (``scene_collision``),
-and how far each neighbour was moved is reported.
+pieces, the table the static plane of its top; a hand that starts in a neighbour or below the table fails
+(``scene_collision``), and how far each neighbour was moved is reported.
+
+Untouched neighbours stay where they are (within 0.15 mm in the hand-free control trials of 24 random scenes, where
+knives and screwdrivers moved 1-7 cm before), for three reasons: the table is a plane, whose MuJoCo contacts hold a
+thin convex piece still where a box's top rocks it and can throw it; the scene settling
+(:func:`~ifg_warp.scenes.settle_scene`) rests every object on these same convex pieces, not on its hull, on which a
+drill or a knife rests in poses that tip over on its pieces; and every trial starts with a rest
+(:data:`SCENE_REST_TIME`, ``SimCfg.protocol.rest_time``) in which the hand holds its pregrasp pose while the bodies
+come to rest in this model, which differs a little from the settling's (contact settings, body frames): a knife on a
+rounded handle still rocks a few degrees in its first 0.3 s. The neighbours' displacement is counted from the end of
+the rest.
 
 Frame of the simulation: the target's object frame turned about z only (gravity stays -z): for a target standing
 upright (a yaw) that is its object frame, where the grasps already are; a tilted target's mesh and grasps are turned
@@ -23,8 +33,11 @@ from .scene import TableScene
 
 #: [m] a neighbour moved farther than this (any bounding-box corner) counts as disturbed
 DISTURB_THRESHOLD = 0.01
-#: [m] a neighbour moved farther than this counts as touched (above the 2-4 mm an untouched neighbour drifts)
+#: [m] a neighbour moved farther than this counts as touched (a brush that moves it less goes unseen)
 TOUCH_THRESHOLD = 0.005
+#: [s] ``SimCfg.protocol.rest_time`` of a scene's trials: the hand holds its pregrasp pose while every object comes to
+#: rest on its convex pieces and the table, before the close; the neighbours' displacement is counted from then
+SCENE_REST_TIME = 0.3
 
 
 @dataclass
@@ -106,23 +119,28 @@ def simulation_frame(scene: TableScene, target: str) -> np.ndarray:
 
 def evaluate_scene(grasps: GraspSet, scene: TableScene, target: str, *, tasks=("lift",), perturbations: int = 0,
                    cfg: SimCfg | None = None, device=None, disturb_threshold: float = DISTURB_THRESHOLD,
-                   touch_threshold: float = TOUCH_THRESHOLD) -> SceneEvalResult:
+                   touch_threshold: float = TOUCH_THRESHOLD, rest_time: float = SCENE_REST_TIME) -> SceneEvalResult:
     """Simulate ``grasps`` of ``target`` (wrist poses in the target's object frame, e.g. :func:`optimize_scene`'s)
     in ``scene`` with every other object present as a free body and the scene's table.
 
     Args:
         tasks, perturbations, device: as :func:`ifg_warp.evaluate`.
-        cfg: a :class:`~ifg_warp.sim.SimCfg`; its ``object.table_height`` and ``object.gravity_during_close`` are
-            set for the scene (the table top; gravity on from the start, the objects rest on the table).
+        cfg: a :class:`~ifg_warp.sim.SimCfg`; its ``object.table_height``, ``object.gravity_during_close`` and
+            ``protocol.rest_time`` are set for the scene (the table top; gravity on from the start, the objects rest
+            on the table; ``rest_time``).
         disturb_threshold, touch_threshold: [m] (:class:`SceneEvalResult`).
+        rest_time: [s] the objects rest this long, the hand still at its pregrasp pose, before the close
+            (:data:`SCENE_REST_TIME`): a pose at rest for the scene settling's model may still move a little on the
+            evaluation's (a thin knife rocks onto its blade tip); the neighbours' displacement is counted from then.
     """
 
     if not isinstance(scene, TableScene):
         raise ValueError(f"scene must be a TableScene, got {type(scene).__name__}")
     i = scene.index(target)
-    for name, v in (("disturb_threshold", disturb_threshold), ("touch_threshold", touch_threshold)):
+    for name, v in (("disturb_threshold", disturb_threshold), ("touch_threshold", touch_threshold),
+                    ("rest_time", rest_time)):
         if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
-            raise ValueError(f"{name} must be a finite number >= 0 [m], got {v!r}")
+            raise ValueError(f"{name} must be a finite number >= 0 [{'s' if name == 'rest_time' else 'm'}], got {v!r}")
     cfg = SimCfg() if cfg is None else cfg
     sm = build_scene_mesh(scene, table=False, device=device)
     F = simulation_frame(scene, target)
@@ -147,7 +165,8 @@ def evaluate_scene(grasps: GraspSet, scene: TableScene, target: str, *, tasks=("
     if abs(F[0, 1]) > 1e-9:  # turned about z: a square holding the turned top
         half = np.full(2, np.linalg.norm(half))
     surroundings = Surroundings(neighbours, table_center=tuple(centre), table_half=tuple(half), names=names)
-    cfg = cfg.override({"object.table_height": top, "object.gravity_during_close": True})
+    cfg = cfg.override({"object.table_height": top, "object.gravity_during_close": True,
+                        "protocol.rest_time": float(rest_time)})
     g = grasps.transformed(to_sim)
     res = evaluate(g, mesh, tasks=tasks, perturbations=perturbations, cfg=cfg, device=device,
                    surroundings=surroundings)
