@@ -256,6 +256,8 @@ def test_untouched_neighbours_stay_at_rest_in_the_hand_free_control():
 
     scene = random_scene(SceneGenCfg(objects=("knife", "screwdriver", "bottle"), n_objects=(3, 3)), 3)
     _, g = box_cage_grasp()
-    ev = evaluate_scene(lifted_above(g, scene, "bottle"), scene, "bottle")
-    assert sorted(ev.neighbours) == ["knife", "screwdriver"]
+    # two trials: on the CPU they are packed into one MuJoCo C world, which once stacked a table plane per copy
+    # under every body (the knife then moved 27 mm in every trial but a lone one)
+    ev = evaluate_scene(lifted_above(g.subset([0, 0]), scene, "bottle"), scene, "bottle")
+    assert sorted(ev.neighbours) == ["knife", "screwdriver"] and ev.displacement.shape[0] == 2
     assert ev.start_penetration.max() == 0.0 and ev.displacement.max() < 0.002, ev.summary()["max_displacement_m"]

@@ -267,6 +267,7 @@ def render(bench_dir: Path) -> str:
         minutes = f", {d['elapsed_s'] / 60:.0f} min" if d.get("elapsed_s") else ""
         stopped = f" (time-limited: {len(rows)} of the {c['scenes']} scenes asked for)" if len(rows) < c["scenes"] else ""
         parts.append(f"### {card(d)}: {len(rows)} scenes{stopped}, {c['grasps']} grasps per run{date_note(d)}{minutes}\n\n"
+                     + (f"{d['note'][0].upper()}{d['note'][1:]}.\n\n" if d.get("note") else "")
                      + clutter_tables(d) + "\n" + rerun(clutter_command(d, n)))
 
     # -- the learned sampler

@@ -178,11 +178,13 @@ class HandObjectTemplate:
             self.neighbour_bodies.append(nb)
         table_height = cfg.object.table_height
         table_cfg = newton.ModelBuilder.ShapeConfig(mu=cfg.contact.object_friction)
+        self.table_plane, self._table_cfg = None, table_cfg
         if table_height is not None and surroundings is not None and surroundings.table_center is not None:
             # a scene's table: the plane of its top (MuJoCo's plane-convex contacts, as the scene settling's), where
-            # a box's general convex contacts rock a thin piece resting on it (a knife's blade) and can throw it
-            b.add_shape_plane(plane=(0.0, 0.0, 1.0, -float(table_height)), width=0.0, length=0.0, body=-1,
-                              cfg=table_cfg)
+            # a box's general convex contacts rock a thin piece resting on it (a knife's blade) and can throw it.
+            # Added once, after the copies (:meth:`build`): an unbounded plane in every packed copy would stack
+            # coincident planes under every body of the one MuJoCo C world
+            self.table_plane = float(table_height)
         elif table_height is not None:
             lo, hi = np.min([p.bounds[0] for p in pieces], 0), np.max([p.bounds[1] for p in pieces], 0)
             c = 0.5 * (lo + hi)
@@ -190,18 +192,24 @@ class HandObjectTemplate:
             b.add_shape_box(-1, xform=wp.transform(wp.vec3(float(c[0]), float(c[1]), table_height - half[2]),
                                                    wp.quat_identity()),
                             hx=half[0], hy=half[1], hz=half[2], cfg=table_cfg)
-        if cfg.contact.timeconst is not None and "mujoco:solref" in b.custom_attributes:
-            sr, mode = b.custom_attributes["mujoco:solref"], b.custom_attributes["mujoco:solref_mode"]
-            for s_ in range(b.shape_count):
-                sr.values[s_] = wp.vec2(float(cfg.contact.timeconst), 1.0)  # (time constant, damping ratio)
-                mode.values[s_] = 1  # Newton's SOLREF_MODE_RAW: take solref as given
-        if cfg.contact.condim is not None and "mujoco:condim" in b.custom_attributes:
-            ca = b.custom_attributes["mujoco:condim"]
-            for s in range(b.shape_count):
-                ca.values[s] = int(cfg.contact.condim)
+        for s_ in range(b.shape_count):
+            self._set_shape_contact(b, s_)
         self._custom_values = self._detach_custom_values(b)
         self.builder = b
         self.joint_names = list(joint_names)
+
+    def _set_shape_contact(self, b, shape: int) -> None:
+        """The contact settings of ``SimCfg.contact`` (MuJoCo's solref time constant, condim) on one shape of
+        builder ``b``."""
+        import warp as wp
+
+        c = self.cfg.contact
+        if c.timeconst is not None and "mujoco:solref" in b.custom_attributes:
+            # (time constant, damping ratio); Newton's SOLREF_MODE_RAW (1): take solref as given
+            b.custom_attributes["mujoco:solref"].values[shape] = wp.vec2(float(c.timeconst), 1.0)
+            b.custom_attributes["mujoco:solref_mode"].values[shape] = 1
+        if c.condim is not None and "mujoco:condim" in b.custom_attributes:
+            b.custom_attributes["mujoco:condim"].values[shape] = int(c.condim)
 
     @staticmethod
     def _detach_custom_values(b) -> dict:
@@ -239,10 +247,10 @@ class HandObjectTemplate:
             ns, name = key.split(":", 1)
             arr = getattr(getattr(model, ns), name)
             a = arr.numpy()
-            if a.shape[0] != n * per_copy:
+            if a.shape[0] < n * per_copy or a.shape[0] > n * per_copy + 1:  # + the shared table plane
                 raise RuntimeError(f"custom attribute {key}: {a.shape[0]} rows for {n} copies of {per_copy}")
             v = np.asarray([np.asarray(x, dtype=a.dtype) for x in vals]).reshape((len(idx),) + a.shape[1:])
-            a.reshape((n, per_copy) + a.shape[1:])[:, idx] = v[None]
+            a[: n * per_copy].reshape((n, per_copy) + a.shape[1:])[:, idx] = v[None]
             arr.assign(a)
 
     def build(self, wrist_pos: np.ndarray, wrist_rot: np.ndarray, pregrasp_q: np.ndarray, *, separate_worlds: bool,
@@ -267,6 +275,10 @@ class HandObjectTemplate:
         # build in Python)
         xforms = None if separate_worlds else [wp.transform(wp.vec3(*map(float, o)), wp.quat_identity()) for o in offsets]
         scene.replicate(t, n, separate_worlds=separate_worlds, xforms=xforms)
+        if self.table_plane is not None:  # one plane shared by every copy (world -1), after the copies' shapes
+            k = scene.add_shape_plane(plane=(0.0, 0.0, 1.0, -self.table_plane), width=0.0, length=0.0, body=-1,
+                                      cfg=self._table_cfg)
+            self._set_shape_contact(scene, k)
         nb, nc, nd, ns, nj = t.body_count, t.joint_coord_count, t.joint_dof_count, t.shape_count, t.joint_count
         # the trials' wrist frames and start coordinates go in after finalize, as whole arrays (:meth:`place`), not
         # through a Python loop over the builder's lists
