@@ -166,7 +166,7 @@ def test_settling_uses_the_cpu_device_where_warp_has_one(monkeypatch):
     # a GPU-only Warp build has no "cpu" device: the settling model then goes to Warp's default device
     import warp as wp
 
-    from ifg_warp.scenes.generate import settle_device
+    from ifg_warp.scenes.settle import settle_device
 
     monkeypatch.setattr(wp, "is_cpu_available", lambda: True)
     assert settle_device() == "cpu"

@@ -186,17 +186,8 @@ def random_scene(cfg: SceneGenCfg | None = None, seed: int = 0, *, name: str | N
         objects.append(SceneObject(id=oid, **{src: nm}, scale=scale).with_pose(T))
     scene = TableScene(table, objects, name or f"scene_{seed}")
     if cfg.settle:
-        scene = settle_scene(scene, cfg.settling, device=settle_device()).scene
+        scene = settle_scene(scene, cfg.settling).scene
     return scene
-
-
-def settle_device() -> str | None:
-    """The Warp device of the settling model: "cpu" where Warp has its CPU device (the same scene on every
-    machine), else None, Warp's default device (a GPU-only Warp build). MuJoCo C steps the scene on the host
-    either way."""
-    import warp as wp
-
-    return "cpu" if wp.is_cpu_available() else None
 
 
 def _place(draws, half, centre, cfg: SceneGenCfg, rng) -> list[np.ndarray] | None:

@@ -86,11 +86,21 @@ class SettleResult:
     seconds: float
 
 
-def settle_scene(scene: TableScene, cfg: SettleCfg | None = None, *, objects=None, device="cpu",
+def settle_device() -> str | None:
+    """The Warp device of the settling model when none is given: "cpu" where Warp has its CPU device (the same
+    scene on every machine), else None, Warp's default device (a GPU-only Warp build). MuJoCo C steps the scene on
+    the host either way."""
+    import warp as wp
+
+    return "cpu" if wp.is_cpu_available() else None
+
+
+def settle_scene(scene: TableScene, cfg: SettleCfg | None = None, *, objects=None, device=None,
                  sim=None) -> SettleResult:
     """Drop every object of ``scene`` from ``cfg.drop_height`` above its pose onto the table and simulate
     ``cfg.duration`` seconds in Newton; the result's scene holds the final poses (``objects``: the object meshes,
-    already loaded, one per scene object; ``sim``: the :class:`~ifg_warp.sim.SimCfg` whose ``object``
+    already loaded, one per scene object; ``device``: the Warp device of the model, None: :func:`settle_device`;
+    ``sim``: the :class:`~ifg_warp.sim.SimCfg` whose ``object``
     decomposition settings give each object's convex pieces, None: the defaults, as the evaluation's)."""
     import newton
     import warp as wp
@@ -101,6 +111,7 @@ def settle_scene(scene: TableScene, cfg: SettleCfg | None = None, *, objects=Non
 
     cfg = check_cfg(cfg, SettleCfg, error=SceneError)
     sim = check_cfg(sim, SimCfg, name="sim", error=SceneError)
+    device = settle_device() if device is None else device
     t0 = time.perf_counter()
     if objects is None:
         objects = [load_scene_object(scene, o) for o in scene.objects]
