@@ -3,7 +3,8 @@
 #   bash scripts/bench_gpu.sh OUT_DIR [DEVICE [NAME ...]]   (DEVICE: cuda:0 by default; NAMEs: a subset, in order)
 # NAMEs: throughput clutter sampler bps real cuda-tests. Every benchmark runs under a time limit (seconds,
 # $IFG_WARP_BENCH_LIMIT, default 540), so a time-boxed GPU still returns what finished; a fresh machine spends
-# minutes compiling kernels and decomposing meshes in the first benchmark's warm-up. Name the card in the file
+# minutes compiling kernels and decomposing meshes in the first benchmark's warm-up. clutter resumes: run it again with
+# the same OUT_DIR (kept on the machine) to add the scenes the time limit left out. Name the card in the file
 # names when you copy them to docs/bench/ (e.g. throughput_b1024_h100.json) and list them in
 # ifg_warp/bench/report.py's FILES.
 set -u
@@ -22,7 +23,8 @@ run() {  # name, then the bench command's arguments
 for name in "${names[@]}"; do
     case $name in
         throughput) run throughput throughput --device "$dev" --batch 1024 --out "$out/throughput_b1024.json" ;;
-        clutter)    run clutter clutter --device "$dev" --scenes 35 --grasps 256 --simulate 256 --out "$out/clutter.json" ;;
+        clutter)    run clutter clutter --device "$dev" --scenes 35 --grasps 256 --simulate 256 --resume \
+                        --out "$out/clutter.json" ;;
         sampler)    run sampler sampler --device "$dev" --n 64 1024 --train-batch 256 --out "$out/sampler.json"
                     run sampler-graph sampler --device "$dev" --n 64 1024 --train-batch 0 --cuda-graph \
                         --out "$out/sampler_cuda_graph.json"

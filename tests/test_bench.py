@@ -149,17 +149,30 @@ def test_throughput_times_whole_dataset_units(tmp_path):
     assert sum(m["share"].values()) == pytest.approx(r["stage_sum_s"] / r["wall_s"])
 
 
-def test_clutter_runs_every_scene_chain_and_averages_its_rows(tmp_path):
-    """``bench clutter`` on two tiny scenes: one row per scene with its prompt, region and the three runs; every
-    share in [0, 1]; the simulated grasps as asked; the means are the means of the rows, the pooled Lift the
-    success over every simulated grasp."""
+def test_clutter_runs_every_scene_chain_and_averages_its_rows(tmp_path, capsys):
+    """``bench clutter`` on two tiny scenes, the second added by a resumed run (``--resume``: the first file's row
+    kept as it was, none duplicated by a further resume, other options refused): one row per scene with its prompt,
+    region and the three runs; every share in [0, 1]; the simulated grasps as asked; the means are the means of the
+    rows, the pooled Lift the success over every simulated grasp."""
     import numpy as np
 
     from ifg_warp.bench.clutter import RUN_KEYS, RUNS, SIM_KEYS
 
-    d = _run(tmp_path, "clutter", "--scenes", "2", "--grasps", "2", "--simulate", "2", "--n-views", "4", "--size",
-             "64", "--no-warmup", "--set", "n_iters=5", "refine_iters=0", "--sim-set", "object.decompose=never")
-    assert [r["seed"] for r in d["rows"]] == [0, 1] and d["runs"] == list(RUNS) and d["goal"]["lift_prompted"] == 0.4
+    opts = ("--grasps", "2", "--simulate", "2", "--n-views", "4", "--size", "64", "--no-warmup", "--set", "n_iters=5",
+            "refine_iters=0", "--sim-set", "object.decompose=never")
+    first = _run(tmp_path, "clutter", "--scenes", "1", *opts)
+    assert [r["seed"] for r in first["rows"]] == [0]
+    d = _run(tmp_path, "clutter", "--scenes", "2", "--resume", *opts)
+    assert [r["seed"] for r in d["rows"]] == [0, 1] and d["rows"][0] == first["rows"][0]
+    assert d["config"]["benchmark"]["scenes"] == 2 and d["elapsed_s"] > first["elapsed_s"] and d["date"] == first["date"]
+    assert _run(tmp_path, "clutter", "--scenes", "2", "--resume", *opts)["rows"] == d["rows"]  # nothing left to run
+    capsys.readouterr()
+    assert main(["bench", "clutter", "--device", "cpu", "--scenes", "3", "--resume", *opts[:-1], "object.mass=1.0",
+                 "--out", str(tmp_path / "clutter.json")]) == 1
+    err = capsys.readouterr().err
+    assert "--resume" in err and "config.benchmark.sim_set" in err, err
+    assert json.loads((tmp_path / "clutter.json").read_text())["rows"] == d["rows"]  # refused before any work
+    assert d["runs"] == list(RUNS) and d["goal"]["lift_prompted"] == 0.4
     shares = ("valid_fraction", "contacts_on_target", "contacts_on_part", "valid_contacts_on_part",
               "grasps_mostly_on_part")
     for r in d["rows"]:

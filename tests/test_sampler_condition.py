@@ -40,7 +40,7 @@ def test_denoise_from_the_precomputed_condition_equals_the_forward(prompt_dim):
     with torch.inference_mode():
         ref = m(x, t, bps, p)
         out = m.denoise(x, m.time_embedding(t), m.condition(bps, p))
-        torch.testing.assert_close(out, ref, rtol=1e-6, atol=1e-6)
+        torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-5)  # float32 rounding of other torch builds' kernels
         # one condition row for B grasps, one timestep for all: the forward on repeated rows
         one = None if p is None else p[:1]
         ref1 = m(x, t[:1].expand(B), bps[:1].expand(B, -1), None if one is None else one.expand(B, -1))
@@ -77,7 +77,12 @@ def test_sample_vectors_equal_the_plain_path(sampler, prompt_dim):
 
 
 def test_sample_grasps_equal_the_plain_path_decoded():
+    import warp as wp
+
     from ifg_warp.hand import load_hand
+
+    if not wp.is_cpu_available():  # a GPU-only Warp build: sample_grasps(device="cpu") has no Warp device for its BPS
+        pytest.skip("needs Warp's CPU device")
 
     hand = load_hand("leap_hand_right")
     rng = np.random.default_rng(0)

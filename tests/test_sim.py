@@ -979,3 +979,28 @@ def _checklean_put_data(device: str, n: int, limits_active: bool) -> None:
     assert actuator_columns(ours.mjw_data) == actuator_columns(ref.mjw_data)
     if limits_active:
         assert np.count_nonzero(ours.mjw_data.efc.J.numpy()) >= n * ref.mj_data.nefc
+
+
+def test_gpu_buffers_count_the_neighbours_pieces(cases, monkeypatch):
+    """A clutter trial's MuJoCo Warp contact buffer is sized by every convex piece in it: the object's and each
+    neighbour's (sized by the object's alone, a scene with a many-piece neighbour overflowed and dropped contacts)."""
+    import trimesh
+
+    import ifg_warp.sim.batch as batch
+    from ifg_warp.sim import HandObjectTemplate
+    from ifg_warp.sim.scene import Surroundings
+    from ifg_warp.sim.solver import gpu_capacity
+
+    box, gs, _ = cases
+    sub = gs.subset([0])
+    far = [trimesh.creation.box((0.02, 0.02, 0.02)).apply_translation((0.4 + 0.05 * k, 0.4, 0.0)) for k in range(3)]
+    pieces = object_pieces(box)
+    alone = HandObjectTemplate(pieces, SimCfg(), list(sub.joint_names))
+    t = HandObjectTemplate(pieces, SimCfg(), list(sub.joint_names), Surroundings([far[:1], far[1:]]))
+    assert alone.n_collision_pieces == len(pieces) and t.n_collision_pieces == len(pieces) + 3
+    assert gpu_capacity(SimCfg(), t.n_collision_pieces)["nconmax"] > gpu_capacity(SimCfg(), len(pieces))["nconmax"]
+    seen = []
+    own = batch.solver_options
+    monkeypatch.setattr(batch, "solver_options", lambda cfg, n, **kw: seen.append(n) or own(cfg, n, **kw))
+    batch.TrialBatch(t, sub.wrist_pos, sub.wrist_rot, sub.pregrasp_q, sub.grasp_q, sub.squeeze_q, SimCfg(), "cpu", True)
+    assert seen == [len(pieces) + 3]

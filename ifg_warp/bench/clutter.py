@@ -3,7 +3,7 @@ scene, and the whole scene chain (region among the neighbours, obstacle-aware op
 every object present)::
 
     ifg-warp bench clutter --scenes 12 --grasps 16 --out docs/bench/clutter_cpu.json       # CPU, about 25 min
-    ifg-warp bench clutter --device cuda:0 --scenes 35 --grasps 256 --simulate 256
+    ifg-warp bench clutter --device cuda:0 --scenes 35 --grasps 256 --simulate 256 --resume   # again to go on
 
 Per scene (seed ``seed + k``: :func:`ifg_warp.scenes.random_scene` with 3-4 built-in objects, settled), the target
 is one of its objects chosen by the seed (``k``-th of them, cyclically) and the prompt names its task part
@@ -19,7 +19,8 @@ Per run: the valid share; where the contacts land (within ``contact_tol`` of the
 measured the same way for every run: the closest face of the target's mesh); the hand's depth in the neighbours and
 below the table; then the ``--simulate`` raw grasps of lowest energy (validity ignored, as the paper's Lift) lifted
 in Newton with the neighbours as free bodies: Lift success over them and over the valid ones among them, the share
-that disturbed a neighbour (moved > 1 cm), touched one, started in one (``scene_collision``). A neighbour may drift
+that disturbed a neighbour (moved > 1 cm), touched one, started in one (``scene_collision``), and
+``overflow_runs``: MuJoCo Warp trial runs that ran out of contact buffer (their verdicts unreliable). A neighbour may drift
 on its own in the simulator; each scene also runs one control trial with the hand 0.5 m above the table, and
 ``disturbed_beyond_drift`` (``touched_beyond_drift``) counts a neighbour only when it moved 1 cm (5 mm) more than it
 drifted alone (or, touched, the hand started in it).
@@ -73,6 +74,9 @@ class ClutterBench:
     """a contact within this distance [m] of the target's surface lands on the target"""
     warmup: bool = True
     """compile the kernels first (a 2-step optimisation and one simulated grasp), not timed"""
+    resume: bool = False
+    """continue ``out`` when it holds a run of the same options (``--seed`` and ``--scenes`` aside): its scenes are
+    kept, the seeds it lacks are run, the rows are ordered by seed"""
     set: tuple[str, ...] = ()
     """OptimizeCfg overrides KEY=VALUE, dotted into nested configs (n_iters=200 energy.w_scene=200)"""
     sim_set: tuple[str, ...] = ()
@@ -136,7 +140,8 @@ def sim_figures(ev, valid, drift, seconds: float) -> dict:
            "lift_valid": float(ok[valid].mean()) if valid.any() else float("nan"),
            "disturbed": float(ev.disturbed[:, t, 0].any(-1).mean()) if disp.size else 0.0,
            "touched": float(ev.touched[:, t, 0].any(-1).mean()) if disp.size else 0.0,
-           "scene_collision": float(np.mean(reason == "scene_collision")), "simulate_s": seconds}
+           "scene_collision": float(np.mean(reason == "scene_collision")), "simulate_s": seconds,
+           "overflow_runs": int(ev.eval.settings.get("capacity_overflow_runs", 0))}
     if drift is not None and disp.size:
         start = ev.start_penetration[:, :-1] > 0.0
         out["disturbed_beyond_drift"] = float((disp > drift[None] + ev.disturb_threshold).any(-1).mean())
@@ -283,14 +288,24 @@ def run(cfg: ClutterBench) -> dict:
     rec.config("sim", scfg)
     rec.config("scene_gen", gcfg)
     rec.config("scene_region", rcfg)
+    old = rec.resume(ignore=("out", "resume", "seed", "scenes")) if cfg.resume else {}
+    offset, done, warm = float(old.get("elapsed_s") or 0.0), {r["seed"] for r in rec.rows}, not cfg.warmup
+    if old:
+        ob = old["config"]["benchmark"]
+        lo, hi = min(ob["seed"], cfg.seed), max(ob["seed"] + ob["scenes"], cfg.seed + cfg.scenes)
+        rec.doc["config"]["benchmark"].update(seed=lo, scenes=hi - lo)  # the seeds both runs asked for
+        rec.doc.update({k: old[k] for k in ("date", "warmup_s") if k in old})
     t_run = time.perf_counter()
     for k in range(cfg.scenes):
         seed = cfg.seed + k
+        if seed in done:
+            continue
         t = time.perf_counter()
         scene = random_scene(gcfg, seed)
         scene_s = time.perf_counter() - t
-        if k == 0 and cfg.warmup:
-            rec.doc["warmup_s"] = _warmup(scene, cfg, ocfg, scfg, dev)
+        if not warm:
+            rec.doc.setdefault("warmup_s", _warmup(scene, cfg, ocfg, scfg, dev))
+            warm = True
         target, part = pick_target(scene, seed)
         prompt = f"the {part} of the {target}"
         row = {"seed": seed, "objects": [o.builtin for o in scene.objects], "target": target, "part": part,
@@ -316,9 +331,10 @@ def run(cfg: ClutterBench) -> dict:
             for kind in kinds:
                 row["runs"][kind]["sim"] = simulate_run(results[kind], scene, reg.target, cfg.simulate, scfg, drift,
                                                         dev)
-        rec.add(row, mean=summarise(rec.rows + [row]), elapsed_s=time.perf_counter() - t_run)
+        rec.rows = sorted(rec.rows + [row], key=lambda r: r["seed"])
+        rec.write(mean=summarise(rec.rows), elapsed_s=offset + time.perf_counter() - t_run)
         _print(row)
-    return rec.write(mean=summarise(rec.rows), elapsed_s=time.perf_counter() - t_run)
+    return rec.write(mean=summarise(rec.rows), elapsed_s=offset + time.perf_counter() - t_run)
 
 
 def _print(row: dict) -> None:

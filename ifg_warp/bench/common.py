@@ -115,6 +115,34 @@ class Recorder:
         self.write(**fields)
         return row
 
+    def resume(self, ignore: Iterable[str] = ("out", "resume")) -> dict:
+        """Continue the file at the output path: when it holds a run of the same benchmark on the same device and
+        card with the same configuration (the benchmark options named in ``ignore`` aside), its rows become this
+        run's first rows. Returns the file's document ({} when there is no file); raises :class:`BenchConfigError`
+        naming the first difference otherwise. Call it after the :meth:`config` calls."""
+        if not self.path.exists():
+            return {}
+        try:
+            old = json.loads(self.path.read_text())
+        except (OSError, ValueError) as e:
+            raise BenchConfigError(f"--resume: {self.path} is not a benchmark file ({e})") from e
+        new = json.loads(json.dumps(self.doc, default=str))
+        for key in ("benchmark", "device", "card"):
+            if old.get(key) != new.get(key):
+                raise BenchConfigError(f"--resume: {self.path} holds a run with {key} {old.get(key)!r}, this run's is "
+                                       f"{new.get(key)!r}: give another --out or leave --resume off")
+        skip = set(ignore)
+
+        def strip(c):
+            return {**c, "benchmark": {k: v for k, v in c.get("benchmark", {}).items() if k not in skip}}
+
+        where = _first_difference(strip(old.get("config") or {}), strip(new["config"]))
+        if where is not None:
+            raise BenchConfigError(f"--resume: {self.path} holds a run whose config.{where} differs from this run's: "
+                                   "give another --out or the same options")
+        self.rows = list(old.get("rows") or [])
+        return old
+
     def write(self, **fields) -> dict:
         """Rewrite the file with ``fields`` added at the top level; returns the document."""
         self.doc.update(fields)
@@ -122,6 +150,18 @@ class Recorder:
         self.doc["rows"] = self.rows
         write_json(self.path, self.doc)
         return self.doc
+
+
+def _first_difference(a, b, where: str = "") -> str | None:
+    """The dotted path of the first difference between two JSON values, or None when they are equal."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if k not in a or k not in b:
+                return f"{where}{k}"
+            if (d := _first_difference(a[k], b[k], f"{where}{k}.")) is not None:
+                return d
+        return None
+    return None if a == b else where.rstrip(".") or "(top)"
 
 
 # ---------------------------------------------------------------------------------------------------------------------

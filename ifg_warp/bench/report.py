@@ -19,11 +19,11 @@ from .clutter import clutter_command, clutter_tables
 from .common import TASK_PARTS, BenchConfigError
 from .sampler import sampler_command
 from .sampler_eval import report_section
-from .tables import (CPU_NAME, agreement_table, card, energy_table, load_jsonl, quality_table, real_quality_table,
-                     real_set_table, real_worst_table, bps_table, sampler_table, regions_table, rerun, rows_of, scene_build_table,
-                     segment_real_table, segment_table, sim_rows_table, sim_setup, sim_success_table,
-                     step_profile_tables, throughput_table, unit_throughput_notes, unit_throughput_table, date_note,
-                     num)
+from .tables import (CPU_NAME, agreement_table, bps_table, card, date_note, energy_table, load_jsonl, num,
+                     quality_table, real_quality_table, real_set_table, real_worst_table, regions_table, rerun, rows_of,
+                     sampler_table, scene_build_table, segment_real_table, segment_table, sim_rows_table, sim_setup,
+                     sim_success_table, squeeze_section, step_profile_tables, throughput_table, unit_throughput_notes,
+                     unit_throughput_table)
 
 
 @dataclasses.dataclass
@@ -50,8 +50,8 @@ the like-for-like references a ratio needs, measured in the same run on the same
 
 **Cards.** GPU tables name the device as Warp reports it (an NVIDIA H100 80GB HBM3 or an NVIDIA H200). CPU tables
 come from the project's 2-core CI-class VM: Warp's CPU kernels are single-threaded, torch uses both cores, and the
-VM is shared with other jobs, so expect +-30 % between runs. The GPU rows still missing (the dataset throughput,
-the learned sampler in simulation, the clutter benchmark at today's settings) and the reruns of the others run by
+VM is shared with other jobs, so expect +-30 % between runs. The GPU rows still missing (the learned sampler in
+simulation, the clutter benchmark with its contact buffers sized for the neighbours) and the reruns of the others run by
 `bash scripts/bench_gpu.sh OUT_DIR [cuda:0 [NAME ...]]`, each under a time limit, most wanted first (one device call
 per NAME where time is short).
 
@@ -68,14 +68,15 @@ Penetrations are the dense check of the final grasps (4 mm hand-surface grid, 16
 
 #: Every file the page reads, in ``docs/bench/``.
 FILES = {
-    "throughput": ["throughput_b16_cpu.json", "throughput_b16_units2_cpu.json"],
+    "throughput": ["throughput_b1024_h100.json", "throughput_b16_cpu.json", "throughput_b16_units2_cpu.json"],
     "energy": ["energy_h200.json", "energy_h100.json", "energy_cpu.json"],
     "optimize_throughput": ["optimize_throughput_b4096_h100.json", "optimize_throughput_b4096_refine_off_h100.json"],
     "quality": ["quality_b1024_h100.json", "quality_whole_b1024_h100.json", "quality_b64_cpu.json"],
     "regions": ["regions_h100.json", "regions_h200.json", "regions_cpu.json"],
     "real": ["real_quality_b1024_h200.json", "real_quality_b64_cpu.json"],
-    "bps": ["bps_h200.json", "bps_cpu.json"],
-    "sampler": ["sampler_h200.json", "sampler_cpu.json"],
+    "squeeze": ["real_squeeze02_b1024_h100.json", "real_squeeze03_b1024_h100.json"],
+    "bps": ["bps_h100.json", "bps_cpu.json"],
+    "sampler": ["sampler_h100.json", "sampler_cuda_graph_h100.json", "sampler_cpu.json"],
     "sampler_eval": ["sampler_eval_cpu.json"],
     "segment": ["segment_cpu.json", "segment_soft10_cpu.json", "segment_real_cpu.json"],
     "sim_throughput": ["sim_throughput_mug_h200.json"]
@@ -85,7 +86,7 @@ FILES = {
        "sim_throughput_box_cage_jacobian_dense_dt2ms_h200.json", "sim_throughput_box_cage_jacobian_sparse_dt2ms_h200.json",
        "sim_throughput_box_cage_cpu.json"],
     "scene_build": ["scene_build_h100.json", "scene_build_cpu.json"],
-    "clutter": ["clutter_h200.json", "clutter_cpu.json"],
+    "clutter": ["clutter_h100.json", "clutter_cpu.json"],
     "profile_sim_step": ["profile_sim_step_kernels_h200.jsonl", "profile_sim_step_hull_vertices_mug_h100.jsonl"],
     "sim_success": ["sim_success_h100.json", "sim_success_region_cpu.json", "sim_success_whole_cpu.json"],
     "sim_agreement": ["sim_agreement_protocol_cpu.json", "sim_agreement_friction_cone_dt_cpu.json",
@@ -258,6 +259,8 @@ def render(bench_dir: Path) -> str:
     reals = [(n, d) for n in FILES["real"] if (d := load(n)) is not None]
     for k, (name, d) in enumerate(reals):
         parts.append(real_section(d, real_command(d, name), intro=k == 0))
+    if sq := [(n, d) for n in FILES["squeeze"] if (d := load(n)) is not None]:
+        parts.append(squeeze_section([d for _, d in sq], [real_command(d, n) for n, d in sq]))
 
     # -- clutter
     clut = [(n, d) for n in FILES["clutter"] if (d := load(n)) is not None]

@@ -449,3 +449,43 @@ def sampler_table(files: list[dict]) -> str:
                 out.append([card(d), "train step", f"{r['batch']:,} samples", num(1e3 * r["seconds_per_step"], ".1f"),
                             "-", f"{r['samples_per_s']:,.0f} samples/s", f"{r['parameters'] / 1e6:.1f} M"])
     return table(["card", "what", "size", "ms", "BPS / steps / decoding [ms]", "rate", "parameters"], out)
+
+
+def squeeze_table(files: list[dict]) -> str:
+    """``bench real`` runs that differ in the optimiser's ``squeeze`` [rad] only (``--set squeeze=...``, none = the
+    default): per object and run, simulated Lift / Pick & Shake at the simulator's density and at the published mass,
+    one column pair per squeeze; then the mean of the part runs."""
+    def squeeze(d):
+        return next((o.split("=", 1)[1] for o in d.get("overrides") or [] if o.startswith("squeeze=")), "default")
+
+    def cell(q, tag=""):
+        s = (q or {}).get("sim") or {}
+        return f"{pct(s.get('lift' + tag))} / {pct(s.get('pick_shake' + tag))}"
+
+    keys = [(r["object"], r["part"], run) for r in rows_of(files[0]) for run in ("part_run", "whole_run") if r.get(run)]
+    by = [{(r["object"], r["part"], run): r.get(run) for r in rows_of(d) for run in ("part_run", "whole_run")}
+          for d in files]
+    out = [[o, p or "(none)", run.split("_")[0], *(c for b in by for c in (cell(b.get((o, p, run))),
+                                                                           cell(b.get((o, p, run)), "_real_mass")))]
+           for o, p, run in keys]
+    mean = ["**mean, part runs**", "", ""]
+    for b in by:
+        runs = [(b.get(k) or {}).get("sim") or {} for k in keys if k[2] == "part_run"]
+        for tag in ("", "_real_mass"):
+            vals = [[s.get(f"{t}{tag}") for s in runs if s.get(f"{t}{tag}") is not None] for t in ("lift", "pick_shake")]
+            mean.append(" / ".join(pct(sum(v) / len(v)) if v else "-" for v in vals))
+    head = ["object", "part", "run", *(h for d in files for h in (f"squeeze {squeeze(d)}: density",
+                                                                  f"squeeze {squeeze(d)}: real mass"))]
+    return table(head, out + [mean])
+
+
+SQUEEZE = ("The squeeze target (the grasp closed by `squeeze` rad, which makes the fingers press; default 0.2) "
+           "compared on the two parts with a published mass, the same run otherwise (B = 1024, the 64 raw grasps "
+           "of lowest energy simulated): Lift / P&S. See [pipeline.md](pipeline.md#refinement-validity-pregrasp-and-"
+           "squeeze) for why the default stays.")
+
+
+def squeeze_section(files: list[dict], commands: list[str]) -> str:
+    """The squeeze comparison (:func:`squeeze_table`) under its heading, with the commands that rerun it."""
+    return (f"### {card(files[0])}: the squeeze at real masses\n\n{SQUEEZE}\n\n" + squeeze_table(files) + "\n"
+            + rerun(*commands))

@@ -79,8 +79,9 @@ def solver_options(cfg: SimCfg, n_pieces: int, *, use_cpu: bool, n_dofs: int | N
 
 
 def gpu_capacity(cfg: SimCfg, n_pieces: int) -> dict:
-    """MuJoCo Warp buffer sizes per world: ``SimCfg.backend.nconmax`` / ``njmax`` where set, else sized by the object's
-    convex pieces (every piece is a broadphase candidate against every finger box near it)."""
+    """MuJoCo Warp buffer sizes per world: ``SimCfg.backend.nconmax`` / ``njmax`` where set, else sized by the trial's
+    convex pieces ``n_pieces``, the object's and its neighbours' (every piece is a broadphase candidate against every
+    finger box near it, and a neighbour's against the table and the other neighbours)."""
     b = cfg.backend
     ncon = int(b.nconmax) if b.nconmax is not None else 64 + 16 * int(n_pieces)
     nj = int(b.njmax) if b.njmax is not None else 512
