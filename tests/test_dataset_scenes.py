@@ -45,6 +45,7 @@ def test_a_scene_unit_writes_its_shard_with_the_scene_records(scene_dataset):
     np.testing.assert_allclose(np.asarray(at["target_pose"]), scene.object("mug").pose, atol=1e-12)
     n = len(sh)
     assert n == at["n_kept"] and at["n_valid"] >= n > 0  # valid grasps only (keep_invalid false)
+    assert at["sim_overflow_runs"] == 0  # MuJoCo C: no fixed contact buffer to run out of
     assert a["scene_penetration"].shape == (n,) and np.all(a["scene_penetration"] < 0.003)
     assert a["eval/neighbour_displacement"].shape == (n, 1, 1, 1)
     assert a["eval/success"].shape == (n, 1, 1)

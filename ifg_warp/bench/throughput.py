@@ -93,7 +93,8 @@ def run_unit_timed(dcfg, unit, folder: Path, dev) -> tuple[dict, object]:
            "trials": a["n_simulated"] * (1 + dcfg.perturbations) * len(dcfg.tasks), "wall_s": t2 - t0,
            "compute_s": t1 - t0, **{k: float(tm[k]) for k in STAGES[:-1]},
            "write_s": float(tm["assemble_s"]) + (t2 - t1), "assemble_s": float(tm["assemble_s"]),
-           "write_file_s": t2 - t1, "simulation": dict(tm.get("evaluate") or {}), "unit_id": unit.unit_id}
+           "write_file_s": t2 - t1, "simulation": dict(tm.get("evaluate") or {}), "unit_id": unit.unit_id,
+           "overflow_runs": int(a.get("sim_overflow_runs", 0))}
     row["validated_per_s"] = row["validated"] / row["wall_s"]
     row["stage_sum_s"] = float(sum(row[k] for k in STAGES))
     return row, shard

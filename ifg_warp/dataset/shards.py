@@ -81,6 +81,8 @@ ATTRS = {
     "versions": "JSON: versions of Python, ifg-warp, warp-lang, newton, mujoco, numpy, h5py, ...",
     "device, device_name, platform": "the Warp device, its model, the OS",
     "sim_settings": "JSON: the SimCfg groups as run",
+    "sim_overflow_runs": "simulated units: MuJoCo Warp trial runs that ran out of contact buffer, whose verdicts are "
+                         "unreliable (0 on MuJoCo C; raise SimCfg.backend.nconmax / njmax)",
     "scene, scene_sha256, target": "scene units: the scene file, its SHA-256, the target's id",
     "target_pose": "scene units, JSON: the target's object frame -> world (4 x 4)",
     "neighbours": "scene units, JSON: the other objects' ids (the M axis), in scene order",

@@ -193,6 +193,7 @@ def assemble_shard(cfg: DatasetCfg, unit: Unit, dev, res, valid, idx, keep, ev, 
              "versions": package_versions(), **device_record(dev), "timings": t, **(extra or {})}
     if cfg.evaluate:
         attrs.update(tasks=list(cfg.tasks), perturbations=int(cfg.perturbations),
+                     sim_overflow_runs=0 if ev is None else int(ev.settings.get("capacity_overflow_runs", 0)),
                      sim_settings={} if ev is None else {k: ev.settings[k] for k in
                                                          ("physics", "contact", "object", "drives", "protocol",
                                                           "success", "backend")})
