@@ -179,6 +179,7 @@ def test_clutter_runs_every_scene_chain_and_averages_its_rows(tmp_path, capsys):
         assert r["prompt"] == f"the {r['part']} of the {r['target']}" and r["prompt_target"] == r["target"]
         assert r["target"] in r["objects"] and 3 <= len(r["objects"]) <= 4 and 0.0 <= r["region_iou"] <= 1.0
         assert set(r["drift_m"]) == set(r["objects"]) - {r["target"]} and r["region_s"] > 0 and r["control_s"] > 0
+        assert 0 < r["control_timings"]["total_s"] <= r["control_s"]  # the control trial's evaluate, split
         assert set(r["runs"]) == set(RUNS)
         for q in r["runs"].values():
             assert q["grasps"] == 2 and q["optimize_s"] > 0 and q["scene_penetration_mm_max"] >= 0

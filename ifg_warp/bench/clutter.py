@@ -203,14 +203,15 @@ def simulate_run(res, scene, target, n: int, scfg, drift, dev) -> dict:
     return sim_figures(ev, res.valid[idx], drift, time.perf_counter() - t)
 
 
-def neighbour_drift(grasps, scene, target, scfg, dev) -> tuple[dict, object]:
+def neighbour_drift(grasps, scene, target, scfg, dev) -> tuple[dict, object, dict]:
     """The control trial: one grasp of ``grasps`` lifted 0.5 m (:func:`lifted_above`), touching nothing; returns
-    (each neighbour's displacement [m] by id, the (M,) array)."""
+    (each neighbour's displacement [m] by id, the (M,) array, the simulation's split of its seconds: the scene's
+    first ``evaluate``, so its convex pieces and models are built here)."""
     from ifg_warp.scenes import evaluate_scene
 
     ev = evaluate_scene(lifted_above(grasps.subset([0]), scene, target), scene, target, cfg=scfg, device=dev)
     d = ev.displacement[0, ev.eval.task_index("lift"), 0]
-    return {n: float(d[j]) for j, n in enumerate(ev.neighbours)}, d
+    return {n: float(d[j]) for j, n in enumerate(ev.neighbours)}, d, dict(ev.eval.settings.get("timings") or {})
 
 
 def still(row: dict, threshold: float = 0.01) -> bool:
@@ -326,7 +327,8 @@ def run(cfg: ClutterBench) -> dict:
                                                            dev, seed)
         if cfg.simulate:
             t = time.perf_counter()
-            row["drift_m"], drift = neighbour_drift(results["prompted"].grasps, scene, reg.target, scfg, dev)
+            row["drift_m"], drift, row["control_timings"] = neighbour_drift(results["prompted"].grasps, scene,
+                                                                            reg.target, scfg, dev)
             row["control_s"] = time.perf_counter() - t
             for kind in kinds:
                 row["runs"][kind]["sim"] = simulate_run(results[kind], scene, reg.target, cfg.simulate, scfg, drift,
