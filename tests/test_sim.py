@@ -1004,3 +1004,40 @@ def test_gpu_buffers_count_the_neighbours_pieces(cases, monkeypatch):
     monkeypatch.setattr(batch, "solver_options", lambda cfg, n, **kw: seen.append(n) or own(cfg, n, **kw))
     batch.TrialBatch(t, sub.wrist_pos, sub.wrist_rot, sub.pregrasp_q, sub.grasp_q, sub.squeeze_q, SimCfg(), "cpu", True)
     assert seen == [len(pieces) + 3]
+
+
+def test_a_heavier_object_is_squeezed_harder(cases):
+    """``ProtocolCfg.squeeze_load_mass``: above it the squeeze targets' closing beyond the grasp grows in proportion
+    to the object's mass, up to ``squeeze_load_max`` times; at or below it, and with None, the grasps' own targets
+    (the perturbed trials get the same noise on top)."""
+    from ifg_warp.hand import load_hand
+
+    box, gs, _ = cases
+    g = gs.subset([0])
+    hand = load_hand(g.hand)
+    order = [hand.joint_names.index(n) for n in g.joint_names]
+    lo, hi = hand.lower[order], hand.upper[order]
+    delta = np.asarray(g.squeeze_q, np.float64) - np.asarray(g.grasp_q, np.float64)
+    assert np.abs(delta).max() > 0.1  # the grasp has a squeeze to scale
+    quick = SimCfg().override(QUICK_LIFT)
+    runs = {}
+    for mass, load, scale in ((0.3, 0.4, 1.0), (0.5, 0.4, 1.25), (2.0, 0.4, 1.5), (2.0, None, 1.0)):
+        res = evaluate(g, box, tasks=("lift",), perturbations=1,
+                       cfg=quick.override({"object.mass": mass, "protocol.squeeze_load_mass": load}))
+        assert res.settings["squeeze_scale"] == pytest.approx(scale) and res.settings["object_mass"] == pytest.approx(mass)
+        np.testing.assert_allclose(res.trial_squeeze_q[:, 0], np.clip(g.grasp_q + scale * delta, lo, hi), atol=1e-12)
+        np.testing.assert_array_equal(res.trial_grasp_q[:, 0], np.clip(g.grasp_q, lo, hi))
+        runs[(mass, load)] = res
+    heavy = runs[(0.5, 0.4)]
+    noise = heavy.trial_grasp_q[:, 1] - g.grasp_q  # the perturbed trial's draw, where no limit clipped it
+
+    def inside(q):
+        return (q > lo + 1e-9) & (q < hi - 1e-9)
+
+    free = inside(heavy.trial_grasp_q[:, 1]) & inside(heavy.trial_squeeze_q[:, 1]) & inside(heavy.trial_squeeze_q[:, 0])
+    assert free.sum() >= 8
+    np.testing.assert_allclose((heavy.trial_squeeze_q[:, 1] - heavy.trial_squeeze_q[:, 0])[free], noise[free], atol=1e-9)
+    assert SimCfg().protocol.squeeze_scale(5.0) == 1.0  # off by default
+    for bad in ({"squeeze_load_max": 0.5}, {"squeeze_load_max": float("inf")}, {"squeeze_load_mass": 0.0}):
+        with pytest.raises(ValueError, match="ProtocolCfg.squeeze_load"):
+            SimCfg(protocol=bad)

@@ -22,7 +22,7 @@ from .sampler_eval import report_section
 from .tables import (CPU_NAME, agreement_table, bps_table, card, date_note, energy_table, load_jsonl, num,
                      quality_table, real_quality_table, real_set_table, real_worst_table, regions_table, rerun, rows_of,
                      sampler_table, scene_build_table, segment_real_table, segment_table, sim_rows_table, sim_setup,
-                     sim_success_table, squeeze_section, step_profile_tables, throughput_table, unit_throughput_notes,
+                     sim_success_table, squeeze_sections, step_profile_tables, throughput_table, unit_throughput_notes,
                      unit_throughput_table)
 
 
@@ -74,7 +74,8 @@ FILES = {
     "quality": ["quality_b1024_h100.json", "quality_whole_b1024_h100.json", "quality_b64_cpu.json"],
     "regions": ["regions_h100.json", "regions_h200.json", "regions_cpu.json"],
     "real": ["real_quality_b1024_h200.json", "real_quality_b64_cpu.json"],
-    "squeeze": ["real_squeeze02_b1024_h100.json", "real_squeeze03_b1024_h100.json"],
+    "squeeze": ["real_squeeze02_b1024_h100.json", "real_squeeze03_b1024_h100.json", "real_squeeze_default_b64_cpu.json",
+                "real_squeeze_load_b64_cpu.json"],
     "bps": ["bps_h100.json", "bps_cpu.json"],
     "sampler": ["sampler_h100.json", "sampler_cuda_graph_h100.json", "sampler_cpu.json"],
     "sampler_eval": ["sampler_eval_cpu.json"],
@@ -260,7 +261,7 @@ def render(bench_dir: Path) -> str:
     for k, (name, d) in enumerate(reals):
         parts.append(real_section(d, real_command(d, name), intro=k == 0))
     if sq := [(n, d) for n in FILES["squeeze"] if (d := load(n)) is not None]:
-        parts.append(squeeze_section([d for _, d in sq], [real_command(d, n) for n, d in sq]))
+        parts.append(squeeze_sections(sq, real_command))
 
     # -- clutter
     clut = [(n, d) for n in FILES["clutter"] if (d := load(n)) is not None]

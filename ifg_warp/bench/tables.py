@@ -451,13 +451,16 @@ def sampler_table(files: list[dict]) -> str:
     return table(["card", "what", "size", "ms", "BPS / steps / decoding [ms]", "rate", "parameters"], out)
 
 
-def squeeze_table(files: list[dict]) -> str:
-    """``bench real`` runs that differ in the optimiser's ``squeeze`` [rad] only (``--set squeeze=...``, none = the
-    default): per object and run, simulated Lift / Pick & Shake at the simulator's density and at the published mass,
-    one column pair per squeeze; then the mean of the part runs."""
-    def squeeze(d):
-        return next((o.split("=", 1)[1] for o in d.get("overrides") or [] if o.startswith("squeeze=")), "default")
+def squeeze_label(d: dict) -> str:
+    """What a ``bench real`` run of the squeeze comparison changed: its squeeze override(s), or the defaults."""
+    over = [o for o in (d.get("overrides") or []) + (d.get("sim_overrides") or []) if "squeeze" in o]
+    return " ".join(f"`{o}`" for o in over) or "defaults"
 
+
+def squeeze_table(files: list[dict]) -> str:
+    """``bench real`` runs that differ in the squeeze only (the optimiser's ``squeeze`` [rad], the simulator's
+    ``protocol.squeeze_load_mass``): per object and run, simulated Lift / Pick & Shake at the simulator's density and
+    at the published mass, one column pair per run; then the mean of the part runs."""
     def cell(q, tag=""):
         s = (q or {}).get("sim") or {}
         return f"{pct(s.get('lift' + tag))} / {pct(s.get('pick_shake' + tag))}"
@@ -474,18 +477,25 @@ def squeeze_table(files: list[dict]) -> str:
         for tag in ("", "_real_mass"):
             vals = [[s.get(f"{t}{tag}") for s in runs if s.get(f"{t}{tag}") is not None] for t in ("lift", "pick_shake")]
             mean.append(" / ".join(pct(sum(v) / len(v)) if v else "-" for v in vals))
-    head = ["object", "part", "run", *(h for d in files for h in (f"squeeze {squeeze(d)}: density",
-                                                                  f"squeeze {squeeze(d)}: real mass"))]
+    head = ["object", "part", "run", *(h for d in files for h in (f"{squeeze_label(d)}: density",
+                                                                  f"{squeeze_label(d)}: real mass"))]
     return table(head, out + [mean])
 
 
-SQUEEZE = ("The squeeze target (the grasp closed by `squeeze` rad, which makes the fingers press; default 0.2) "
-           "compared on the two parts with a published mass, the same run otherwise (B = 1024, the 64 raw grasps "
-           "of lowest energy simulated): Lift / P&S. See [pipeline.md](pipeline.md#refinement-validity-pregrasp-and-"
-           "squeeze) for why the default stays.")
+SQUEEZE = ("The squeeze (the grasp closed by `squeeze` rad, default 0.2, which makes the fingers press) on the two "
+           "parts with a published mass, the runs otherwise the same: Lift / P&S of the raw grasps of lowest energy "
+           "(one trial each). `protocol.squeeze_load_mass=0.4` (off by default) squeezes an object above 0.4 kg "
+           "harder, up to 1.5 times (0.3 rad): these two at their published masses, not at the density. See "
+           "[pipeline.md](pipeline.md#refinement-validity-pregrasp-and-squeeze).")
 
 
-def squeeze_section(files: list[dict], commands: list[str]) -> str:
-    """The squeeze comparison (:func:`squeeze_table`) under its heading, with the commands that rerun it."""
-    return (f"### {card(files[0])}: the squeeze at real masses\n\n{SQUEEZE}\n\n" + squeeze_table(files) + "\n"
-            + rerun(*commands))
+def squeeze_sections(pairs: list[tuple[str, dict]], command) -> str:
+    """The squeeze comparison (:func:`squeeze_table`) per card, each with the commands (``command(d, name)``) that
+    rerun it."""
+    out = ""
+    for c in dict.fromkeys(card(d) for _, d in pairs):
+        grp = [(n, d) for n, d in pairs if card(d) == c]
+        b = rows_of(grp[0][1])[0]
+        out += (f"### {c}: the squeeze at real masses, B = {b['batch']}\n\n{SQUEEZE}\n\n"
+                + squeeze_table([d for _, d in grp]) + "\n" + rerun(*(command(d, n) for n, d in grp)))
+    return out

@@ -47,7 +47,8 @@ GRID_FIELDS = ("out", "objects", "scenes", "prompts", "scales", "seeds", "device
 #: settings added after the shard format, with the default that computes what the settings did before them: at
 #: that value they stay out of :func:`settings_digest`, so the folders made before them still resume
 ADDED_FIELDS = {"region": "prompt", "optimize.init.obstacle_clearance": 0.01, "optimize.init.obstacle_reach": 0.04,
-                "sim.protocol.rest_time": 0.0}
+                "sim.protocol.rest_time": 0.0, "sim.protocol.squeeze_load_mass": None,
+                "sim.protocol.squeeze_load_max": 1.5}
 #: keys of a mapping entry of ``scenes``
 SCENE_KEYS = ("source", "prompts")
 

@@ -156,6 +156,14 @@ class ProtocolCfg(ConfigIO):
     shake_axes: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))  #: world axes shaken in turn
     joint_noise_std: float = 0.05  #: [rad] noise on grasp and squeeze joint targets of perturbed trials
     seed: int = 0  #: seed of that noise
+    #: [kg] an object heavier than this is squeezed harder: the squeeze targets' closing beyond the grasp (the
+    #: grasps' ``squeeze_q - grasp_q``) grows in proportion to the mass, ``mass / squeeze_load_mass`` times, up to
+    #: ``squeeze_load_max`` times (grip force for the load; 0.4 helps heavy objects held by a small part,
+    #: docs/pipeline.md). None (the default): the grasps' squeeze targets as given
+    squeeze_load_mass: float | None = None
+    #: the largest factor on the squeeze (1.5: 0.2 rad -> 0.3 rad, about 0.9 N*m at the drives' 3 N*m/rad, under
+    #: their 0.95 N*m)
+    squeeze_load_max: float = 1.5
 
     def __post_init__(self) -> None:
         c = Checks(self)
@@ -165,6 +173,10 @@ class ProtocolCfg(ConfigIO):
                       "shake_lift_height", "shake_amplitude", "joint_noise_std")
         c.integer("shake_cycles", lo=0)
         c.integer("seed")
+        c.positive("squeeze_load_mass", optional=True)
+        if not (isinstance(self.squeeze_load_max, (int, float)) and not isinstance(self.squeeze_load_max, bool)
+                and 1.0 <= self.squeeze_load_max < float("inf")):
+            c.fail("squeeze_load_max", self.squeeze_load_max, "a finite number >= 1")
         axes = self.shake_axes
         try:
             axes = tuple(tuple(float(x) for x in a) for a in axes)
@@ -174,6 +186,13 @@ class ProtocolCfg(ConfigIO):
         if isinstance(self.shake_axes, str) or not ok:
             c.fail("shake_axes", self.shake_axes, "a sequence of nonzero 3-vectors of finite numbers")
         self.shake_axes = axes
+
+    def squeeze_scale(self, mass: float) -> float:
+        """The factor on the squeeze targets' closing for an object of ``mass`` [kg] (1 at or below
+        ``squeeze_load_mass``)."""
+        if self.squeeze_load_mass is None:
+            return 1.0
+        return float(min(max(float(mass) / float(self.squeeze_load_mass), 1.0), float(self.squeeze_load_max)))
 
 
 @dataclass

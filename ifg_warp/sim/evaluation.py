@@ -13,9 +13,10 @@ from ..objects.mesh import as_trimesh
 from ..runtime.args import check_cfg, check_float, check_int
 from .batch import TrialBatch
 from .scene import HAND_NAME, SIM_HAND_NAMES
+from .collision import object_pieces_for
 from .scene_cache import SCENES
 from .start_check import box_lattice, boxes_in_object_frames, start_penetration
-from .scene import Surroundings
+from .scene import Surroundings, object_mass
 from .config import SimCfg
 from ..enums import Backend, Failure
 from .result import EvalResult
@@ -165,8 +166,10 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
         # split before any scene work: each worker decomposes and builds its own scene anyway
         hand = load_hand(grasps.hand)
         order = [hand.joint_names.index(n) for n in grasps.joint_names]
+        mass = cfg.object.mass if cfg.object.mass is not None or cfg.protocol.squeeze_load_mass is None else \
+            object_mass(object_pieces_for(mesh, cfg.object, scale=grasps.object_scale), cfg.object)  # disk-cached
         gq, sq = perturbed_targets(grasps, perturbations, cfg.protocol.joint_noise_std, hand.lower[order],
-                                   hand.upper[order], cfg.protocol.seed)
+                                   hand.upper[order], cfg.protocol.seed, cfg.protocol.squeeze_scale(mass or 0.0))
         return _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq)
     t0 = time.perf_counter()
     # kept from the last call, or built
@@ -174,7 +177,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     pieces, planes, check_points, template = scene.pieces, scene.planes, scene.check_points, scene.template
     if _targets is None:
         gq, sq = perturbed_targets(grasps, perturbations, cfg.protocol.joint_noise_std, template.lower, template.upper,
-                                   cfg.protocol.seed)
+                                   cfg.protocol.seed, cfg.protocol.squeeze_scale(template.object_mass))
     else:  # a worker of the multi-process path: the parent drew the perturbations for all grasps
         gq, sq = _targets
     D = perturbations + 1
@@ -302,6 +305,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     settings["backend"]["name"] = (Backend.MUJOCO_C if use_cpu else Backend.MUJOCO_WARP).value
     settings.update(device=str(dev),
                     n_trials=n_trials, object_pieces=len(pieces), object_mass=float(template.object_mass),
+                    squeeze_scale=cfg.protocol.squeeze_scale(template.object_mass),
                     setup_s=t_build, sim_s=t_sim, trials_per_s=n_trials / max(t_sim, 1e-9),
                     build_s=t_batch_build, start_check_s=t_pen, step_s=t_step, capture_s=t_capture,
                     batch_steps=batch_steps, protocol_runs=[r for r, _ in runs], batches=n_batches,

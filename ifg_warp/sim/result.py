@@ -30,7 +30,8 @@ class EvalResult:
         joint_names: order of the J joints.
         settings: the SimCfg as run (``SimCfg.to_dict()``: one dict per group, ``settings["backend"]["name"]`` the
             backend that ran, "mujoco_c" or "mujoco_warp"; ``SimCfg.from_dict`` of the groups rebuilds it) plus the
-            run's facts at the top level: device, trial counts, object pieces and mass, timings; on MuJoCo Warp also
+            run's facts at the top level: device, trial counts, object pieces and mass, ``squeeze_scale`` (the factor
+            on the squeeze targets' closing, ``ProtocolCfg.squeeze_load_mass``), timings; on MuJoCo Warp also
             ``capacity_overflow_runs`` (trial runs in which MuJoCo Warp dropped contacts or constraint rows: their
             verdicts are unreliable and ``evaluate`` warns; raise ``SimCfg.backend.nconmax`` / ``njmax``),
             ``overflow_bits`` (``mujoco_warp.OverflowType`` flags OR-ed over every step and trial, iteration limits

@@ -36,6 +36,13 @@ def hand_urdf_path() -> str:
 
 
 
+def object_mass(pieces, object_cfg) -> float:
+    """The simulated object's mass [kg]: ``ObjectCfg.mass`` where given, else its density times the volume of its
+    convex pieces."""
+    volume = float(sum(p.volume for p in pieces))
+    return float(object_cfg.mass) if object_cfg.mass is not None else float(object_cfg.density) * volume
+
+
 @dataclass
 class Surroundings:
     """What stands around the simulated object of every trial (clutter), in the trial's object frame [m].
@@ -157,8 +164,8 @@ class HandObjectTemplate:
                                          and (int(b.shape_flags[s]) & int(newton.ShapeFlags.COLLIDE_SHAPES))])
         # object: free body, one convex mesh shape per piece
         volume = float(sum(p.volume for p in pieces))
-        density = cfg.object.density if cfg.object.mass is None else cfg.object.mass / volume
-        self.object_mass = density * volume
+        self.object_mass = object_mass(pieces, cfg.object)
+        density = self.object_mass / volume
         obj = b.add_body(xform=wp.transform_identity(), label="object")
         scfg = newton.ModelBuilder.ShapeConfig(density=density, mu=cfg.contact.object_friction)
         hull_kw = {} if cfg.object.hull_max_vertices is None else {"maxhullvert": int(cfg.object.hull_max_vertices)}

@@ -45,12 +45,17 @@ def trial_verdicts(start_penetration: np.ndarray, res: dict, cfg: SimCfg, scene_
                       Failure.SLIPPED_POS.value, Failure.SLIPPED_ROT.value], Failure.SUCCESS.value).astype(object)
 
 
-def perturbed_targets(grasps: GraspSet, d: int, std: float, lower, upper, seed: int):
+def perturbed_targets(grasps: GraspSet, d: int, std: float, lower, upper, seed: int, squeeze_scale: float = 1.0):
+    """(B, 1+d, J) grasp and squeeze joint targets of every trial [rad]: trial 0 the grasps' own, the others with
+    seeded normal noise of ``std``, clipped to [lower, upper]; the squeeze targets' closing beyond the grasp scaled
+    by ``squeeze_scale`` (:meth:`~ifg_warp.sim.config.ProtocolCfg.squeeze_scale`) before the noise."""
     rng = np.random.default_rng(seed)
     B, J = grasps.grasp_q.shape
     noise = rng.normal(0.0, std, size=(B, d + 1, J))
     noise[:, 0] = 0.0
     gq = np.clip(grasps.grasp_q[:, None] + noise, lower, upper)
-    sq = np.clip(grasps.squeeze_q[:, None] + noise, lower, upper)
+    squeeze = grasps.squeeze_q if squeeze_scale == 1.0 else \
+        grasps.grasp_q + squeeze_scale * (np.asarray(grasps.squeeze_q) - np.asarray(grasps.grasp_q))
+    sq = np.clip(squeeze[:, None] + noise, lower, upper)
     return gq, sq
 
