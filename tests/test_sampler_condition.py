@@ -121,6 +121,7 @@ def test_cuda_graph_is_ignored_on_the_cpu():
     torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
+@pytest.mark.cuda
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 @pytest.mark.parametrize("sampler", ["ddim", "dpm"])
 def test_cuda_graph_replays_the_eager_steps(sampler):
