@@ -80,10 +80,10 @@ def test_sample_grasps_equal_the_plain_path_decoded():
     import warp as wp
 
     from ifg_warp.hand import load_hand
+    from ifg_warp.sampler.training import warp_device
 
-    if not wp.is_cpu_available():  # a GPU-only Warp build: sample_grasps(device="cpu") has no Warp device for its BPS
-        pytest.skip("needs Warp's CPU device")
-
+    # the CPU where Warp has it (CI); a GPU-only Warp build runs the same comparison on CUDA
+    dev = "cpu" if wp.is_cpu_available() else "cuda"
     hand = load_hand("leap_hand_right")
     rng = np.random.default_rng(0)
     codec = GraspCodec(hand.joint_names)
@@ -98,18 +98,18 @@ def test_sample_grasps_equal_the_plain_path_decoded():
     ck = {"model": model, "codec": codec, "bps": bps, "hand": hand.name, "step": 0, "diffusion_cfg": cfg}
     cloud = rng.normal(scale=0.04, size=(300, 3)) + [0.1, -0.2, 0.05]
     timings = {}
-    g = sample_grasps(ck, cloud, 12, seed=5, timings=timings)
+    g = sample_grasps(ck, cloud, 12, device=dev, seed=5, timings=timings)
     assert set(timings) == {"observation_s", "denoise_s", "decode_s"} and min(timings.values()) > 0
     centred, centre = centre_cloud(cloud)
-    feats = torch.as_tensor(bps.encode(centred, device="cpu").dist).repeat(12, 1)
-    z = sample_vectors(model, cfg, feats, generator=torch.Generator().manual_seed(5), plain=True)
-    ref = codec.decode(z.double().numpy())
+    feats = torch.as_tensor(bps.encode(centred, device=warp_device(dev)).dist, device=dev).repeat(12, 1)
+    z = sample_vectors(model.to(dev), cfg, feats, generator=torch.Generator(device=dev).manual_seed(5), plain=True)
+    ref = codec.decode(z.double().cpu().numpy())
     np.testing.assert_allclose(g.wrist_pos, ref["wrist_pos"] + centre, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(g.wrist_rot, ref["wrist_rot"], atol=1e-5)
     np.testing.assert_allclose(g.grasp_q, np.clip(ref["grasp_q"], hand.lower, hand.upper), atol=1e-5)
-    again = sample_grasps(ck, cloud, 12, seed=5)
+    again = sample_grasps(ck, cloud, 12, device=dev, seed=5)
     np.testing.assert_array_equal(again.wrist_pos, g.wrist_pos)
-    assert np.abs(sample_grasps(ck, cloud, 12, seed=6).wrist_pos - g.wrist_pos).max() > 1e-3
+    assert np.abs(sample_grasps(ck, cloud, 12, device=dev, seed=6).wrist_pos - g.wrist_pos).max() > 1e-3
 
 
 def test_cuda_graph_is_ignored_on_the_cpu():
