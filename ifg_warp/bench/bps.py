@@ -90,5 +90,5 @@ def run(cfg: BpsBench) -> dict:
 def bps_command(d: dict, name: str) -> str:
     """The ``bench bps`` command that reruns the file ``name``, from the options it recorded."""
     c = d["config"]["benchmark"]
-    return (f"ifg-warp bench bps" + ("" if c["device"] == "cpu" else f" --device {c['device']}")
+    return ("ifg-warp bench bps" + ("" if c["device"] == "cpu" else f" --device {c['device']}")
             + " --batch " + " ".join(str(b) for b in c["batch"]) + f" --out docs/bench/{name}")

@@ -20,8 +20,8 @@ measured the same way for every run: the closest face of the target's mesh); the
 below the table; then the ``--simulate`` raw grasps of lowest energy (validity ignored, as the paper's Lift) lifted
 in Newton with the neighbours as free bodies: Lift success over them and over the valid ones among them, the share
 that disturbed a neighbour (moved > 1 cm), touched one, started in one (``scene_collision``), and
-``overflow_runs``: MuJoCo Warp trial runs that ran out of contact buffer (their verdicts unreliable). A neighbour may drift
-on its own in the simulator; each scene also runs one control trial with the hand 0.5 m above the table, and
+``overflow_runs``: MuJoCo Warp trial runs that ran out of contact buffer (their verdicts unreliable). A neighbour
+may drift on its own in the simulator; each scene also runs one control trial with the hand 0.5 m above the table, and
 ``disturbed_beyond_drift`` (``touched_beyond_drift``) counts a neighbour only when it moved 1 cm (5 mm) more than it
 drifted alone (or, touched, the hand started in it).
 """

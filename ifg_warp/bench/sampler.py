@@ -133,6 +133,6 @@ def run(cfg: SamplerBench) -> dict:
 def sampler_command(d: dict, name: str) -> str:
     """The ``bench sampler`` command that reruns the file ``name``, from the options it recorded."""
     c = d["config"]["benchmark"]
-    return (f"ifg-warp bench sampler" + ("" if c["device"] == "cpu" else f" --device {c['device']}")
+    return ("ifg-warp bench sampler" + ("" if c["device"] == "cpu" else f" --device {c['device']}")
             + " --n " + " ".join(str(n) for n in c["n"])
             + ("" if c.get("train_batch", 256) == 256 else f" --train-batch {c['train_batch']}") + f" --out docs/bench/{name}")

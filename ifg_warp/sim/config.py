@@ -174,9 +174,7 @@ class ProtocolCfg(ConfigIO):
         c.integer("shake_cycles", lo=0)
         c.integer("seed")
         c.positive("squeeze_load_mass", optional=True)
-        if not (isinstance(self.squeeze_load_max, (int, float)) and not isinstance(self.squeeze_load_max, bool)
-                and 1.0 <= self.squeeze_load_max < float("inf")):
-            c.fail("squeeze_load_max", self.squeeze_load_max, "a finite number >= 1")
+        c.number("squeeze_load_max", lo=1)
         axes = self.shake_axes
         try:
             axes = tuple(tuple(float(x) for x in a) for a in axes)

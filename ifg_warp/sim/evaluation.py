@@ -166,18 +166,19 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
         # split before any scene work: each worker decomposes and builds its own scene anyway
         hand = load_hand(grasps.hand)
         order = [hand.joint_names.index(n) for n in grasps.joint_names]
-        mass = cfg.object.mass if cfg.object.mass is not None or cfg.protocol.squeeze_load_mass is None else \
-            object_mass(object_pieces_for(mesh, cfg.object, scale=grasps.object_scale), cfg.object)  # disk-cached
+        scale = 1.0 if cfg.protocol.squeeze_load_mass is None else cfg.protocol.squeeze_scale(
+            object_mass(object_pieces_for(mesh, cfg.object, scale=grasps.object_scale), cfg.object))  # disk-cached
         gq, sq = perturbed_targets(grasps, perturbations, cfg.protocol.joint_noise_std, hand.lower[order],
-                                   hand.upper[order], cfg.protocol.seed, cfg.protocol.squeeze_scale(mass or 0.0))
+                                   hand.upper[order], cfg.protocol.seed, scale)
         return _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq)
     t0 = time.perf_counter()
     # kept from the last call, or built
     scene = SCENES.scene_for(mesh, grasps.object_scale, cfg, grasps.joint_names, surroundings)
     pieces, planes, check_points, template = scene.pieces, scene.planes, scene.check_points, scene.template
+    squeeze_scale = cfg.protocol.squeeze_scale(template.object_mass)
     if _targets is None:
         gq, sq = perturbed_targets(grasps, perturbations, cfg.protocol.joint_noise_std, template.lower, template.upper,
-                                   cfg.protocol.seed, cfg.protocol.squeeze_scale(template.object_mass))
+                                   cfg.protocol.seed, squeeze_scale)
     else:  # a worker of the multi-process path: the parent drew the perturbations for all grasps
         gq, sq = _targets
     D = perturbations + 1
@@ -305,7 +306,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     settings["backend"]["name"] = (Backend.MUJOCO_C if use_cpu else Backend.MUJOCO_WARP).value
     settings.update(device=str(dev),
                     n_trials=n_trials, object_pieces=len(pieces), object_mass=float(template.object_mass),
-                    squeeze_scale=cfg.protocol.squeeze_scale(template.object_mass),
+                    squeeze_scale=squeeze_scale,
                     setup_s=t_build, sim_s=t_sim, trials_per_s=n_trials / max(t_sim, 1e-9),
                     build_s=t_batch_build, start_check_s=t_pen, step_s=t_step, capture_s=t_capture,
                     batch_steps=batch_steps, protocol_runs=[r for r, _ in runs], batches=n_batches,

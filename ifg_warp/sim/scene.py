@@ -163,9 +163,8 @@ class HandObjectTemplate:
                                          if b.shape_body[s] < hand_bodies and int(b.shape_type[s]) == int(newton.GeoType.BOX)
                                          and (int(b.shape_flags[s]) & int(newton.ShapeFlags.COLLIDE_SHAPES))])
         # object: free body, one convex mesh shape per piece
-        volume = float(sum(p.volume for p in pieces))
         self.object_mass = object_mass(pieces, cfg.object)
-        density = self.object_mass / volume
+        density = self.object_mass / float(sum(p.volume for p in pieces))
         obj = b.add_body(xform=wp.transform_identity(), label="object")
         scfg = newton.ModelBuilder.ShapeConfig(density=density, mu=cfg.contact.object_friction)
         hull_kw = {} if cfg.object.hull_max_vertices is None else {"maxhullvert": int(cfg.object.hull_max_vertices)}
