@@ -135,4 +135,5 @@ def sampler_command(d: dict, name: str) -> str:
     c = d["config"]["benchmark"]
     return ("ifg-warp bench sampler" + ("" if c["device"] == "cpu" else f" --device {c['device']}")
             + " --n " + " ".join(str(n) for n in c["n"])
-            + ("" if c.get("train_batch", 256) == 256 else f" --train-batch {c['train_batch']}") + f" --out docs/bench/{name}")
+            + ("" if c.get("train_batch", 256) == 256 else f" --train-batch {c['train_batch']}")
+            + (" --cuda-graph" if c.get("cuda_graph") else "") + f" --out docs/bench/{name}")
