@@ -19,11 +19,11 @@ from .clutter import clutter_command, clutter_tables
 from .common import TASK_PARTS, BenchConfigError
 from .sampler import sampler_command
 from .sampler_eval import report_section
-from .tables import (CPU_NAME, agreement_table, bps_table, card, date_note, energy_table, load_jsonl, num,
-                     quality_table, real_quality_table, real_set_table, real_worst_table, regions_table, rerun, rows_of,
-                     sampler_table, scene_build_table, segment_real_table, segment_table, sim_rows_table, sim_setup,
-                     sim_success_table, squeeze_sections, step_profile_tables, throughput_table, unit_throughput_notes,
-                     unit_throughput_table)
+from .tables import (CPU_NAME, agreement_table, bps_table, card, date_note, energy_table, load_jsonl,
+                     note_sentence, num, quality_table, real_quality_table, real_set_table, real_worst_table,
+                     regions_table, rerun, rows_of, sampler_table, scene_build_table, segment_real_table,
+                     segment_table, sim_rows_table, sim_setup, sim_success_table, squeeze_sections,
+                     step_profile_tables, throughput_table, unit_throughput_notes, unit_throughput_table)
 
 
 @dataclasses.dataclass
@@ -272,7 +272,7 @@ def render(bench_dir: Path) -> str:
         minutes = f", {d['elapsed_s'] / 60:.0f} min" if d.get("elapsed_s") else ""
         stopped = f" (time-limited: {len(rows)} of the {c['scenes']} scenes asked for)" if len(rows) < c["scenes"] else ""
         parts.append(f"### {card(d)}: {len(rows)} scenes{stopped}, {c['grasps']} grasps per run{date_note(d)}{minutes}\n\n"
-                     + (f"{d['note'][0].upper()}{d['note'][1:]}.\n\n" if d.get("note") else "")
+                     + (f"{note_sentence(d)}\n\n" if d.get("note") else "")
                      + clutter_tables(d) + "\n" + rerun(clutter_command(d, n)))
 
     # -- the learned sampler
@@ -484,7 +484,7 @@ def real_section(d: dict, cmd: str, intro: bool = True) -> str:
             "optimised whole (`region_faces=None`) and measured against the same part; `hand touch on part` = share "
             "of the hand's surface samples (4 mm grid on its collision boxes) within 2 mm of the object, or inside it, "
             "whose closest object face is a part face, over the valid grasps.\n\n")
-    run_note = f" {d['note'][0].upper()}{d['note'][1:]}." if d.get("note") else ""
+    run_note = f" {note_sentence(d)}" if d.get("note") else ""
     return ((head if intro else "")
             + f"### {card(d)}: B = {rows[0]['batch']}{date_note(d)}\n\nLift / P&S = {sim_text}.{minutes}{notes}"
             f"{run_note}\n\nThe meshes and what loading repaired:\n\n"

@@ -499,3 +499,9 @@ def squeeze_sections(pairs: list[tuple[str, dict]], command) -> str:
         out += (f"### {c}: the squeeze at real masses, B = {b['batch']}\n\n{SQUEEZE}\n\n"
                 + squeeze_table([d for _, d in grp]) + "\n" + rerun(*(command(d, n) for n, d in grp)))
     return out
+
+
+def note_sentence(d: dict) -> str:
+    """A benchmark file's ``note`` (what to know about the run) as a sentence: capitalised, with a full stop."""
+    n = d["note"]
+    return f"{n[0].upper()}{n[1:]}."
