@@ -261,3 +261,45 @@ def test_untouched_neighbours_stay_at_rest_in_the_hand_free_control():
     ev = evaluate_scene(lifted_above(g.subset([0, 0]), scene, "bottle"), scene, "bottle")
     assert sorted(ev.neighbours) == ["knife", "screwdriver"] and ev.displacement.shape[0] == 2
     assert ev.start_penetration.max() == 0.0 and ev.displacement.max() < 0.002, ev.summary()["max_displacement_m"]
+
+
+def test_the_target_is_decomposed_in_its_own_frame_whatever_its_pose(cage, monkeypatch):
+    """The target's convex pieces come from its mesh in the object frame (one disk-cache entry for every pose of
+    it), turned into the simulation frame with the mesh: decomposed in the simulation frame, a target lying on its
+    side was new geometry to the cache in every scene (CoACD for 7-25 s per scene on a fresh machine)."""
+    import ifg_warp.sim.collision as collision
+    from ifg_warp.sim import SimCfg
+
+    d, g = cage
+    seen = []
+    real = collision.convex_decomposition
+    monkeypatch.setattr(collision, "convex_decomposition",
+                        lambda tm, **kw: seen.append(np.asarray(tm.vertices).copy()) or real(tm, **kw))
+    monkeypatch.setenv("IFG_WARP_CACHE", str(d / "cache"))
+    cfg = SimCfg(object={"decompose": "always"})
+    lying = Rotation.from_euler("x", 90, degrees=True).as_quat()[[3, 0, 1, 2]]
+    cube = SceneObject(id="cube", file=str(d / "cube.stl"), position=(0.0, 0.25, 0.0))
+    box = load_object(d / "box.stl").trimesh
+    for pose in ({}, {"quaternion": tuple(lying), "position": (0.0, 0.0, 0.0)}):
+        scene = TableScene(Table(), [SceneObject(id="box", file=str(d / "box.stl"), **pose), cube])
+        ev = evaluate_scene(g, scene, "box", cfg=cfg)
+        assert ev.eval.settings["object_pieces"] >= 1
+    boxes = [v for v in seen if np.ptp(v, axis=0).max() > 0.1]  # the 14 cm box, not the 4 cm cube
+    assert len(boxes) == 2  # once per scene (the second from the disk cache), both in the box's own frame
+    np.testing.assert_array_equal(boxes[0], boxes[1])
+    np.testing.assert_allclose(np.ptp(boxes[1], axis=0), np.ptp(box.vertices, axis=0), atol=1e-9)  # 14 cm along z
+
+
+def test_evaluate_takes_the_objects_pieces_and_refuses_bad_ones(cage):
+    """``evaluate(..., pieces=...)`` simulates the pieces given: the known holding grasp lifts the caged box with
+    its own pieces and drops nothing; pieces that are not convex trimesh hulls are refused by name."""
+    from ifg_warp.sim import evaluate, object_pieces
+
+    d, g = cage
+    box = load_object(d / "box.stl")
+    ev = evaluate(g, box, tasks=("lift",), perturbations=0, pieces=object_pieces(box))
+    assert ev.reason[0, 0, 0] == "success", ev.reason
+    for bad, match in (([], "non-empty list"), (box.trimesh, "non-empty list"), ([np.zeros((4, 3))], r"pieces\[0\]"),
+                       ([trimesh.Trimesh(np.zeros((3, 3)), [[0, 1, 2]])], r"pieces\[0\] has 1 faces")):
+        with pytest.raises(ValueError, match=match):
+            evaluate(g, box, tasks=("lift",), perturbations=0, pieces=bad)

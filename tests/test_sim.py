@@ -152,7 +152,8 @@ def test_the_cpu_mirror_capacity_leaves_the_outcomes_alone(cases, monkeypatch):
     monkeypatch.setattr(solver, "CPU_MIRROR_ROWS", 0)  # below any Jacobian: Newton refuses it, the default sizes it
     assert 0 < batch.TrialBatch(t, *trials, SimCfg(), "cpu", True).solver.mjw_data.njmax_nnz != solver.CPU_MIRROR_ROWS
     own = solver.solver_options
-    monkeypatch.setattr(batch, "solver_options", lambda cfg, n, *, use_cpu, n_dofs=None: own(cfg, n, use_cpu=use_cpu))
+    monkeypatch.setattr(batch, "solver_options",
+                        lambda cfg, n, *, use_cpu, n_dofs=None, **kw: own(cfg, n, use_cpu=use_cpu, **kw))
     _same_outcomes(evaluate(gs, box, tasks=("lift", "pick_shake"), perturbations=1), res)
 
 
@@ -999,11 +1000,16 @@ def test_gpu_buffers_count_the_neighbours_pieces(cases, monkeypatch):
     t = HandObjectTemplate(pieces, SimCfg(), list(sub.joint_names), Surroundings([far[:1], far[1:]]))
     assert alone.n_collision_pieces == len(pieces) and t.n_collision_pieces == len(pieces) + 3
     assert gpu_capacity(SimCfg(), t.n_collision_pieces)["nconmax"] > gpu_capacity(SimCfg(), len(pieces))["nconmax"]
+    # constraint rows too: 48 more per neighbour piece (a hand started in a neighbour overflowed 512 rows)
+    assert alone.n_neighbour_pieces == 0 and t.n_neighbour_pieces == 3
+    assert gpu_capacity(SimCfg(), t.n_collision_pieces, t.n_neighbour_pieces)["njmax"] == 512 + 3 * 48
+    assert gpu_capacity(SimCfg(), len(pieces))["njmax"] == 512
     seen = []
     own = batch.solver_options
-    monkeypatch.setattr(batch, "solver_options", lambda cfg, n, **kw: seen.append(n) or own(cfg, n, **kw))
+    monkeypatch.setattr(batch, "solver_options",
+                        lambda cfg, n, **kw: seen.append((n, kw.get("n_neighbour_pieces"))) or own(cfg, n, **kw))
     batch.TrialBatch(t, sub.wrist_pos, sub.wrist_rot, sub.pregrasp_q, sub.grasp_q, sub.squeeze_q, SimCfg(), "cpu", True)
-    assert seen == [len(pieces) + 3]
+    assert seen == [(len(pieces) + 3, 3)]
 
 
 def test_a_heavier_object_is_squeezed_harder(cases):

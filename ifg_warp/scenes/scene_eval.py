@@ -26,7 +26,7 @@ import numpy as np
 import trimesh
 
 from ..hand import GraspSet
-from ..sim import EvalResult, SimCfg, Surroundings, evaluate, object_pieces
+from ..sim import EvalResult, SimCfg, Surroundings, evaluate, object_pieces_for
 
 from .meshes import build_scene_mesh
 from .scene import TableScene
@@ -148,13 +148,13 @@ def evaluate_scene(grasps: GraspSet, scene: TableScene, target: str, *, tasks=("
     to_sim = F_inv @ sm.poses[i]  # target object frame -> simulation frame (a turn only)
     mesh = _transform(sm.objects[i].trimesh, to_sim)
     o = cfg.object
+    # decomposed in the object's own frame (disk-cached across scenes), then turned with the mesh
+    own = [_transform(p, to_sim) for p in object_pieces_for(sm.objects[i], o, scale=grasps.object_scale)]
     neighbours, names = [], []
     for j, om in enumerate(sm.objects):
         if j == i:
             continue
-        pieces = object_pieces(om, decompose=o.decompose, threshold=o.decompose_threshold,
-                               max_convex_hull=o.decompose_max_hulls, timeout=o.decompose_timeout,
-                               max_faces=o.decompose_max_faces)
+        pieces = object_pieces_for(om, o)
         neighbours.append([_transform(p, F_inv @ sm.poses[j]) for p in pieces])
         names.append(sm.ids[j])
     tb = scene.table
@@ -169,6 +169,6 @@ def evaluate_scene(grasps: GraspSet, scene: TableScene, target: str, *, tasks=("
                         "protocol.rest_time": float(rest_time)})
     g = grasps.transformed(to_sim)
     res = evaluate(g, mesh, tasks=tasks, perturbations=perturbations, cfg=cfg, device=device,
-                   surroundings=surroundings)
+                   surroundings=surroundings, pieces=own)
     return SceneEvalResult(res, target, names, res.neighbour_displacement, res.scene_start_penetration,
                            float(disturb_threshold), float(touch_threshold))

@@ -53,7 +53,8 @@ class TrialBatch:
             ls_iters = (cfg.physics.ls_iterations if cfg.backend.gpu_ls_iterations is None
                         else cfg.backend.gpu_ls_iterations)
         self.iterations, self.ls_iterations = int(iters), int(ls_iters)
-        kw = solver_options(cfg, template.n_collision_pieces, use_cpu=use_cpu, n_dofs=m.joint_dof_count)
+        kw = solver_options(cfg, template.n_collision_pieces, use_cpu=use_cpu, n_dofs=m.joint_dof_count,
+                            n_neighbour_pieces=template.n_neighbour_pieces)
         with lean_put_data():
             try:
                 self.solver = newton.solvers.SolverMuJoCo(m, iterations=self.iterations,

@@ -220,11 +220,12 @@ class BackendCfg(ConfigIO):
 
     name: Backend = Backend.AUTO  #: "auto" (MuJoCo C on CPU, MuJoCo Warp on CUDA), "mujoco_c", "mujoco_warp"
     #: MuJoCo Warp contacts per world (pooled over the worlds; broadphase pairs count against it too). None =
-    #: 64 + 16 per convex piece of the object (:func:`~ifg_warp.sim.solver.gpu_capacity`): Newton's estimate (48)
+    #: 64 + 16 per convex piece of the object and its neighbours (:func:`~ifg_warp.sim.solver.gpu_capacity`): Newton's estimate (48)
     #: overflows the broadphase on the mug (32 pieces) and the spoon.
     nconmax: int | None = None
-    #: MuJoCo Warp constraint rows per world. None = 512 (:func:`~ifg_warp.sim.solver.gpu_capacity`): Newton's
-    #: estimate (64) overflows on the mug and the spoon (elliptic cones: 3 rows per contact, plus joint-limit rows).
+    #: MuJoCo Warp constraint rows per world. None = 512, plus 48 per convex piece of the neighbours in a scene
+    #: (:func:`~ifg_warp.sim.solver.gpu_capacity`): Newton's estimate (64) overflows on the mug and the spoon
+    #: (elliptic cones: 3 rows per contact, plus joint-limit rows).
     njmax: int | None = None
     cpu_batch_size: int = 32  #: trials packed into one MuJoCo C world
     cpu_workers: int = 1  #: CPU processes (MuJoCo C is single-threaded: one per core scales ~linearly)

@@ -44,6 +44,22 @@ def eval_timings(**seconds) -> dict:
     return out
 
 
+def check_pieces(pieces) -> list:
+    """``evaluate``'s ``pieces``: a non-empty list of ``trimesh.Trimesh`` with finite vertices and at least 4 faces
+    each, or a ``ValueError`` naming the first bad one."""
+    import trimesh
+
+    if isinstance(pieces, trimesh.Trimesh) or not hasattr(pieces, "__len__") or len(pieces) == 0:
+        raise ValueError("pieces must be a non-empty list of trimesh.Trimesh convex pieces (or None to decompose)")
+    for k, p in enumerate(pieces):
+        if not isinstance(p, trimesh.Trimesh):
+            raise ValueError(f"pieces[{k}] must be a trimesh.Trimesh, got {type(p).__name__}")
+        if len(p.faces) < 4 or not np.all(np.isfinite(p.vertices)):
+            raise ValueError(f"pieces[{k}] has {len(p.faces)} faces or non-finite vertices: a convex piece needs "
+                             "finite vertices and at least 4 faces")
+    return list(pieces)
+
+
 def _evaluate_chunk(args):
     """Worker of the multi-process CPU path (top level so that it pickles)."""
     grasps, mesh, tasks, perturbations, cfg, targets = args
@@ -125,7 +141,7 @@ def check_evaluate_args(grasps, mesh, tasks, perturbations, cfg) -> tuple[SimCfg
 
 def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg: SimCfg | None = None,
              device=None, progress: bool = False, surroundings: Surroundings | None = None,
-             _targets=None) -> EvalResult:
+             pieces: list | None = None, _targets=None) -> EvalResult:
     """Simulate every grasp (and ``perturbations`` noisy copies) on ``mesh`` for each task.
 
     Args:
@@ -144,6 +160,10 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
             each neighbour was moved (``neighbour_displacement``) and, per grasp, how deep the hand's boxes start in
             each neighbour and below the table (``scene_start_penetration``); a start deeper than
             ``success.start_penetration_tol`` fails as ``scene_collision``. Runs in one process.
+        pieces: the object's convex collision pieces (``trimesh.Trimesh`` hulls in the mesh frame, metres, at
+            ``grasps.object_scale``), e.g. :func:`~ifg_warp.sim.object_pieces_for` of the mesh in another frame,
+            moved; None: decomposed here (disk-cached by the mesh's geometry). A mesh moved to a new frame is new
+            geometry to the cache, so a caller that moves one object between calls passes its pieces moved with it.
     Returns:
         :class:`EvalResult`.
 
@@ -154,6 +174,8 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     cfg.validate()  # fields set in place since construction
     if surroundings is not None and not isinstance(surroundings, Surroundings):
         raise ValueError(f"surroundings must be a Surroundings or None, got {type(surroundings).__name__}")
+    if pieces is not None:
+        pieces = check_pieces(pieces)
     if surroundings is not None and cfg.object.table_height is None and surroundings.table_center is not None:
         raise ValueError("surroundings has a table: set SimCfg.object.table_height to its top")
     B, J = grasps.grasp_q.shape
@@ -162,7 +184,8 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     if backend == Backend.MUJOCO_C and dev.is_cuda:
         raise ValueError("SimCfg.backend.name='mujoco_c' runs on the CPU; pass device='cpu'")
     use_cpu = (not dev.is_cuda) if backend == Backend.AUTO else backend == Backend.MUJOCO_C
-    if use_cpu and int(cfg.backend.cpu_workers) > 1 and B > 1 and _targets is None and surroundings is None:
+    if (use_cpu and int(cfg.backend.cpu_workers) > 1 and B > 1 and _targets is None and surroundings is None
+            and pieces is None):
         # split before any scene work: each worker decomposes and builds its own scene anyway
         hand = load_hand(grasps.hand)
         order = [hand.joint_names.index(n) for n in grasps.joint_names]
@@ -173,7 +196,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
         return _evaluate_parallel(grasps, mesh, tasks, perturbations, cfg, gq, sq)
     t0 = time.perf_counter()
     # kept from the last call, or built
-    scene = SCENES.scene_for(mesh, grasps.object_scale, cfg, grasps.joint_names, surroundings)
+    scene = SCENES.scene_for(mesh, grasps.object_scale, cfg, grasps.joint_names, surroundings, pieces)
     pieces, planes, check_points, template = scene.pieces, scene.planes, scene.check_points, scene.template
     squeeze_scale = cfg.protocol.squeeze_scale(template.object_mass)
     if _targets is None:

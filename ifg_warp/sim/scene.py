@@ -208,8 +208,13 @@ class HandObjectTemplate:
     def n_collision_pieces(self) -> int:
         """Convex collision pieces of one trial: the object's and every neighbour's (MuJoCo Warp's per-world contact
         buffer is sized by them, :func:`~ifg_warp.sim.solver.gpu_capacity`)."""
+        return len(self.pieces) + self.n_neighbour_pieces
+
+    @property
+    def n_neighbour_pieces(self) -> int:
+        """Convex collision pieces of the neighbours of one trial (0 without surroundings)."""
         nbs = self.surroundings.neighbours if self.surroundings is not None else []
-        return len(self.pieces) + sum(len(p) for p in nbs)
+        return sum(len(p) for p in nbs)
 
     def _set_shape_contact(self, b, shape: int) -> None:
         """The contact settings of ``SimCfg.contact`` (MuJoCo's solref time constant, condim) on one shape of

@@ -42,9 +42,10 @@ class Scene:
     neighbour_geometry: list | None = None  # per neighbour (Surroundings): (hull planes, start-check points)
 
 
-def scene_key(mesh, scale: float, cfg, joint_names, surroundings=None) -> str:
+def scene_key(mesh, scale: float, cfg, joint_names, surroundings=None, pieces=None) -> str:
     """SHA-256 over what a scene depends on: the mesh's vertices and faces, its shell thickness, the scale, the
-    ``SimCfg`` (every group), the joint order and the surroundings (every neighbour piece, the table)."""
+    ``SimCfg`` (every group), the joint order, the surroundings (every neighbour piece, the table) and the object's
+    pieces when given."""
     tm = as_trimesh(mesh)
     h = hashlib.sha256(np.ascontiguousarray(tm.vertices, np.float64).tobytes())
     h.update(np.ascontiguousarray(tm.faces, np.int64).tobytes())
@@ -56,6 +57,11 @@ def scene_key(mesh, scale: float, cfg, joint_names, surroundings=None) -> str:
                 h.update(np.ascontiguousarray(p.vertices, np.float64).tobytes())
             h.update(b"|")
         h.update(json.dumps([surroundings.table_center, surroundings.table_half], default=str).encode())
+    if pieces is not None:
+        h.update(b"pieces")
+        for p in pieces:
+            h.update(np.ascontiguousarray(p.vertices, np.float64).tobytes())
+            h.update(np.ascontiguousarray(p.faces, np.int64).tobytes())
     return h.hexdigest()
 
 
@@ -69,18 +75,18 @@ class SceneCache:
     def clear(self) -> None:
         self.key, self.scene = None, None
 
-    def scene_for(self, mesh, scale: float, cfg, joint_names, surroundings=None) -> Scene:
+    def scene_for(self, mesh, scale: float, cfg, joint_names, surroundings=None, pieces=None) -> Scene:
         """The scene of ``mesh`` at ``scale`` under ``cfg`` (with ``surroundings``, a
-        :class:`~ifg_warp.sim.scene.Surroundings`, or None): the kept one when the key matches, else built (and
-        kept in place of the previous one)."""
+        :class:`~ifg_warp.sim.scene.Surroundings`, or None; with the object's convex ``pieces``, or None to
+        decompose it): the kept one when the key matches, else built (and kept in place of the previous one)."""
         t0 = time.perf_counter()
-        key = scene_key(mesh, scale, cfg, joint_names, surroundings)
+        key = scene_key(mesh, scale, cfg, joint_names, surroundings, pieces)
         if key == self.key and self.scene is not None:
             s = self.scene
             return Scene(s.pieces, s.planes, s.check_points, s.template, time.perf_counter() - t0, 0.0, True,
                          s.neighbour_geometry)
         self.clear()
-        pieces = object_pieces_for(mesh, cfg.object, scale=scale)
+        pieces = object_pieces_for(mesh, cfg.object, scale=scale) if pieces is None else list(pieces)
         t1 = time.perf_counter()
         scene = Scene(pieces, hull_planes(pieces), piece_check_points(pieces, cfg.success.start_check_spacing),
                       HandObjectTemplate(pieces, cfg, list(joint_names), surroundings))

@@ -57,7 +57,8 @@ def cpu_mirror_capacity(n_dofs: int) -> dict:
     return {"njmax_nnz": CPU_MIRROR_ROWS * max(1, int(n_dofs))}
 
 
-def solver_options(cfg: SimCfg, n_pieces: int, *, use_cpu: bool, n_dofs: int | None = None) -> dict:
+def solver_options(cfg: SimCfg, n_pieces: int, *, use_cpu: bool, n_dofs: int | None = None,
+                   n_neighbour_pieces: int = 0) -> dict:
     """Keyword arguments of ``newton.solvers.SolverMuJoCo`` besides the iteration counts, for one backend:
     contact model and integrator from ``cfg``; on MuJoCo Warp also the buffer sizes (:func:`gpu_capacity`) and
     the Jacobian layout (``backend.gpu_jacobian``); on MuJoCo C, given the model's ``n_dofs``, the capacity of
@@ -71,19 +72,29 @@ def solver_options(cfg: SimCfg, n_pieces: int, *, use_cpu: bool, n_dofs: int | N
     if ph.tolerance is not None:
         kw["tolerance"] = float(ph.tolerance)
     if not use_cpu:
-        kw.update(gpu_capacity(cfg, n_pieces))
+        kw.update(gpu_capacity(cfg, n_pieces, n_neighbour_pieces))
         kw["jacobian"] = str(cfg.backend.gpu_jacobian)
     elif n_dofs is not None:
         kw.update(cpu_mirror_capacity(n_dofs))
     return kw
 
 
-def gpu_capacity(cfg: SimCfg, n_pieces: int) -> dict:
+#: constraint rows per world of a trial without neighbours (``SimCfg.backend.njmax`` None)
+BASE_ROWS = 512
+#: constraint rows per world added per convex piece of a neighbour: its 16 contacts of :func:`gpu_capacity`, 3 rows
+#: each (elliptic cone)
+ROWS_PER_NEIGHBOUR_PIECE = 48
+
+
+def gpu_capacity(cfg: SimCfg, n_pieces: int, n_neighbour_pieces: int = 0) -> dict:
     """MuJoCo Warp buffer sizes per world: ``SimCfg.backend.nconmax`` / ``njmax`` where set, else sized by the trial's
     convex pieces ``n_pieces``, the object's and its neighbours' (every piece is a broadphase candidate against every
-    finger box near it, and a neighbour's against the table and the other neighbours)."""
+    finger box near it, and a neighbour's against the table and the other neighbours): 64 + 16 contacts per piece,
+    :data:`BASE_ROWS` rows plus :data:`ROWS_PER_NEIGHBOUR_PIECE` per piece of the neighbours
+    (``n_neighbour_pieces``, included in ``n_pieces``; a hand started inside a neighbour's pieces, or a stack of
+    neighbours, overflowed 512 rows)."""
     b = cfg.backend
     ncon = int(b.nconmax) if b.nconmax is not None else 64 + 16 * int(n_pieces)
-    nj = int(b.njmax) if b.njmax is not None else 512
+    nj = int(b.njmax) if b.njmax is not None else BASE_ROWS + ROWS_PER_NEIGHBOUR_PIECE * int(n_neighbour_pieces)
     return {"nconmax": ncon, "njmax": nj}
 
