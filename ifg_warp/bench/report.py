@@ -51,7 +51,7 @@ the like-for-like references a ratio needs, measured in the same run on the same
 **Cards.** GPU tables name the device as Warp reports it (an NVIDIA H100 80GB HBM3 or an NVIDIA H200). CPU tables
 come from the project's 2-core CI-class VM: Warp's CPU kernels are single-threaded, torch uses both cores, and the
 VM is shared with other jobs, so expect +-30 % between runs. The GPU rows still missing (the learned sampler in
-simulation, the clutter benchmark with its contact buffers sized for the neighbours) and the reruns of the others run by
+simulation, the clutter benchmark's 35 scenes) and the reruns of the others run by
 `bash scripts/bench_gpu.sh OUT_DIR [cuda:0 [NAME ...]]`, each under a time limit, most wanted first (one device call
 per NAME where time is short).
 
