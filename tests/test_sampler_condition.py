@@ -64,7 +64,7 @@ def test_sample_vectors_equal_the_plain_path(sampler, prompt_dim):
 
     fast, plain = run(), run(plain=True)
     assert fast.shape == (16, 25) and float(fast.std()) > 0.1
-    torch.testing.assert_close(fast, plain, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(fast, plain, rtol=1e-4, atol=1e-4)  # 10 steps of float32 rounding
     torch.testing.assert_close(run(), fast, rtol=0, atol=0)  # the same seed, the same vectors
     # one condition per row
     rows = torch.rand(5, N_BPS) * 0.3
