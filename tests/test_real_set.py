@@ -240,3 +240,15 @@ def test_geometric_segmenter_finds_the_smooth_mujoco_mug_handle():
     sel = seg.face_mask("handles")
     assert a[sel & truth].sum() / a[sel | truth].sum() >= 0.85
     assert "handle" not in GeometricSegmenter(plain, cfg=PartSegmentationCfg(crease_low_deg=25.0)).part_names
+
+
+def test_the_real_table_mean_lifts_the_set_at_the_published_masses():
+    """The mean row's Lift pair: the set's mean at the density, then with each object at its published mass where it
+    has one and at the density elsewhere (one object of two has a mass: (0.5 + 0.0) / 2, not 0.5 alone)."""
+    from ifg_warp.bench.tables import real_quality_table
+
+    rows = [{"object": "a", "part": "p", "part_run": {"sim": {"lift": 1.0, "lift_real_mass": 0.5}}, "whole_run": {}},
+            {"object": "b", "part": "q", "part_run": {"sim": {"lift": 0.0}}, "whole_run": {}}]
+    text = real_quality_table({"rows": rows, "mean": {"part_run": {"lift": 0.5}, "whole_run": {}}})
+    mean = next(line for line in text.splitlines() if line.startswith("| **mean**"))
+    assert "| 50% / 25% |" in mean and "| - / - |" in mean  # whole runs: not simulated

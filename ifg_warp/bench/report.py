@@ -469,7 +469,8 @@ def real_section(d: dict, cmd: str, intro: bool = True) -> str:
     rows = rows_of(d)
     sim = next((r[k]["sim"] for r in rows for k in ("part_run", "whole_run") if (r.get(k) or {}).get("sim")), None)
     sim_text = (f"the {sim['grasps']} raw grasps of lowest energy of each run (validity ignored), one trial each, at the "
-                "simulator's density (500 kg/m^3) and at the published mass (YCB objects)" if sim else "not simulated")
+                "simulator's density (500 kg/m^3) and at the published mass (YCB objects; the mean row's: the set with "
+                "each object at its published mass where it has one)" if sim else "not simulated")
     minutes = f" The whole run took {d['elapsed_s'] / 60:.0f} min." if d.get("elapsed_s") else ""
     skipped = {r["object"]: r["sim_skipped"] for r in rows if r.get("sim_skipped")}
     errors = [f"{r['object']} ({stage}: {msg})" for r in rows for stage, msg in (r.get("errors") or {}).items()]

@@ -310,6 +310,13 @@ def _sim(q: dict | None, key: str) -> str:
     return pct(s.get(key)) if key in s else "-"
 
 
+def _set_lift_at_real_mass(rows: list[dict], run: str) -> float | None:
+    """The set's Lift with each object at its published mass where it has one (the density elsewhere)."""
+    sims = [(r.get(run) or {}).get("sim") or {} for r in rows]
+    vals = [s.get("lift_real_mass", s["lift"]) for s in sims if "lift" in s]
+    return sum(vals) / len(vals) if vals else None
+
+
 def real_quality_table(d: dict) -> str:
     """Every row of a ``bench real`` run: the part run against the whole-object run, then the mean."""
     out = []
@@ -324,9 +331,12 @@ def real_quality_table(d: dict) -> str:
     m = d.get("mean") or {}
     mp, mw = m.get("part_run", {}), m.get("whole_run", {})
     out.append(["**mean**", "", pct(mp.get("valid_fraction")), num(mp.get("median_max_penetration_mm")), "",
-                pct(mp.get("valid_contacts_on_part")), pct(mp.get("valid_touch_on_part")), pct(mp.get("lift")),
+                pct(mp.get("valid_contacts_on_part")), pct(mp.get("valid_touch_on_part")),
+                f"{pct(mp.get('lift'))} / {pct(_set_lift_at_real_mass(rows_of(d), 'part_run'))}",
                 pct(mp.get("pick_shake")), pct(mw.get("valid_fraction")), pct(mw.get("valid_contacts_on_part")),
-                pct(mw.get("valid_touch_on_part")), pct(mw.get("lift")), pct(mw.get("pick_shake")), ""])
+                pct(mw.get("valid_touch_on_part")),
+                f"{pct(mw.get('lift'))} / {pct(_set_lift_at_real_mass(rows_of(d), 'whole_run'))}",
+                pct(mw.get("pick_shake")), ""])
     return table(["object", "part", "valid", "median max pen. [mm]", "median contact dist. [mm]",
                   "valid contacts on part", "hand touch on part", "Lift (density / real mass)", "P&S", "whole: valid",
                   "whole: contacts on part", "whole: touch on part", "whole: Lift", "whole: P&S", "optimise [s]"], out)
