@@ -121,3 +121,17 @@ def closed_flat_sheet(a: float = 0.08, b: float = 0.05) -> trimesh.Trimesh:
     v = np.array([[-a / 2, -b / 2, 0], [a / 2, -b / 2, 0], [a / 2, b / 2, 0], [-a / 2, b / 2, 0]], float)
     f = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])  # the back side on the other diagonal
     return trimesh.Trimesh(v, f, process=False)
+
+
+def vented_hollow_box(extents=(0.05, 0.09, 0.05), wall: float = 0.002, vent_radius: float = 0.001) -> trimesh.Trimesh:
+    """A closed hollow box (a container printed with its walls): outer ``extents`` centred at the origin, walls of
+    ``wall``, and a round vent of ``vent_radius`` through the top wall, so the inner and outer surfaces are one
+    closed, connected surface (the teapot of the real set is one such, open only at its spout's tip)."""
+    ext = np.asarray(extents, np.float64)
+    outer = trimesh.creation.box(ext)
+    inner = trimesh.creation.box(ext - 2 * wall)
+    vent = trimesh.creation.cylinder(radius=vent_radius, height=4 * wall, sections=16)
+    vent.apply_translation([0.0, 0.0, ext[2] / 2 - wall / 2])
+    m = trimesh.boolean.difference([outer, inner, vent], engine="manifold")
+    assert m.is_watertight and len(m.split(only_watertight=False)) == 1
+    return m

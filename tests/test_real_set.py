@@ -137,9 +137,13 @@ def test_entry_loads_with_its_parts_at_real_size(name):
     if o.mass_kg:  # the published mass over the mesh's volume: a plausible density (a wrong scale is 1000x off)
         assert 50.0 < o.mass_kg / abs(obj.trimesh.volume) < 3000.0
     assert (obj.part_names or []) == list(o.parts)
+    cavity = any("cavity's lining" in r for r in obj.report.repairs)  # the teapot: the lining goes, labels with it
     for part, p in o.parts.items():
         n = int(obj.face_mask(part).sum())  # repairs drop / add a few faces and carry the labels
-        assert abs(n - len(p.faces)) <= max(3, 0.01 * len(p.faces)), (part, n, len(p.faces))
+        if cavity:  # a part keeps its outer surface, not the lining behind it
+            assert 0.5 * len(p.faces) <= n <= len(p.faces) + 3, (part, n, len(p.faces))
+        else:
+            assert abs(n - len(p.faces)) <= max(3, 0.01 * len(p.faces)), (part, n, len(p.faces))
 
 
 # ---------------------------------------------------------------------------------------------------------------------

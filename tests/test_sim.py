@@ -1012,6 +1012,21 @@ def test_gpu_buffers_count_the_neighbours_pieces(cases, monkeypatch):
     assert seen == [(len(pieces) + 3, 3)]
 
 
+def test_a_hollow_box_is_held_and_weighs_its_walls(cases):
+    """The cage box printed hollow (2 mm walls, a 1 mm vent): the loader makes its cavity solid, the simulator
+    collides the full box but weighs the walls alone (density x wall volume, a fifth of the solid box), and the cage
+    still holds it."""
+    import hostile_meshes as H
+    from ifg_warp.objects import load_object
+
+    box, gs, _ = cases
+    hollow = load_object(H.vented_hollow_box(box.extents, 0.002, vent_radius=0.001))
+    walls = np.prod(box.extents) - np.prod(np.asarray(box.extents) - 0.004)
+    res = evaluate(gs.subset([0]), hollow, tasks=("lift",), perturbations=0, cfg=SimCfg().override(QUICK_LIFT))
+    assert res.settings["object_mass"] == pytest.approx(SimCfg().object.density * walls, rel=0.01)
+    assert res.reason[0, 0, 0] == "success", res.reason
+
+
 def test_a_heavier_object_is_squeezed_harder(cases):
     """``ProtocolCfg.squeeze_load_mass``: above it the squeeze targets' closing beyond the grasp grows in proportion
     to the object's mass, up to ``squeeze_load_max`` times; at or below it, and with None, the grasps' own targets

@@ -286,6 +286,8 @@ def mesh_note(m: dict) -> str:
     found = [short for key, short in _MESH_ISSUES.items() if key != "not watertight" and any(key in i for i in m.get("issues", []))]
     if any("filled holes" in r for r in m.get("repairs", [])):
         found.append("holes filled")
+    if any("cavity's lining" in r for r in m.get("repairs", [])):
+        found.append("cavity made solid")
     state = "closed" if m.get("watertight") else "open"
     return ", ".join((found or ["clean"]) + [state, f"{m.get('sign_mode')} signs"])
 

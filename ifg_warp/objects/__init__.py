@@ -10,6 +10,9 @@ from .shells import DEFAULT_SHELL_THICKNESS, SHELL_HOLE_FRACTION, hole_area, she
 from .decomposition import DecompositionWarning, convex_decomposition, mesh_shell_thickness
 from .cells import hull_piece, shell_pieces, solid_cell_pieces
 
+# hollow containers: enclosed cavities made solid
+from .cavity import CAVITY_PROBE_RADIUS, cavity_lining
+
 # parts without labels: thickness and a geometric decomposition
 from .segmentation import MeshParts, PartSegmentationCfg, PartSegmentationError, segment_parts
 from .shape_diameter import shape_diameter
@@ -24,6 +27,7 @@ __all__ = [
     "DEFAULT_SHELL_THICKNESS", "SHELL_HOLE_FRACTION", "hole_area", "shell_reason",
     "DecompositionWarning", "convex_decomposition", "mesh_shell_thickness",
     "hull_piece", "shell_pieces", "solid_cell_pieces",
+    "CAVITY_PROBE_RADIUS", "cavity_lining",
     "MeshParts", "PartSegmentationCfg", "PartSegmentationError", "segment_parts", "shape_diameter",
     "BUILTIN_PARTS", "builtin_object", "list_builtin_objects",
     "component_labelled_mesh", "labelled_mesh",

@@ -21,6 +21,9 @@ problem and the option that fixes it):
 * a shell (:mod:`ifg_warp.objects.shells`: holes over 5 % of the surface area, or closed without volume) has no
   inside of its own: it stands for a wall of ``shell_thickness`` (3 mm) around the surface,
   ``sign_mode="shell"``, and points within half the thickness of the surface are inside on either side;
+* an enclosed cavity (:mod:`ifg_warp.objects.cavity`: a closed hollow container, space inside that a 4 mm probe
+  cannot reach from outside; ``repair=True`` drops the faces lining it, so the cavity is solid, signs by winding
+  number, and records the walls' volume, ``MeshReport.wall_volume``, which the simulator weighs);
 * a size that suggests the wrong units: bounding-box diagonal above :data:`MAX_DIAGONAL_M` (2 m:
   "looks like millimetres, pass scale=0.001") or below :data:`MIN_DIAGONAL_M` (5 mm);
 * more than ``max_faces`` faces (pass ``simplify_to=`` to decimate with quadric error metrics).
@@ -46,6 +49,7 @@ import trimesh
 
 from ..enums import SignMode
 from ..runtime import resolve_device
+from .cavity import CAVITY_PROBE_RADIUS, cached_cavity_lining
 from .mesh import MeshReport, ObjectMesh, ObjectMeshError
 from .repair import FaceLabels, cleanup, decimate, drop_refilled_faces, edge_counts, fan_fill_small_holes
 from .shells import DEFAULT_SHELL_THICKNESS, shell_reason
@@ -309,14 +313,35 @@ def load_object(
         elif mesh.is_watertight and mesh.volume < 0:
             problems.append("faces wound inward (negative volume) (repair=True inverts them)")
 
+    # ---- enclosed cavities (a hollow container's inside, behind walls a finger could be pushed through)
+    cavity = False
+    if not problems and mesh.is_watertight:
+        lining = cached_cavity_lining(mesh)
+        if lining.any():
+            msg = (f"an enclosed cavity: {int(lining.sum())} faces line space a {CAVITY_PROBE_RADIUS * 1e3:g} mm probe "
+                   "cannot reach from outside")
+            report.issues.append(msg)
+            if not repair:
+                problems.append(msg + " (repair=True drops that lining: the cavity becomes solid)")
+            elif lining.all():
+                fail([msg + ": every face does (a surface wound inward?)"])
+            else:
+                report.wall_volume = float(mesh.volume)  # the closed mesh's volume: its walls alone
+                mesh.update_faces(~lining)
+                mesh.remove_unreferenced_vertices()
+                labels.keep(~lining)
+                sign_mode, cavity = SignMode.WINDING, True
+                report.repairs.append(f"dropped the cavity's lining ({int(lining.sum())} faces): the cavity is solid, "
+                                      "signed distance uses the generalised winding number")
+
     if problems:
         fail(problems)
 
     watertight = bool(mesh.is_watertight)
-    reason = shell_reason(mesh, float(shell_thickness))
+    reason = None if cavity else shell_reason(mesh, float(shell_thickness))
     if not watertight:
         sign_mode = SignMode.WINDING
-        if n_open and reason is None:
+        if n_open and reason is None and not cavity:
             b = int((edge_counts(mesh) == 1).sum())
             report.repairs.append(
                 f"still open after hole filling ({b} boundary edges): signed distance uses the generalised winding number"

@@ -54,6 +54,8 @@ class MeshReport:
         sign_mode: "normal" (pseudo-normal sign, watertight meshes), "winding" (winding number: open or
             non-manifold meshes that enclose a volume) or "shell" (a wall of ``shell_thickness`` around the surface).
         shell_thickness: wall thickness [m] a shell stands for (0 unless ``sign_mode == "shell"``).
+        wall_volume: volume [m^3] of a hollow object's walls when its enclosed cavity was made solid
+            (:mod:`ifg_warp.objects.cavity`; the simulator weighs the walls, not the filled cavity), else 0.
         face_count: faces of the final mesh.
         vertex_count: vertices of the final mesh.
         extents: axis-aligned bounding-box side lengths [m] of the final mesh.
@@ -64,6 +66,7 @@ class MeshReport:
     watertight: bool = False
     sign_mode: SignMode = SignMode.NORMAL
     shell_thickness: float = 0.0
+    wall_volume: float = 0.0
     face_count: int = 0
     vertex_count: int = 0
     extents: tuple[float, float, float] = (0.0, 0.0, 0.0)

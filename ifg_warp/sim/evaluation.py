@@ -44,6 +44,16 @@ def eval_timings(**seconds) -> dict:
     return out
 
 
+def weigh_walls(cfg: SimCfg, mesh, scale: float) -> SimCfg:
+    """``cfg`` with ``object.mass`` set to the density times a hollow object's wall volume (scaled) when the
+    loader made the mesh's enclosed cavity solid (``MeshReport.wall_volume``) and no mass is given: the collision
+    pieces fill the cavity, the mass stays the walls'."""
+    wall = float(getattr(getattr(mesh, "report", None), "wall_volume", 0.0) or 0.0)
+    if wall <= 0.0 or cfg.object.mass is not None:
+        return cfg
+    return cfg.override({"object.mass": float(cfg.object.density) * wall * float(scale) ** 3})
+
+
 def check_pieces(pieces) -> list:
     """``evaluate``'s ``pieces``: a non-empty list of ``trimesh.Trimesh`` with finite vertices and at least 4 faces
     each, or a ``ValueError`` naming the first bad one."""
@@ -172,6 +182,7 @@ def evaluate(grasps: GraspSet, mesh, *, tasks=TASKS, perturbations: int = 5, cfg
     """
     cfg, tasks, perturbations = check_evaluate_args(grasps, mesh, tasks, perturbations, cfg)
     cfg.validate()  # fields set in place since construction
+    cfg = weigh_walls(cfg, mesh, grasps.object_scale)
     if surroundings is not None and not isinstance(surroundings, Surroundings):
         raise ValueError(f"surroundings must be a Surroundings or None, got {type(surroundings).__name__}")
     if pieces is not None:
