@@ -321,8 +321,8 @@ def _set_lift_at_real_mass(rows: list[dict], run: str) -> float | None:
 
 def real_quality_table(d: dict) -> str:
     """Every row of a ``bench real`` run: the part run against the whole-object run, then the mean."""
-    out = []
-    for r in rows_of(d):
+    out, rows = [], rows_of(d)
+    for r in rows:
         p, w = r.get("part_run") or {}, r.get("whole_run") or {}
         out.append([r["object"], r["part"] or "(none)", pct(p.get("valid_fraction")), num(p.get("median_max_penetration_mm")),
                     num(p.get("median_contact_distance_mm")), pct(p.get("valid_contacts_on_part")),
@@ -334,10 +334,10 @@ def real_quality_table(d: dict) -> str:
     mp, mw = m.get("part_run", {}), m.get("whole_run", {})
     out.append(["**mean**", "", pct(mp.get("valid_fraction")), num(mp.get("median_max_penetration_mm")), "",
                 pct(mp.get("valid_contacts_on_part")), pct(mp.get("valid_touch_on_part")),
-                f"{pct(mp.get('lift'))} / {pct(_set_lift_at_real_mass(rows_of(d), 'part_run'))}",
+                f"{pct(mp.get('lift'))} / {pct(_set_lift_at_real_mass(rows, 'part_run'))}",
                 pct(mp.get("pick_shake")), pct(mw.get("valid_fraction")), pct(mw.get("valid_contacts_on_part")),
                 pct(mw.get("valid_touch_on_part")),
-                f"{pct(mw.get('lift'))} / {pct(_set_lift_at_real_mass(rows_of(d), 'whole_run'))}",
+                f"{pct(mw.get('lift'))} / {pct(_set_lift_at_real_mass(rows, 'whole_run'))}",
                 pct(mw.get("pick_shake")), ""])
     return table(["object", "part", "valid", "median max pen. [mm]", "median contact dist. [mm]",
                   "valid contacts on part", "hand touch on part", "Lift (density / real mass)", "P&S", "whole: valid",

@@ -12,8 +12,6 @@ import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-
 from .config import MESH_SUFFIXES, SOURCE_KEYS, DatasetCfg, DatasetCfgError
 
 #: the prefix of a built-in object source
@@ -85,11 +83,9 @@ def file_sha256(path: Path) -> str:
 def builtin_sha256(name: str) -> str:
     """SHA-256 (hex) of a built-in object's float64 vertices and int64 faces at scale 1."""
     from ..objects import builtin_object
+    from ..objects.mesh import geometry_sha256
 
-    tm = builtin_object(name)
-    h = hashlib.sha256(np.ascontiguousarray(tm.vertices, np.float64).tobytes())
-    h.update(np.ascontiguousarray(tm.faces, np.int64).tobytes())
-    return h.hexdigest()
+    return geometry_sha256(builtin_object(name)).hexdigest()
 
 
 def expand_sources(cfg: DatasetCfg) -> list[MeshSource]:

@@ -20,6 +20,8 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+from .mesh import geometry_sha256
+
 #: probe radius [m]: well under a finger's half-width, so openings no finger passes (a spout's tip, a vent) keep a
 #: cavity closed and every opening a fingertip enters opens it
 CAVITY_PROBE_RADIUS = 0.004
@@ -27,20 +29,14 @@ CAVITY_PROBE_RADIUS = 0.004
 CAVITY_MAX_CELLS = 160
 
 
-_CACHE: dict[bytes, np.ndarray] = {}
+_CACHE: dict[bytes, np.ndarray] = {}  # SHA-256 of the mesh's geometry -> its lining
 _CACHE_SIZE = 64
 
 
 def cached_cavity_lining(mesh: trimesh.Trimesh) -> np.ndarray:
     """:func:`cavity_lining` at the defaults, remembered per mesh (vertices and faces) for this process: loading
     the same object again costs nothing."""
-    import hashlib
-
-    h = hashlib.blake2b(digest_size=16)
-    for a in (np.ascontiguousarray(mesh.vertices, np.float64), np.ascontiguousarray(mesh.faces, np.int64)):
-        h.update(str(a.shape).encode())
-        h.update(a.tobytes())
-    key = h.digest()
+    key = geometry_sha256(mesh).digest()
     if key not in _CACHE:
         if len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))

@@ -19,7 +19,6 @@ Cache directory: ``cache_dir`` if given, else ``$IFG_WARP_CACHE/coacd`` when the
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -35,6 +34,7 @@ import trimesh
 
 from ..enums import SignMode
 from .cells import shell_pieces, solid_cell_pieces
+from .mesh import geometry_sha256
 from .repair import decimate
 from .shells import DEFAULT_SHELL_THICKNESS, shell_reason
 
@@ -90,9 +90,7 @@ def _coacd_version() -> str:
 
 def cache_key(mesh: trimesh.Trimesh, params: dict) -> str:
     """SHA-256 of the mesh geometry, the decomposition parameters and the CoACD/format versions."""
-    h = hashlib.sha256()
-    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
-    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    h = geometry_sha256(mesh)
     meta = {"params": params, "coacd": _coacd_version(), "format": _FORMAT_VERSION}
     h.update(json.dumps(meta, sort_keys=True).encode())
     return h.hexdigest()

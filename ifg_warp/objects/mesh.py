@@ -12,6 +12,7 @@ closest surface point), negative within half the thickness of the surface on eit
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -24,6 +25,15 @@ from .sampling import farthest_point_sampling
 
 DEFAULT_MAX_DIST = 1.0e3
 """Default SDF search radius [m]: effectively unbounded for graspable objects."""
+
+
+def geometry_sha256(mesh):
+    """A ``hashlib.sha256`` object over the geometry of a Trimesh or an :class:`ObjectMesh`: its float64 vertices,
+    then its int64 faces (callers add what else their key depends on)."""
+    tm = getattr(mesh, "trimesh", mesh)
+    h = hashlib.sha256(np.ascontiguousarray(tm.vertices, np.float64).tobytes())
+    h.update(np.ascontiguousarray(tm.faces, np.int64).tobytes())
+    return h
 
 
 def as_trimesh(mesh) -> trimesh.Trimesh:

@@ -12,7 +12,6 @@ outcomes than a fresh one. :func:`clear_scene_cache` frees the scene.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from dataclasses import dataclass
@@ -20,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..objects.decomposition import mesh_shell_thickness
-from ..objects.mesh import as_trimesh
+from ..objects.mesh import as_trimesh, geometry_sha256
 from .collision import object_pieces_for
 from .scene import HandObjectTemplate
 from .start_check import hull_planes, piece_check_points
@@ -46,9 +45,7 @@ def scene_key(mesh, scale: float, cfg, joint_names, surroundings=None, pieces=No
     """SHA-256 over what a scene depends on: the mesh's vertices and faces, its shell thickness, the scale, the
     ``SimCfg`` (every group), the joint order, the surroundings (every neighbour piece, the table) and the object's
     pieces when given."""
-    tm = as_trimesh(mesh)
-    h = hashlib.sha256(np.ascontiguousarray(tm.vertices, np.float64).tobytes())
-    h.update(np.ascontiguousarray(tm.faces, np.int64).tobytes())
+    h = geometry_sha256(as_trimesh(mesh))
     h.update(json.dumps({"shell": float(mesh_shell_thickness(mesh)), "scale": float(scale), "cfg": cfg.to_dict(),
                          "joints": list(joint_names)}, sort_keys=True, default=str).encode())
     if surroundings is not None:
